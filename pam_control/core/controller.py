@@ -1,0 +1,349 @@
+"""The paper's adaptive backstepping controller with auxiliary saturation signals (Section III).
+
+Notation as in the paper:
+
+=============  ==========================================================  ======
+symbol         meaning                                                      eq.
+=============  ==========================================================  ======
+x1, x2         measured joint angle and velocity                            (7)
+y_r            reference and its derivatives y_r_dot, y_r_ddot              Ass. 1
+v              control signal (valve command before saturation)             (25)
+u              input actually applied by the valve, u = sat(v)              (12)
+delta_u        u - v, what saturation took away                             (14)
+r1, r2         auxiliary signals driven by delta_u                          (14)
+ck1, ck2       gains of the auxiliary system                                (14)
+z1, z2         tracking errors shifted by r1, r2                            (15)
+alpha1         virtual control, alpha1 = -c1 z1 - ck1 r1                    (19)
+alpha1_dot     its time derivative, computed analytically                   (19)
+alpha_bar      the stabilising function                                     (26)
+c1, c2         backstepping gains                                           (19),(26)
+b0             known input gain                                             (10)
+d1_hat, d2_hat estimates of d1, d2                                          (28)
+D_hat          estimate of the bound D of eta                               (28)
+eta_*, l_*     adaptation rates and leakage (sigma-modification) gains       (28)
+d10, d20, D0   leakage centres                                               (28)
+delta          known part of the bound of eta, |eta| <= D + delta(x, t)      (11)
+psi_sgn        smooth approximation of sign, parameter delta0               (27)
+epsilon        scaling of the argument of psi_sgn                           (26)
+=============  ==========================================================  ======
+
+Options that resolve what the paper leaves open (each documented in the README's errata):
+
+- ``v_form``: ``inverse_b0`` (default) sends v = alpha_bar / b0. (22) multiplies v by b0, so the
+  cancellation in (33) and with it Theorem 1 need v = alpha_bar / b0; ``literal`` sends v =
+  alpha_bar as (25) is printed (identical when b0 = 1).
+- ``robust.d_term``: the D_hat term of (26). ``sign`` (default) is the paper's law; ``tanh`` uses
+  D_hat tanh(z2 / boundary_layer) and ``psi_sgn`` uses D_hat psi_sgn(z2 / boundary_layer), both
+  continuous; they add at most 0.2785 D_hat boundary_layer resp. D_hat boundary_layer delta0 to
+  Xi in (41), so boundedness still follows.
+- ``robust.delta_c, delta_x1, delta_x2``: delta(x, t) = delta_c + delta_x1 |x1| + delta_x2 |x2|;
+  the paper never states delta.
+- ``initial``: d1_hat(0), d2_hat(0), D_hat(0); the paper gives only D_hat(0) = 0.
+- ``adaptation.projection_bound`` and ``v_limit``: safety bounds not in the paper (inf = off).
+
+Discrete time: :meth:`AdaptiveBacksteppingController.step` is called once per control period with
+the sampled measurement and the input u that was measured to be applied over the last period. It
+first advances (14) and (28) over that period by forward Euler, with delta_u = u - v of that
+period, then evaluates (15), (19), (26), (25) at the new sample. The same :func:`law` and
+:func:`rates` serve the continuous mode of the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from pam_control.core.errors import NumericalError
+from pam_control.core.params import param
+
+_INF = math.inf
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Backstepping and auxiliary-system gains (paper, Section V values)."""
+
+    c1: float = param(1.0, description='(19) gain c1 of the virtual control', low=0.0,
+                      low_open=True)
+    c2: float = param(1.0, description='(26) gain c2 on z2', low=0.0, low_open=True)
+    ck1: float = param(1.0, description='(14) auxiliary gain C_k1', low=0.0, low_open=True)
+    ck2: float = param(1.0, description='(14) auxiliary gain C_k2', low=0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    """Update laws (28). Leakage centres may be any real (the physical joint has d1, d2 < 0)."""
+
+    eta_d1: float = param(1.0, description='(28) adaptation rate of d1_hat', low=0.0)
+    eta_d2: float = param(1.0, description='(28) adaptation rate of d2_hat', low=0.0)
+    eta_D: float = param(0.01, description='(28) adaptation rate of D_hat', low=0.0)
+    l_d1: float = param(0.1, description='(28) leakage gain of d1_hat', low=0.0)
+    l_d2: float = param(0.1, description='(28) leakage gain of d2_hat', low=0.0)
+    l_D: float = param(0.01, description='(28) leakage gain of D_hat', low=0.0)
+    d10: float = param(0.2, description='(28) leakage centre of d1_hat', unit='1/s^2')
+    d20: float = param(0.5, description='(28) leakage centre of d2_hat', unit='1/s')
+    D0: float = param(0.01, description='(28) leakage centre of D_hat', unit='rad/s^2',
+                      low=0.0)
+    projection_bound: float = param(
+        _INF, description='not in the paper: |d1_hat|, |d2_hat| and D_hat are projected onto '
+                          '[-bound, bound] (D_hat onto [0, bound]); inf = off',
+        low=0.0, low_open=True, allow_inf=True)
+
+
+@dataclass(frozen=True)
+class Robust:
+    """The uncertainty terms of (26): the D_hat term and delta psi_sgn, with (27)."""
+
+    d_term: str = param('sign', description='D_hat term of (26): sign (paper), tanh or psi_sgn '
+                                            '(smooth, width boundary_layer)',
+                        choices=('sign', 'tanh', 'psi_sgn'))
+    boundary_layer: float = param(0.05, description='width of the smooth D_hat term '
+                                                    '(unused with sign)',
+                                  low=0.0, low_open=True)
+    delta0: float = param(0.1, description='(27) design parameter delta0 of psi_sgn', low=0.0,
+                          low_open=True)
+    epsilon: float = param(0.1, description='(26) scaling epsilon of the psi_sgn argument',
+                           low=0.0, low_open=True)
+    delta_c: float = param(0.1, description='(11) delta(x,t) = delta_c + delta_x1 |x1| + '
+                                            'delta_x2 |x2|: constant part',
+                           unit='rad/s^2', low=0.0)
+    delta_x1: float = param(0.0, description='(11) delta(x,t): weight of |x1|', unit='1/s^2',
+                            low=0.0)
+    delta_x2: float = param(0.0, description='(11) delta(x,t): weight of |x2|', unit='1/s',
+                            low=0.0)
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Initial estimates (not given by the paper, except D_hat(0) = 0)."""
+
+    d1_hat: float = param(0.2, description='d1_hat(0); default: the leakage centre d10',
+                          read_only=True)
+    d2_hat: float = param(0.5, description='d2_hat(0); default: the leakage centre d20',
+                          read_only=True)
+    D_hat: float = param(0.0, description='D_hat(0) (paper: 0)', low=0.0, read_only=True)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller needs. It is never told u_M."""
+
+    b0: float | str = param('plant', description='known input gain b0 of (10); "plant" takes '
+                                                 "the plant's own (for the physical joint: (9) "
+                                                 'with ku, from (3)), "eq9" the physical joint\'s '
+                                                 'as (9) prints it (k0*ku)',
+                            unit='rad/(s^2 V)', low=0.0, low_open=True,
+                            choices=('plant', 'eq9'))
+    v_form: str = param('inverse_b0', description='v = alpha_bar / b0 (inverse_b0, needed by '
+                                                  'the proof of Section IV) or v = alpha_bar '
+                                                  '(literal (25))',
+                        choices=('inverse_b0', 'literal'))
+    v_limit: float = param(_INF, description='not in the paper: hardware bound on the command '
+                                             '|v|, distinct from the unknown u_M; inf = off',
+                           unit='V', low=0.0, low_open=True, allow_inf=True)
+    gains: Gains = param(Gains(), description='gains of (14), (19), (26)')
+    adaptation: Adaptation = param(Adaptation(), description='update laws (28)')
+    robust: Robust = param(Robust(), description='uncertainty terms of (26)-(27)')
+    initial: Initial = param(Initial(), description='initial estimates')
+
+
+class Signals(NamedTuple):
+    """Every internal signal of one control step, as published and recorded."""
+
+    v: float           # (25) the designed control signal
+    v_cmd: float       # v limited to +-v_limit: what is sent to the valve
+    alpha_bar: float   # (26)
+    u: float           # measured applied input of the last period
+    delta_u: float     # (14) u - v of the last period
+    z1: float          # (15)
+    z2: float          # (15)
+    r1: float          # (14)
+    r2: float          # (14)
+    alpha1: float      # (19)
+    alpha1_dot: float  # d/dt of (19), analytic
+    d1_hat: float      # (28)
+    d2_hat: float      # (28)
+    D_hat: float       # (28)
+    e: float           # y - y_r, the tracking error
+
+
+SIGNAL_NAMES: tuple[str, ...] = Signals._fields
+
+
+def psi_sgn(xi: float, delta0: float) -> float:
+    """Smooth approximation of sign(xi), (27)."""
+    a = abs(xi)
+    if a >= delta0:
+        return 1.0 if xi > 0.0 else -1.0
+    s = delta0 * delta0 - xi * xi
+    return xi / (s * s + a)
+
+
+class Law(NamedTuple):
+    """Output of :func:`law`."""
+
+    alpha_bar: float
+    z1: float
+    z2: float
+    alpha1: float
+    alpha1_dot: float
+
+
+def law(cfg: ControllerConfig, b0: float, x1: float, x2: float, y_r: float, y_r_dot: float,
+        y_r_ddot: float, r1: float, r2: float, d1_hat: float, d2_hat: float,
+        D_hat: float) -> Law:
+    """Evaluate (15), (19), the analytic alpha1_dot and (26) at one instant.
+
+    Args:
+        cfg: controller parameters.
+        b0: known input gain (resolved).
+        x1, x2: measured state.
+        y_r, y_r_dot, y_r_ddot: reference and derivatives.
+        r1, r2: auxiliary signals (14).
+        d1_hat, d2_hat, D_hat: estimates (28).
+
+    Returns:
+        alpha_bar (26), z1, z2 (15), alpha1 (19) and alpha1_dot.
+    """
+    g, rb = cfg.gains, cfg.robust
+    ck1 = g.ck1
+    z1 = x1 - y_r - r1                                   # (15)
+    alpha1 = -g.c1 * z1 - ck1 * r1                       # (19)
+    z2 = x2 - alpha1 - y_r_dot - r2                      # (15)
+    r1_dot = r2 - ck1 * r1                               # (14)
+    z1_dot = x2 - y_r_dot - r1_dot                       # (16)
+    alpha1_dot = -g.c1 * z1_dot - ck1 * r1_dot           # d/dt (19), from measured signals
+    if rb.d_term == 'sign':
+        sgn = 1.0 if z2 > 0.0 else (-1.0 if z2 < 0.0 else 0.0)
+    elif rb.d_term == 'tanh':
+        sgn = math.tanh(z2 / rb.boundary_layer)
+    else:
+        sgn = psi_sgn(z2 / rb.boundary_layer, rb.delta0)
+    delta = rb.delta_c + rb.delta_x1 * abs(x1) + rb.delta_x2 * abs(x2)   # (11)
+    alpha_bar = (-z1 - g.c2 * z2 - d1_hat * x1 - d2_hat * x2 + y_r_ddot - sgn * D_hat
+                 - g.ck2 * r2 + alpha1_dot
+                 - delta * psi_sgn(z2 * delta / rb.epsilon, rb.delta0))   # (26)
+    return Law(alpha_bar, z1, z2, alpha1, alpha1_dot)
+
+
+def rates(cfg: ControllerConfig, b0: float, x1: float, x2: float, z2: float, r1: float,
+          r2: float, d1_hat: float, d2_hat: float, D_hat: float,
+          delta_u: float) -> tuple[float, float, float, float, float]:
+    """Right-hand sides of (14) and (28).
+
+    Returns:
+        (r1_dot, r2_dot, d1_hat_dot, d2_hat_dot, D_hat_dot).
+    """
+    g, a = cfg.gains, cfg.adaptation
+    return (r2 - g.ck1 * r1,                                           # (14)
+            -g.ck2 * r2 + b0 * delta_u,                                # (14)
+            a.eta_d1 * (z2 * x1 - a.l_d1 * (d1_hat - a.d10)),          # (28)
+            a.eta_d2 * (z2 * x2 - a.l_d2 * (d2_hat - a.d20)),          # (28)
+            a.eta_D * (abs(z2) - a.l_D * (D_hat - a.D0)))              # (28)
+
+
+def command(cfg: ControllerConfig, b0: float, alpha_bar: float) -> tuple[float, float]:
+    """(25): v from alpha_bar per ``v_form``, and v_cmd, v limited to +-v_limit.
+
+    Delta_u = u - v uses v, not v_cmd: the hardware limit is one more saturation in front of
+    the valve, and (14) accounts for both.
+    """
+    v = alpha_bar / b0 if cfg.v_form == 'inverse_b0' else alpha_bar
+    lim = cfg.v_limit
+    return v, (v if -lim <= v <= lim else math.copysign(lim, v))
+
+
+def project(cfg: ControllerConfig, d1_hat: float, d2_hat: float,
+            D_hat: float) -> tuple[float, float, float]:
+    """Projection of the estimates onto their box (off when the bound is inf)."""
+    m = cfg.adaptation.projection_bound
+    if D_hat < 0.0:
+        D_hat = 0.0
+    if m == _INF:
+        return d1_hat, d2_hat, D_hat
+    return (min(max(d1_hat, -m), m), min(max(d2_hat, -m), m), min(D_hat, m))
+
+
+class AdaptiveBacksteppingController:
+    """Discrete-time implementation of (14), (15), (19), (25)-(28).
+
+    Args:
+        cfg: controller parameters.
+        b0: the known input gain, resolved (see :func:`pam_control.core.scenario.resolve_b0`).
+    """
+
+    __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev')
+
+    def __init__(self, cfg: ControllerConfig, b0: float) -> None:
+        if not (b0 > 0.0 and math.isfinite(b0)):
+            raise ValueError(f'b0 must be finite and > 0, got {b0!r}')
+        self.cfg = cfg
+        self.b0 = b0
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state: r1 = r2 = 0, initial estimates, no previous sample."""
+        i = self.cfg.initial
+        self.r1 = 0.0
+        self.r2 = 0.0
+        self.d1_hat, self.d2_hat, self.D_hat = i.d1_hat, i.d2_hat, i.D_hat
+        self._prev: tuple[float, float, float, float] | None = None   # x1, x2, z2, v
+
+    @property
+    def last_v(self) -> float | None:
+        """The designed v of the last step (None before the first)."""
+        return None if self._prev is None else self._prev[3]
+
+    def step(self, x1: float, x2: float, y_r: float, y_r_dot: float, y_r_ddot: float,
+             u: float | None, dt: float) -> Signals:
+        """One control period.
+
+        Args:
+            x1, x2: sampled state.
+            y_r, y_r_dot, y_r_ddot: reference at the sampling instant.
+            u: input measured to be applied over the last period (None: no measurement, take
+                u = v, so delta_u = 0; ignored on the first step).
+            dt: time since the previous step [s], > 0 (ignored on the first step).
+
+        Returns:
+            All signals of this step; ``v_cmd`` is the command to send.
+
+        Raises:
+            NumericalError: a non-finite input, or a state that overflowed.
+            ValueError: dt <= 0 after the first step.
+        """
+        s = x1 + x2 + y_r + y_r_dot + y_r_ddot
+        if s - s != 0.0:   # NaN or inf somewhere, in one comparison
+            raise NumericalError(f'non-finite input: x1={x1}, x2={x2}, y_r={y_r}, '
+                                 f'y_r_dot={y_r_dot}, y_r_ddot={y_r_ddot}')
+        cfg, b0 = self.cfg, self.b0
+        prev = self._prev
+        if prev is None:
+            u_used = 0.0 if u is None else u
+            delta_u = 0.0
+        else:
+            if not dt > 0.0:
+                raise ValueError(f'dt must be > 0, got {dt!r}')
+            px1, px2, pz2, pv = prev
+            u_used = pv if u is None else u
+            if u_used - u_used != 0.0:
+                raise NumericalError(f'non-finite applied input u={u}')
+            delta_u = u_used - pv
+            r1d, r2d, d1d, d2d, Dd = rates(cfg, b0, px1, px2, pz2, self.r1, self.r2,
+                                           self.d1_hat, self.d2_hat, self.D_hat, delta_u)
+            self.r1 += dt * r1d
+            self.r2 += dt * r2d
+            self.d1_hat, self.d2_hat, self.D_hat = project(
+                cfg, self.d1_hat + dt * d1d, self.d2_hat + dt * d2d, self.D_hat + dt * Dd)
+        r1, r2 = self.r1, self.r2
+        lw = law(cfg, b0, x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, self.d1_hat, self.d2_hat,
+                 self.D_hat)
+        v, v_cmd = command(cfg, b0, lw.alpha_bar)
+        st = r1 + r2 + self.d1_hat + self.d2_hat + self.D_hat + v
+        if st - st != 0.0:
+            raise NumericalError(f'controller state overflowed: r1={r1}, r2={r2}, '
+                                 f'estimates=({self.d1_hat}, {self.d2_hat}, {self.D_hat})')
+        self._prev = (x1, x2, lw.z2, v)
+        return Signals(v, v_cmd, lw.alpha_bar, u_used, delta_u, lw.z1, lw.z2, r1, r2, lw.alpha1,
+                       lw.alpha1_dot, self.d1_hat, self.d2_hat, self.D_hat, x1 - y_r)

@@ -1,0 +1,361 @@
+"""PAM joint models of the paper's Section II and the valve saturation (12).
+
+Symbols (paper, Section II):
+    theta = x1      joint angle [rad] (7)
+    theta_dot = x2  joint velocity [rad/s] (7)
+    F1, F2          muscle pulling forces [N] (1)
+    eps1, eps2      contraction ratios [-] (2)
+    P1, P2          muscle pressures [MPa] (3)
+    k0, ku          proportionality factor and voltage coefficient [MPa/V] (3)
+    u0              initial (bias) voltage [V] (3); P0 = k0*u0
+    J, b_v, r       inertia [kg m^2], viscous damping [N m s/rad], joint radius [m] (4)
+    vartheta        unknown torque (disturbance, unmodelled dynamics) [N m] (4)
+    d1, d2, b0      coefficients of the linearised model (8)-(9)
+    eta             vartheta / J, lumped uncertainty [rad/s^2] (10)
+    u_M             valve saturation level (12)
+
+Two plants share one interface (:class:`Plant`): ``deriv(t, x1, x2, u)``, ``constrain`` and
+``effort``. :class:`PhysicalPlant` integrates (1)-(4) themselves, so it keeps the
+theta^2-dependent input gain that (6) drops, keeps pressures physical (0 <= P <= supply) and
+muscles slack-only (F >= 0), and has end stops where the contraction would leave the range of the
+force map. :class:`LinearPlant` is (48).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol, Union
+
+import numpy as np
+
+from pam_control.core.errors import ConfigError
+from pam_control.core.params import param
+
+# ---------------------------------------------------------------------------------------------
+# Parameter records
+
+
+@dataclass(frozen=True)
+class LinearPlantConfig:
+    """Coefficients of the paper's linear model (48) (Section V)."""
+
+    d1: float = param(description='(48) coefficient of x1 (unknown to the controller)',
+                      unit='1/s^2')
+    d2: float = param(description='(48) coefficient of x2 (unknown to the controller)',
+                      unit='1/s')
+    b0: float = param(description='(48) input gain b0', unit='rad/(s^2 V)', low=0.0,
+                      low_open=True)
+
+
+@dataclass(frozen=True)
+class PhysicalPlantConfig:
+    """Physical antagonistic PAM joint (1)-(4).
+
+    Values and provenance: ``scenarios/params/physical_joint.yaml``.
+    """
+
+    C1: float = param(description='(1) force-map coefficient of eps^2', unit='N/MPa')
+    C2: float = param(description='(1) force-map coefficient of eps', unit='N/MPa')
+    C3: float = param(description='(1) force-map constant per pressure', unit='N/MPa')
+    C4: float = param(description='(1) force-map offset', unit='N')
+    eps0: float = param(description='(2) initial contraction ratio', low=0.0, high=1.0,
+                        low_open=True, high_open=True)
+    eps_max: float = param(description='upper end of the force-map validity; end stops keep '
+                                       '0 <= eps <= eps_max', low=0.0, high=1.0, low_open=True)
+    l0: float = param(description='(2) initial muscle length', unit='m', low=0.0, low_open=True)
+    r: float = param(description='(4) joint (gear) radius b1 = b2 = r', unit='m', low=0.0,
+                     low_open=True)
+    J: float = param(description='(4) moment of inertia', unit='kg m^2', low=0.0, low_open=True)
+    b_v: float = param(description='(4) viscous damping', unit='N m s/rad', low=0.0)
+    k0: float = param(description='(3) proportionality factor, P0 = k0 u0', unit='MPa/V',
+                      low=0.0, low_open=True)
+    ku: float = param(description='(3) voltage coefficient, dP = ku u', unit='MPa/V', low=0.0,
+                      low_open=True)
+    u0: float = param(description='(3) initial (bias) voltage', unit='V', low=0.0)
+    P_supply: float = param(description='supply pressure; valve pressures are clamped to '
+                                        '[0, P_supply]', unit='MPa', low=0.0, low_open=True)
+
+    def validate(self, path: str) -> None:
+        """Cross-field checks: the bias point must be physical."""
+        if not self.eps0 < self.eps_max:
+            raise ConfigError(f'{path}.eps0', f'must be below eps_max ({self.eps_max})')
+        if self.k0 * self.u0 > self.P_supply:
+            raise ConfigError(f'{path}.u0', f'bias pressure k0*u0 = {self.k0 * self.u0} MPa '
+                                            f'exceeds P_supply = {self.P_supply} MPa')
+
+
+@dataclass(frozen=True)
+class PaperCase1Disturbance:
+    """eta = A sin(x1 + x2) cos t, the paper's (49)."""
+
+    KIND = 'paper_case1'
+    amplitude: float = param(description='A in A sin(x1 + x2) cos t (49)')
+
+
+@dataclass(frozen=True)
+class PaperCase2Disturbance:
+    """eta = A sin(x2), the paper's Case 2."""
+
+    KIND = 'paper_case2'
+    amplitude: float = param(description='A in A sin(x2) (Case 2)')
+
+
+@dataclass(frozen=True)
+class ConstantDisturbance:
+    """A constant offset (a load torque, a bias)."""
+
+    KIND = 'constant'
+    amplitude: float = param(description='constant value')
+
+
+@dataclass(frozen=True)
+class SineDisturbance:
+    """A sin(omega t + phase)."""
+
+    KIND = 'sine'
+    amplitude: float = param(description='amplitude')
+    omega: float = param(1.0, description='angular frequency', unit='rad/s', low=0.0)
+    phase: float = param(0.0, description='phase', unit='rad')
+
+
+@dataclass(frozen=True)
+class NoiseDisturbance:
+    """Seeded Gaussian noise, held constant over ``hold`` seconds (so RK4 stages agree)."""
+
+    KIND = 'noise'
+    amplitude: float = param(description='standard deviation', low=0.0)
+    seed: int = param(0, description='seed of the generator (same seed, same sequence)', low=0)
+    hold: float = param(1e-3, description='hold interval of each sample', unit='s', low=0.0,
+                        low_open=True)
+
+
+DisturbanceConfig = Union[PaperCase1Disturbance, PaperCase2Disturbance, ConstantDisturbance,
+                          SineDisturbance, NoiseDisturbance]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Which plant, its saturation, its disturbance and its initial state."""
+
+    model: str = param(description='plant model: linear (48) or physical (1)-(4)',
+                       choices=('linear', 'physical'), read_only=True)
+    u_M: float = param(description='(12) valve saturation level, unknown to the controller',
+                       unit='V', low=0.0, low_open=True)
+    linear: LinearPlantConfig | None = param(None, description='coefficients of (48)')
+    physical: PhysicalPlantConfig | None = param(None, description='physical joint (1)-(4)')
+    disturbance: tuple[DisturbanceConfig, ...] = param(
+        (), description='terms summed into eta (linear, rad/s^2) or vartheta (physical, N m)')
+    x0: tuple[float, float] = param((0.0, 0.0), description='initial state [x1(0), x2(0)]',
+                                    unit='rad, rad/s', read_only=True)
+
+    def validate(self, path: str) -> None:
+        """The section of the chosen model must be there, and only that one."""
+        chosen, other = (('linear', 'physical') if self.model == 'linear'
+                         else ('physical', 'linear'))
+        if getattr(self, chosen) is None:
+            raise ConfigError(f'{path}.{chosen}', f'missing required section for model {chosen}')
+        if getattr(self, other) is not None:
+            raise ConfigError(f'{path}.{other}', f'section given but plant.model is {chosen}')
+
+
+# ---------------------------------------------------------------------------------------------
+# Saturation (12)
+
+
+def sat(v: float, u_M: float) -> float:
+    """Valve saturation (12): u = sat(v), clipped to [-u_M, u_M]."""
+    return u_M if v > u_M else (-u_M if v < -u_M else v)
+
+
+# ---------------------------------------------------------------------------------------------
+# Derived coefficients (9)
+
+
+class Coefficients(NamedTuple):
+    """Coefficients of (8)-(9) at the bias point, plus the theta^2 gain that (6) drops.
+
+    The input gain of the full model is b(theta) = b0 + b2 * theta^2.
+    """
+
+    d1: float
+    d2: float
+    b0: float
+    b2: float
+
+
+def derived_coefficients(p: PhysicalPlantConfig, convention: str = 'eq3') -> Coefficients:
+    """d1, d2 and b0 of (9) from the physical parameters.
+
+    Expanding (1)-(4) with P1,2 = k0 u0 +- ku u (3) gives the input term
+    2 ku r (C1 eps0^2 + C2 eps0 + C3 + C1 (r theta / l0)^2) u / J: only ku multiplies u.
+    The paper's (5) and (9) print k0*ku instead.
+
+    Args:
+        p: physical parameters.
+        convention: 'eq3' (ku, consistent with (3); default) or 'eq9' (k0*ku, as printed).
+
+    Returns:
+        d1, d2, b0 and b2.
+    """
+    if convention not in ('eq3', 'eq9'):
+        raise ConfigError('convention', f'{convention!r} is not one of eq3, eq9')
+    gain = p.ku if convention == 'eq3' else p.k0 * p.ku
+    a = p.r / p.l0
+    b0 = 2.0 * gain * p.r * (p.C1 * p.eps0 ** 2 + p.C2 * p.eps0 + p.C3) / p.J
+    d1 = 2.0 * p.k0 * p.u0 * p.r ** 2 * (2.0 * p.C1 * p.eps0 + p.C2) / (p.l0 * p.J)
+    d2 = -p.b_v / p.J
+    b2 = 2.0 * gain * p.r * p.C1 * a * a / p.J
+    return Coefficients(d1, d2, b0, b2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Disturbances
+
+Disturbance = Callable[[float, float, float], float]
+
+
+def _noise(cfg: NoiseDisturbance) -> Disturbance:
+    rng = np.random.default_rng(cfg.seed)
+    table: list[float] = []
+    std, hold = cfg.amplitude, cfg.hold
+
+    def w(t: float, x1: float, x2: float) -> float:
+        k = int(t / hold) if t > 0.0 else 0
+        while k >= len(table):
+            table.extend((rng.standard_normal(4096) * std).tolist())
+        return table[k]
+    return w
+
+
+def make_disturbance(terms: tuple[DisturbanceConfig, ...]) -> Disturbance | None:
+    """Build eta(t, x1, x2) (or vartheta) as the sum of the configured terms.
+
+    Returns:
+        The function, or None when there is no term (the plant then skips the call).
+    """
+    parts: list[Disturbance] = []
+    for c in terms:
+        A = c.amplitude
+        if isinstance(c, PaperCase1Disturbance):
+            parts.append(lambda t, x1, x2, A=A: A * math.sin(x1 + x2) * math.cos(t))
+        elif isinstance(c, PaperCase2Disturbance):
+            parts.append(lambda t, x1, x2, A=A: A * math.sin(x2))
+        elif isinstance(c, ConstantDisturbance):
+            parts.append(lambda t, x1, x2, A=A: A)
+        elif isinstance(c, SineDisturbance):
+            parts.append(lambda t, x1, x2, A=A, w=c.omega, ph=c.phase: A * math.sin(w * t + ph))
+        else:
+            parts.append(_noise(c))
+    if not parts:
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    return lambda t, x1, x2: sum(f(t, x1, x2) for f in parts)
+
+
+# ---------------------------------------------------------------------------------------------
+# Plants
+
+
+class Plant(Protocol):
+    """What the simulator and plant_sim need of a plant."""
+
+    u_M: float
+
+    def deriv(self, t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
+        """State derivative (x1_dot, x2_dot) for the applied (saturated) input u."""
+
+    def constrain(self, x1: float, x2: float) -> tuple[float, float]:
+        """Apply hard constraints (end stops) after an integration step."""
+
+    def effort(self, t: float, x1: float, x2: float, u: float) -> float:
+        """Actuator effort for JointState.effort (N m for the physical plant)."""
+
+
+class LinearPlant:
+    """The paper's linear model (48): x2_dot = d1 x1 + d2 x2 + b0 u + eta(x, t)."""
+
+    def __init__(self, cfg: LinearPlantConfig, u_M: float,
+                 disturbance: Disturbance | None = None) -> None:
+        self.d1, self.d2, self.b0 = cfg.d1, cfg.d2, cfg.b0
+        self.u_M = u_M
+        self.eta = disturbance
+
+    def deriv(self, t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
+        """(48)."""
+        a = self.d1 * x1 + self.d2 * x2 + self.b0 * u
+        if self.eta is not None:
+            a += self.eta(t, x1, x2)
+        return x2, a
+
+    def constrain(self, x1: float, x2: float) -> tuple[float, float]:
+        """The linear model has no end stops."""
+        return x1, x2
+
+    def effort(self, t: float, x1: float, x2: float, u: float) -> float:
+        """b0 u: the input term of (48), in rad/s^2 (the linear model has no inertia)."""
+        return self.b0 * u
+
+
+class PhysicalPlant:
+    """The antagonistic PAM joint (1)-(4), integrated as written (theta^2 gain kept).
+
+    Pressures are clamped to [0, P_supply], forces to F >= 0 (a muscle only pulls), and end stops
+    at +-theta_max keep 0 <= eps1,2 <= eps_max, the validity range of the force map.
+    """
+
+    def __init__(self, cfg: PhysicalPlantConfig, u_M: float,
+                 disturbance: Disturbance | None = None) -> None:
+        self.cfg = cfg
+        self.u_M = u_M
+        self.vartheta = disturbance
+        self.a = cfg.r / cfg.l0
+        self.P0 = cfg.k0 * cfg.u0
+        self.theta_max = min(cfg.eps_max - cfg.eps0, cfg.eps0) / self.a
+
+    def forces(self, x1: float, u: float) -> tuple[float, float]:
+        """(1)-(3): muscle forces F1, F2 [N] at angle x1 and applied voltage u."""
+        c = self.cfg
+        e1 = min(max(c.eps0 + self.a * x1, 0.0), c.eps_max)
+        e2 = min(max(c.eps0 - self.a * x1, 0.0), c.eps_max)
+        dP = c.ku * u
+        P1 = min(max(self.P0 + dP, 0.0), c.P_supply)
+        P2 = min(max(self.P0 - dP, 0.0), c.P_supply)
+        F1 = P1 * (c.C1 * e1 * e1 + c.C2 * e1 + c.C3) + c.C4
+        F2 = P2 * (c.C1 * e2 * e2 + c.C2 * e2 + c.C3) + c.C4
+        return (F1 if F1 > 0.0 else 0.0), (F2 if F2 > 0.0 else 0.0)
+
+    def deriv(self, t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
+        """(4): J theta_ddot = r (F1 - F2) - b_v theta_dot + vartheta."""
+        c = self.cfg
+        F1, F2 = self.forces(x1, u)
+        T = c.r * (F1 - F2) - c.b_v * x2
+        if self.vartheta is not None:
+            T += self.vartheta(t, x1, x2)
+        return x2, T / c.J
+
+    def constrain(self, x1: float, x2: float) -> tuple[float, float]:
+        """Inelastic end stops at +-theta_max."""
+        m = self.theta_max
+        if x1 > m:
+            return m, min(x2, 0.0)
+        if x1 < -m:
+            return -m, max(x2, 0.0)
+        return x1, x2
+
+    def effort(self, t: float, x1: float, x2: float, u: float) -> float:
+        """Muscle torque r (F1 - F2) [N m]."""
+        F1, F2 = self.forces(x1, u)
+        return self.cfg.r * (F1 - F2)
+
+
+def make_plant(cfg: PlantConfig) -> LinearPlant | PhysicalPlant:
+    """Build the configured plant with its disturbance."""
+    w = make_disturbance(cfg.disturbance)
+    if cfg.model == 'linear':
+        assert cfg.linear is not None
+        return LinearPlant(cfg.linear, cfg.u_M, w)
+    assert cfg.physical is not None
+    return PhysicalPlant(cfg.physical, cfg.u_M, w)

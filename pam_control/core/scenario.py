@@ -1,0 +1,189 @@
+"""A scenario: plant, controller, reference, simulation and metric settings, loaded strictly.
+
+Scenarios are YAML files. The named ones ship in ``pam_control/scenarios/`` (``case1_sin``,
+``case1_exp``, ``case2_sin``, ``case2_exp``, ``physical_sin``, ``physical_step``); a file may say
+``extends: NAME`` (a shipped name or a path relative to the file) and override any key.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pam_control.core.controller import ControllerConfig
+from pam_control.core.errors import ConfigError
+from pam_control.core.model import PlantConfig, derived_coefficients
+from pam_control.core.params import build, deep_merge, param, set_dotted
+from pam_control.core.reference import ReferenceConfig
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Offline simulation settings."""
+
+    duration: float = param(20.0, description='simulated time', unit='s', low=0.0,
+                            low_open=True)
+    control_rate: float = param(1000.0, description='controller sampling rate (zero-order hold '
+                                                    'on u between samples)',
+                                unit='Hz', low=0.0, low_open=True)
+    substeps: int = param(1, description='RK4 plant steps per control period', low=1)
+    mode: str = param('sampled', description='sampled: controller at control_rate with ZOH; '
+                                             'continuous: controller inside the integrator',
+                      choices=('sampled', 'continuous'))
+    continuous_step: float = param(1e-3, description='RK4 step of the continuous mode',
+                                   unit='s', low=0.0, low_open=True)
+    state_bound: float = param(50.0, description='|x1| or |x2| beyond this counts as diverged',
+                               low=0.0, low_open=True)
+    signal_bound: float = param(1e6, description='|v|, |r1|, |r2| or an estimate beyond this '
+                                                 'counts as diverged', low=0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """How the metrics of a run are computed."""
+
+    t_start: float = param(10.0, description='metrics of the error use t >= t_start', unit='s',
+                           low=0.0)
+    settle_band: float = param(0.05, description='settling time: last entry into '
+                                                 '|e| <= settle_band', unit='rad', low=0.0,
+                               low_open=True)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines one closed-loop run."""
+
+    plant: PlantConfig = param(description='the plant')
+    reference: ReferenceConfig = param(description='the reference y_r')
+    controller: ControllerConfig = param(ControllerConfig(), description='the controller')
+    sim: SimConfig = param(SimConfig(), description='offline simulation settings')
+    metrics: MetricsConfig = param(MetricsConfig(), description='metric settings')
+    name: str = param('', description='scenario name')
+    description: str = param('', description='one line on what the scenario is')
+
+    def validate(self, path: str) -> None:
+        """The eq9 b0 exists only for the physical plant."""
+        if self.controller.b0 == 'eq9' and self.plant.model != 'physical':
+            raise ConfigError('controller.b0', '"eq9" needs plant.model: physical')
+
+
+SCENARIO_DIR = 'scenarios'
+
+
+class YamlLoader(yaml.SafeLoader):
+    """SafeLoader that also reads 1e-4 as a float (YAML 1.2; PyYAML's 1.1 rule wants 1.0e-4)."""
+
+
+YamlLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$'),
+    list('-+0123456789.'))
+
+
+def yaml_load(text: str) -> Any:
+    """Parse YAML text with :class:`YamlLoader`."""
+    return yaml.load(text, Loader=YamlLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def scenario_names() -> list[str]:
+    """Names of the shipped, runnable scenarios."""
+    root = resources.files('pam_control') / SCENARIO_DIR
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith('.yaml'))
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        data = yaml_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(str(path), f'cannot read: {exc.strerror}') from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), f'invalid YAML: {exc}') from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), 'a scenario file must hold a mapping')
+    return data
+
+
+def _locate(spec: str, base: Path | None) -> Path:
+    if spec.endswith(('.yaml', '.yml')):
+        p = Path(spec)
+        if not p.is_absolute() and base is not None and not p.exists():
+            p = base / p
+        return p
+    p = Path(str(resources.files('pam_control') / SCENARIO_DIR / f'{spec}.yaml'))
+    if not p.exists():
+        raise ConfigError('scenario', f'unknown scenario {spec!r}; known: '
+                                      f'{", ".join(scenario_names())}')
+    return p
+
+
+def load_dict(spec: str, _base: Path | None = None,
+              _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """Read a scenario (name or YAML path) into a plain dict, with ``extends`` resolved."""
+    path = _locate(spec, _base).resolve()
+    if path in _seen:
+        raise ConfigError('extends', f'cycle through {path}')
+    data = _read_yaml(path)
+    data.setdefault('name', path.stem)
+    parent = data.pop('extends', None)
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ConfigError('extends', f'expected a scenario name or path, got {parent!r}')
+        data = deep_merge(load_dict(parent, path.parent, _seen + (path,)), data)
+    return data
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``key=value`` (value in YAML syntax, so 5, 5.0, true, [1, 2] all work)."""
+    if '=' not in text:
+        raise ConfigError(text, 'an override must read key=value')
+    key, raw = text.split('=', 1)
+    try:
+        value = yaml_load(raw)
+    except yaml.YAMLError as exc:
+        raise ConfigError(key, f'cannot parse value {raw!r}: {exc}') from exc
+    return key.strip(), value
+
+
+def load_scenario(spec: str | dict[str, Any], overrides: list[str] | tuple[str, ...] = ()
+                  ) -> Scenario:
+    """Load and validate a scenario.
+
+    Args:
+        spec: a shipped name, a YAML path, or an already loaded dict.
+        overrides: ``key=value`` strings applied on top (dotted keys).
+
+    Returns:
+        The validated scenario.
+
+    Raises:
+        ConfigError: naming the offending key.
+    """
+    data = dict(spec) if isinstance(spec, dict) else load_dict(spec)
+    for text in overrides:
+        key, value = parse_override(text)
+        set_dotted(data, key, value)
+    return build(Scenario, data)
+
+
+def resolve_b0(sc: Scenario) -> float:
+    """The b0 the controller is told (controller.b0, resolved against the plant)."""
+    b0 = sc.controller.b0
+    if isinstance(b0, float):
+        return b0
+    if sc.plant.model == 'linear':
+        assert sc.plant.linear is not None
+        return sc.plant.linear.b0
+    assert sc.plant.physical is not None
+    out = derived_coefficients(sc.plant.physical, 'eq3' if b0 == 'plant' else 'eq9').b0
+    if not (out > 0.0 and math.isfinite(out)):
+        raise ConfigError('controller.b0', f'the physical parameters give b0 = {out}; '
+                                           'it must be > 0')
+    return out

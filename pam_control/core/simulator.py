@@ -1,0 +1,179 @@
+"""Offline closed-loop simulator: the same controller code the node runs, around either plant.
+
+Two modes:
+
+- ``sampled`` (default, what a node does): the controller is sampled at ``control_rate``; its
+  command is held (ZOH) while the plant is integrated by fixed-step RK4 with ``substeps`` steps per
+  control period; the controller measures the input the valve applied over the last period.
+- ``continuous`` (for comparison with the paper's figures): the controller's states (14), (28)
+  join the plant's in one RK4 integration, the law (26) evaluated at every stage.
+
+A run that leaves its bounds (``sim.state_bound``, ``sim.signal_bound``) or produces a
+non-finite value stops cleanly at that sample: the series end there, nothing NaN or inf is
+written, and the metrics say ``bounded: false`` with the time and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
+                                         command, law, project, rates)
+from pam_control.core.errors import NumericalError
+from pam_control.core.integrators import rk4_step, rk4_step2
+from pam_control.core.metrics import compute_metrics
+from pam_control.core.model import derived_coefficients, make_plant, sat
+from pam_control.core.params import to_dict
+from pam_control.core.reference import make_reference
+from pam_control.core.scenario import Scenario, resolve_b0
+
+#: Columns of a simulation: time, state, reference, the input the valve applied over
+#: [t, t + period), then every controller signal (see controller.Signals).
+COLUMNS: tuple[str, ...] = ('t', 'x1', 'x2', 'y_r', 'y_r_dot', 'y_r_ddot', 'u_applied') + \
+    SIGNAL_NAMES
+
+
+@dataclass
+class SimResult:
+    """Series and metrics of one run."""
+
+    scenario: Scenario
+    data: dict[str, np.ndarray]
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.data[key]
+
+
+def _left_bounds(sc: Scenario, x1: float, x2: float, sig: tuple[float, ...]) -> str | None:
+    B, S = sc.sim.state_bound, sc.sim.signal_bound
+    if not (abs(x1) < B and abs(x2) < B):
+        return f'state left |x| < {B}: x1={x1:.4g}, x2={x2:.4g}'
+    # v, r1, r2 and the estimates (by position in Signals)
+    for name in ('v', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat'):
+        val = sig[SIGNAL_NAMES.index(name)]
+        if not abs(val) < S:
+            return f'{name} left |{name}| < {S:g}: {val:.4g}'
+    return None
+
+
+def _run_sampled(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, float | None]:
+    plant = make_plant(sc.plant)
+    ref = make_reference(sc.reference)
+    ctrl = AdaptiveBacksteppingController(sc.controller, resolve_b0(sc))
+    deriv, constrain, u_M = plant.deriv, plant.constrain, plant.u_M
+    step = ctrl.step
+    Tc = 1.0 / sc.sim.control_rate
+    n = int(round(sc.sim.duration * sc.sim.control_rate))
+    m = sc.sim.substeps
+    h = Tc / m
+    B, S = sc.sim.state_bound, sc.sim.signal_bound
+    x1, x2 = sc.plant.x0
+    u_prev: float | None = None
+    rows: list[tuple[float, ...]] = []
+    append = rows.append
+    for k in range(n + 1):
+        t = k * Tc
+        yr, yrd, yrdd = ref(t)
+        try:
+            sig = step(x1, x2, yr, yrd, yrdd, u_prev, Tc)
+        except NumericalError as exc:
+            return rows, f'non-finite value: {exc}', t
+        u = sat(sig.v_cmd, u_M)
+        # one cheap test per sample; the detailed one only when it fails
+        if not (abs(x1) < B and abs(x2) < B and abs(sig.v) < S and abs(sig.r1) < S
+                and abs(sig.r2) < S and abs(sig.d1_hat) + abs(sig.d2_hat) + sig.D_hat < S):
+            return rows, _left_bounds(sc, x1, x2, sig), t
+        append((t, x1, x2, yr, yrd, yrdd, u) + sig)
+        if k == n:
+            break
+        for j in range(m):
+            x1, x2 = rk4_step2(deriv, t + j * h, x1, x2, u, h)
+            x1, x2 = constrain(x1, x2)
+        if x1 - x1 != 0.0 or x2 - x2 != 0.0:
+            return rows, f'plant state became non-finite after t={t:.6g}', t + Tc
+        u_prev = u
+    return rows, None, None
+
+
+def _run_continuous(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, float | None]:
+    plant = make_plant(sc.plant)
+    ref = make_reference(sc.reference)
+    cfg = sc.controller
+    b0 = resolve_b0(sc)
+    u_M = plant.u_M
+    h = sc.sim.continuous_step
+    n = int(round(sc.sim.duration / h))
+    i = cfg.initial
+
+    def evaluate(t: float, y: tuple[float, ...]) -> tuple[Any, float, float, float]:
+        x1, x2, r1, r2, d1h, d2h, Dh = y
+        yr, yrd, yrdd = ref(t)
+        lw = law(cfg, b0, x1, x2, yr, yrd, yrdd, r1, r2, d1h, d2h, Dh)
+        v, v_cmd = command(cfg, b0, lw.alpha_bar)
+        return lw, v, v_cmd, sat(v_cmd, u_M)
+
+    def f(t: float, y: tuple[float, ...]) -> tuple[float, ...]:
+        lw, v, _, u = evaluate(t, y)
+        dx1, dx2 = plant.deriv(t, y[0], y[1], u)
+        return (dx1, dx2) + rates(cfg, b0, y[0], y[1], lw.z2, y[2], y[3], y[4], y[5], y[6],
+                                  u - v)
+
+    y: tuple[float, ...] = (sc.plant.x0[0], sc.plant.x0[1], 0.0, 0.0, i.d1_hat, i.d2_hat,
+                            i.D_hat)
+    rows: list[tuple[float, ...]] = []
+    for k in range(n + 1):
+        t = k * h
+        lw, v, v_cmd, u = evaluate(t, y)
+        yr, yrd, yrdd = ref(t)
+        x1, x2, r1, r2, d1h, d2h, Dh = y
+        sig = (v, v_cmd, lw.alpha_bar, u, u - v, lw.z1, lw.z2, r1, r2, lw.alpha1,
+               lw.alpha1_dot, d1h, d2h, Dh, x1 - yr)
+        if not all(math.isfinite(s) for s in sig):
+            return rows, 'non-finite value in the controller', t
+        why = _left_bounds(sc, x1, x2, sig)
+        if why is not None:
+            return rows, why, t
+        rows.append((t, x1, x2, yr, yrd, yrdd, u) + sig)
+        if k == n:
+            break
+        y = rk4_step(f, t, y, h)
+        x1, x2 = plant.constrain(y[0], y[1])
+        y = (x1, x2, y[2], y[3]) + project(cfg, y[4], y[5], y[6])
+    return rows, None, None
+
+
+def simulate(sc: Scenario) -> SimResult:
+    """Run one scenario and compute its metrics.
+
+    Args:
+        sc: a validated scenario.
+
+    Returns:
+        The series (one array per name in :data:`COLUMNS`) and the metrics, which also hold
+        every resolved parameter.
+    """
+    run = _run_continuous if sc.sim.mode == 'continuous' else _run_sampled
+    rows, reason, t_fail = run(sc)
+    arr = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
+    data = {name: arr[:, j].copy() for j, name in enumerate(COLUMNS)}
+    metrics = compute_metrics(data['t'], data['e'], data['u_applied'], data['v_cmd'],
+                              t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band,
+                              bounded=reason is None, t_unbounded=t_fail, reason=reason)
+    metrics['parameters'] = resolved_parameters(sc)
+    return SimResult(sc, data, metrics)
+
+
+def resolved_parameters(sc: Scenario) -> dict[str, Any]:
+    """Every parameter of the run, with b0 resolved and, for the physical joint, (9) derived."""
+    out: dict[str, Any] = to_dict(sc)
+    out['controller']['b0_resolved'] = resolve_b0(sc)
+    if sc.plant.physical is not None:
+        for conv in ('eq3', 'eq9'):
+            out['plant']['physical'][f'derived_{conv}'] = \
+                derived_coefficients(sc.plant.physical, conv)._asdict()
+    return out

@@ -1,0 +1,37 @@
+"""ament_python package pam_control: builds with colcon (ROS 2 Jazzy) and installs with pip."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'pam_control'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    package_data={package_name: ['scenarios/*.yaml', 'scenarios/params/*.yaml', 'py.typed']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    python_requires='>=3.10',
+    install_requires=['setuptools', 'numpy', 'pyyaml', 'matplotlib'],
+    extras_require={
+        'test': ['pytest', 'hypothesis', 'ruff'],
+    },
+    zip_safe=False,
+    maintainer='pam_control developers',
+    maintainer_email='pam_control@example.invalid',
+    description='Adaptive backstepping control of a pneumatic-muscle joint with input '
+                'saturation: ROS 2 nodes, offline simulator, bag tools.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'pam-sim = pam_control.cli.sim:main',
+        ],
+    },
+)

@@ -1,0 +1,41 @@
+"""pam-sim end to end: files, metrics keys, clear errors."""
+
+import json
+import subprocess
+import sys
+
+
+def run(*args):
+    return subprocess.run([sys.executable, '-m', 'pam_control.cli.sim', *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_pam_sim_writes_series_figures_and_metrics(tmp_path):
+    out = tmp_path / 'c1'
+    r = run('case1_sin', '--set', 'sim.duration=12.0', '--out', str(out))
+    assert r.returncode == 0, r.stderr
+    names = {p.name for p in out.iterdir()}
+    assert {'timeseries.csv', 'metrics.json', 'fig_tracking.png', 'fig_x2.png', 'fig_v.png',
+            'fig_u_v.png', 'fig_r1_r2.png', 'fig_estimates.png'} <= names
+    m = json.loads((out / 'metrics.json').read_text())
+    for key in ('rms_error', 'max_abs_error', 'saturation_fraction', 'total_variation_u',
+                'bounded', 't_unbounded', 'parameters'):
+        assert key in m
+    assert m['parameters']['controller']['gains']['c1'] == 1.0
+    header = (out / 'timeseries.csv').read_text().splitlines()[0].split(',')
+    assert header[:3] == ['t', 'x1', 'x2'] and 'r2' in header and 'D_hat' in header
+
+
+def test_pam_sim_divergence_is_reported_without_nan(tmp_path):
+    r = run('case1_exp', '--no-plots', '--out', str(tmp_path / 'd'))
+    assert r.returncode == 0 and 'DIVERGED' in r.stdout
+    text = (tmp_path / 'd' / 'timeseries.csv').read_text().lower()
+    assert 'nan' not in text and 'inf' not in text
+    assert json.loads((tmp_path / 'd' / 'metrics.json').read_text())['bounded'] is False
+
+
+def test_pam_sim_config_error(tmp_path):
+    r = run('case1_sin', '--set', 'controller.gains.c2=-3.0', '--out', str(tmp_path / 'x'))
+    assert r.returncode == 2
+    assert 'controller.gains.c2' in r.stderr and 'Traceback' not in r.stderr
+    assert not (tmp_path / 'x').exists()
