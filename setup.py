@@ -32,6 +32,7 @@ setup(
     entry_points={
         'console_scripts': [
             'pam-sim = pam_control.cli.sim:main',
+            'pam-reproduce = pam_control.cli.reproduce:main',
         ],
     },
 )

@@ -268,18 +268,29 @@ def project(cfg: ControllerConfig, d1_hat: float, d2_hat: float,
 class AdaptiveBacksteppingController:
     """Discrete-time implementation of (14), (15), (19), (25)-(28).
 
+    :meth:`step` is the per-sample hot path of a node: it inlines :func:`rates`, :func:`law`,
+    :func:`command` and :func:`project` with the parameters cached as plain floats (about twice
+    as fast as the calls). ``test_step_is_euler_of_rates_then_law`` pins it to those functions.
+
     Args:
         cfg: controller parameters.
         b0: the known input gain, resolved (see :func:`pam_control.core.scenario.resolve_b0`).
     """
 
-    __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev')
+    __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev', '_k')
 
     def __init__(self, cfg: ControllerConfig, b0: float) -> None:
         if not (b0 > 0.0 and math.isfinite(b0)):
             raise ValueError(f'b0 must be finite and > 0, got {b0!r}')
         self.cfg = cfg
         self.b0 = b0
+        g, a, rb = cfg.gains, cfg.adaptation, cfg.robust
+        self._k = (g.c1, g.c2, g.ck1, g.ck2, b0,
+                   a.eta_d1, a.eta_d2, a.eta_D, a.l_d1, a.l_d2, a.l_D, a.d10, a.d20, a.D0,
+                   a.projection_bound,
+                   ('sign', 'tanh', 'psi_sgn').index(rb.d_term), rb.boundary_layer, rb.delta0,
+                   rb.epsilon, rb.delta_c, rb.delta_x1, rb.delta_x2,
+                   1.0 / b0 if cfg.v_form == 'inverse_b0' else 1.0, cfg.v_limit)
         self.reset()
 
     def reset(self) -> None:
@@ -317,7 +328,10 @@ class AdaptiveBacksteppingController:
         if s - s != 0.0:   # NaN or inf somewhere, in one comparison
             raise NumericalError(f'non-finite input: x1={x1}, x2={x2}, y_r={y_r}, '
                                  f'y_r_dot={y_r_dot}, y_r_ddot={y_r_ddot}')
-        cfg, b0 = self.cfg, self.b0
+        (c1, c2, ck1, ck2, b0, eta_d1, eta_d2, eta_D, l_d1, l_d2, l_D, d10, d20, D0, pbound,
+         d_term, bl, delta0, epsilon, delta_c, delta_x1, delta_x2, v_gain, v_limit) = self._k
+        r1, r2 = self.r1, self.r2
+        d1_hat, d2_hat, D_hat = self.d1_hat, self.d2_hat, self.D_hat
         prev = self._prev
         if prev is None:
             u_used = 0.0 if u is None else u
@@ -330,20 +344,47 @@ class AdaptiveBacksteppingController:
             if u_used - u_used != 0.0:
                 raise NumericalError(f'non-finite applied input u={u}')
             delta_u = u_used - pv
-            r1d, r2d, d1d, d2d, Dd = rates(cfg, b0, px1, px2, pz2, self.r1, self.r2,
-                                           self.d1_hat, self.d2_hat, self.D_hat, delta_u)
-            self.r1 += dt * r1d
-            self.r2 += dt * r2d
-            self.d1_hat, self.d2_hat, self.D_hat = project(
-                cfg, self.d1_hat + dt * d1d, self.d2_hat + dt * d2d, self.D_hat + dt * Dd)
-        r1, r2 = self.r1, self.r2
-        lw = law(cfg, b0, x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, self.d1_hat, self.d2_hat,
-                 self.D_hat)
-        v, v_cmd = command(cfg, b0, lw.alpha_bar)
-        st = r1 + r2 + self.d1_hat + self.d2_hat + self.D_hat + v
+            # forward Euler of (14) and (28) over the last period
+            r1, r2 = r1 + dt * (r2 - ck1 * r1), r2 + dt * (-ck2 * r2 + b0 * delta_u)
+            d1_hat += dt * eta_d1 * (pz2 * px1 - l_d1 * (d1_hat - d10))
+            d2_hat += dt * eta_d2 * (pz2 * px2 - l_d2 * (d2_hat - d20))
+            D_hat += dt * eta_D * (abs(pz2) - l_D * (D_hat - D0))
+            if D_hat < 0.0:
+                D_hat = 0.0
+            if pbound != _INF:
+                d1_hat = min(max(d1_hat, -pbound), pbound)
+                d2_hat = min(max(d2_hat, -pbound), pbound)
+                D_hat = min(D_hat, pbound)
+            self.r1, self.r2 = r1, r2
+            self.d1_hat, self.d2_hat, self.D_hat = d1_hat, d2_hat, D_hat
+        z1 = x1 - y_r - r1                                   # (15)
+        alpha1 = -c1 * z1 - ck1 * r1                         # (19)
+        z2 = x2 - alpha1 - y_r_dot - r2                      # (15)
+        r1_dot = r2 - ck1 * r1                               # (14)
+        alpha1_dot = -c1 * (x2 - y_r_dot - r1_dot) - ck1 * r1_dot
+        if d_term == 0:
+            sgn = 1.0 if z2 > 0.0 else (-1.0 if z2 < 0.0 else 0.0)
+        elif d_term == 1:
+            sgn = math.tanh(z2 / bl)
+        else:
+            sgn = psi_sgn(z2 / bl, delta0)
+        delta = delta_c + delta_x1 * abs(x1) + delta_x2 * abs(x2)          # (11)
+        xi = z2 * delta / epsilon                                          # psi_sgn (27)
+        if xi >= delta0:
+            psi = 1.0
+        elif xi <= -delta0:
+            psi = -1.0
+        else:
+            q = delta0 * delta0 - xi * xi
+            psi = xi / (q * q + abs(xi))
+        alpha_bar = (-z1 - c2 * z2 - d1_hat * x1 - d2_hat * x2 + y_r_ddot - sgn * D_hat
+                     - ck2 * r2 + alpha1_dot - delta * psi)               # (26)
+        v = alpha_bar * v_gain                                             # (25)
+        v_cmd = v if -v_limit <= v <= v_limit else math.copysign(v_limit, v)
+        st = r1 + r2 + d1_hat + d2_hat + D_hat + v
         if st - st != 0.0:
             raise NumericalError(f'controller state overflowed: r1={r1}, r2={r2}, '
-                                 f'estimates=({self.d1_hat}, {self.d2_hat}, {self.D_hat})')
-        self._prev = (x1, x2, lw.z2, v)
-        return Signals(v, v_cmd, lw.alpha_bar, u_used, delta_u, lw.z1, lw.z2, r1, r2, lw.alpha1,
-                       lw.alpha1_dot, self.d1_hat, self.d2_hat, self.D_hat, x1 - y_r)
+                                 f'estimates=({d1_hat}, {d2_hat}, {D_hat})')
+        self._prev = (x1, x2, z2, v)
+        return Signals(v, v_cmd, alpha_bar, u_used, delta_u, z1, z2, r1, r2, alpha1,
+                       alpha1_dot, d1_hat, d2_hat, D_hat, x1 - y_r)

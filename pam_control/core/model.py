@@ -314,6 +314,7 @@ class PhysicalPlant:
         self.a = cfg.r / cfg.l0
         self.P0 = cfg.k0 * cfg.u0
         self.theta_max = min(cfg.eps_max - cfg.eps0, cfg.eps0) / self.a
+        self._deriv = self._make_deriv()
 
     def forces(self, x1: float, u: float) -> tuple[float, float]:
         """(1)-(3): muscle forces F1, F2 [N] at angle x1 and applied voltage u."""
@@ -329,12 +330,31 @@ class PhysicalPlant:
 
     def deriv(self, t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
         """(4): J theta_ddot = r (F1 - F2) - b_v theta_dot + vartheta."""
+        return self._deriv(t, x1, x2, u)
+
+    def _make_deriv(self) -> Callable[[float, float, float, float], tuple[float, float]]:
+        # The integrator's hot path: :meth:`forces` and (4) with every constant a local.
         c = self.cfg
-        F1, F2 = self.forces(x1, u)
-        T = c.r * (F1 - F2) - c.b_v * x2
-        if self.vartheta is not None:
-            T += self.vartheta(t, x1, x2)
-        return x2, T / c.J
+        C1, C2, C3, C4, eps0, eps_max, a = c.C1, c.C2, c.C3, c.C4, c.eps0, c.eps_max, self.a
+        ku, P0, Ps, r, b_v, inv_J = c.ku, self.P0, c.P_supply, c.r, c.b_v, 1.0 / c.J
+        w = self.vartheta
+
+        def deriv(t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
+            e1 = eps0 + a * x1
+            e2 = eps0 - a * x1
+            e1 = 0.0 if e1 < 0.0 else (eps_max if e1 > eps_max else e1)
+            e2 = 0.0 if e2 < 0.0 else (eps_max if e2 > eps_max else e2)
+            P1 = P0 + ku * u
+            P2 = P0 - ku * u
+            P1 = 0.0 if P1 < 0.0 else (Ps if P1 > Ps else P1)
+            P2 = 0.0 if P2 < 0.0 else (Ps if P2 > Ps else P2)
+            F1 = P1 * (C1 * e1 * e1 + C2 * e1 + C3) + C4
+            F2 = P2 * (C1 * e2 * e2 + C2 * e2 + C3) + C4
+            T = r * ((F1 if F1 > 0.0 else 0.0) - (F2 if F2 > 0.0 else 0.0)) - b_v * x2
+            if w is not None:
+                T += w(t, x1, x2)
+            return x2, T * inv_J
+        return deriv
 
     def constrain(self, x1: float, x2: float) -> tuple[float, float]:
         """Inelastic end stops at +-theta_max."""

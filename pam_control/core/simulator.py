@@ -65,7 +65,8 @@ def _run_sampled(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, flo
     plant = make_plant(sc.plant)
     ref = make_reference(sc.reference)
     ctrl = AdaptiveBacksteppingController(sc.controller, resolve_b0(sc))
-    deriv, constrain, u_M = plant.deriv, plant.constrain, plant.u_M
+    deriv = getattr(plant, '_deriv', plant.deriv)   # the physical plant's closure, no hop
+    constrain, u_M = plant.constrain, plant.u_M
     step = ctrl.step
     Tc = 1.0 / sc.sim.control_rate
     n = int(round(sc.sim.duration * sc.sim.control_rate))
