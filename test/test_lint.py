@@ -1,15 +1,13 @@
 """ruff keeps the code to the style of ../shared/STYLE.md (99 columns, single quotes)."""
 
-import shutil
 import subprocess
+import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.skipif(shutil.which('ruff') is None, reason='ruff not installed')
 def test_ruff():
-    r = subprocess.run(['ruff', 'check', str(ROOT)], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, '-m', 'ruff', 'check', str(ROOT)], capture_output=True,
+                       text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
