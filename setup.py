@@ -33,6 +33,10 @@ setup(
         'console_scripts': [
             'pam-sim = pam_control.cli.sim:main',
             'pam-reproduce = pam_control.cli.reproduce:main',
+            'plant_sim = pam_control.nodes.plant_sim:main',
+            'adaptive_controller = pam_control.nodes.adaptive_controller:main',
+            'reference = pam_control.nodes.reference:main',
+            'pam-run = pam_control.cli.run:main',
         ],
     },
 )

@@ -1,0 +1,204 @@
+"""pam-run: start plant_sim, adaptive_controller and reference as separate processes, no ROS CLI.
+
+    pam-run case1_sin --duration 20 --out results/run
+    pam-run physical_sin --mode wall --duration 20 --out results/wall
+    pam-run case1_sin --set controller.gains.c1=2.0 --out results/c1
+
+Writes ``params.yaml`` (ROS params-file form) and one log per node into --out, runs the loop
+until the plant has simulated --duration seconds, then stops every node with SIGINT (SIGTERM,
+then SIGKILL, if one hangs). Ctrl-C, SIGTERM, an error or a node that dies stops them all too;
+the nodes also get SIGTERM from the kernel if pam-run itself is killed (PR_SET_PDEATHSIG), so no
+process is left behind. Each run gets its own ROS_DOMAIN_ID unless one is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pam_control.core.errors import ConfigError
+from pam_control.core.params import walk
+from pam_control.core.runtime import (ControllerNodeSettings, PlantSimSettings,
+                                      ReferenceNodeSettings)
+from pam_control.core.scenario import load_scenario, parse_override
+
+NODES = ('plant_sim', 'adaptive_controller', 'reference')
+
+
+def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
+                extra: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """The params file of one run: the scenario for all nodes, mode-specific settings each."""
+    common: dict[str, Any] = {'scenario': scenario}
+    floats = _float_keys(scenario)
+    for text in overrides:
+        key, value = parse_override(text)
+        if key in floats and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)        # ROS takes a parameter's type from its default
+        common[key] = value
+    lock = mode == 'lockstep'
+    out: dict[str, Any] = {
+        '/**': {'ros__parameters': common},
+        'plant_sim': {'ros__parameters': {'node.mode': mode, 'node.duration': float(duration)}},
+        'adaptive_controller': {'ros__parameters': {
+            'node.sync': 'lockstep' if lock else 'latest', 'use_sim_time': lock}},
+        'reference': {'ros__parameters': {'use_sim_time': lock}},
+    }
+    for node, params in (extra or {}).items():
+        out.setdefault(node, {'ros__parameters': {}})['ros__parameters'].update(params)
+    return out
+
+
+def _float_keys(scenario: str) -> set[str]:
+    """Dotted names of every float parameter the nodes declare for this scenario."""
+    sc = load_scenario(scenario)
+    leaves = list(walk(sc.plant, 'plant')) + list(walk(sc.controller, 'controller')) + \
+        list(walk(sc.reference, 'reference'))
+    for settings in (PlantSimSettings(), ControllerNodeSettings(), ReferenceNodeSettings()):
+        leaves += list(walk(settings, 'node'))
+    return {leaf.key for leaf in leaves if isinstance(leaf.value, float)}
+
+
+def child_env(domain_id: int | None = None) -> dict[str, str]:
+    """Environment of a node process: the wheels' bootstrap marker removed (so the child sets its
+    own library path), discovery on localhost only, a domain id of its own."""
+    env = dict(os.environ)
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    elif 'ROS_DOMAIN_ID' not in env:
+        env['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    return env
+
+
+def _die_with_parent() -> None:
+    os.setpgrp()                       # our own group: a terminal's Ctrl-C reaches pam-run only
+    try:
+        libc = ctypes.CDLL('libc.so.6', use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def start_node(name: str, params_file: Path, log: Path, env: dict[str, str],
+               remaps: list[str] | None = None) -> subprocess.Popen[bytes]:
+    """Start one node as its own process, output to ``log``."""
+    cmd = [sys.executable, '-m', f'pam_control.nodes.{name}', '--ros-args',
+           '--params-file', str(params_file)]
+    for r in remaps or []:
+        cmd += ['-r', r]
+    fh = log.open('wb')
+    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env,
+                            preexec_fn=_die_with_parent)
+
+
+def stop_all(procs: dict[str, subprocess.Popen[bytes]], grace: float = 5.0) -> None:
+    """SIGINT every node, then SIGTERM, then SIGKILL whatever is still alive."""
+    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        alive = [p for p in procs.values() if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            try:
+                os.killpg(p.pid, sig)
+            except ProcessLookupError:
+                pass
+        end = time.monotonic() + wait
+        for p in alive:
+            try:
+                p.wait(timeout=max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+
+class _Stop(Exception):
+    pass
+
+
+def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[str],
+        timeout: float | None = None, extra: dict[str, dict[str, Any]] | None = None,
+        domain_id: int | None = None) -> int:
+    """Run the loop; return 0 when the plant finished its duration, non-zero otherwise."""
+    load_scenario(scenario, [o for o in overrides if o.split('=', 1)[0].split('.')[0] in
+                             ('plant', 'controller', 'reference')])   # fail before starting
+    out.mkdir(parents=True, exist_ok=True)
+    params_file = out / 'params.yaml'
+    params_file.write_text(yaml.safe_dump(node_params(scenario, mode, duration, overrides,
+                                                      extra), sort_keys=False))
+    env = child_env(domain_id)
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        raise _Stop(signal.Signals(signum).name)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        # controller and reference first, so the plant's first sample finds them listening
+        for name in ('adaptive_controller', 'reference', 'plant_sim'):
+            procs[name] = start_node(name, params_file, out / f'{name}.log', env)
+        limit = time.monotonic() + (timeout if timeout is not None
+                                    else 60.0 + 3.0 * duration)
+        while True:
+            rc = procs['plant_sim'].poll()
+            if rc is not None:
+                if rc != 0:
+                    print(f'pam-run: plant_sim exited with {rc}; see {out}/plant_sim.log',
+                          file=sys.stderr)
+                    code = 1
+                break
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                print(f'pam-run: {dead[0]} died (exit {procs[dead[0]].returncode}); stopping; '
+                      f'see {out}/{dead[0]}.log', file=sys.stderr)
+                code = 1
+                break
+            if time.monotonic() > limit:
+                print('pam-run: the run did not finish in time; stopping', file=sys.stderr)
+                code = 1
+                break
+            time.sleep(0.05)
+    except _Stop as exc:
+        print(f'pam-run: {exc}; stopping the nodes', file=sys.stderr)
+        code = 130
+    finally:
+        stop_all(procs)
+        for s, h in old.items():
+            signal.signal(s, h)
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of pam-run."""
+    ap = argparse.ArgumentParser(prog='pam-run', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('scenario', nargs='?', default='case1_sin')
+    ap.add_argument('--duration', type=float, default=20.0, help='simulated seconds')
+    ap.add_argument('--mode', choices=('lockstep', 'wall'), default='lockstep')
+    ap.add_argument('--out', type=Path, required=True)
+    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
+                    help='parameter for every node, e.g. controller.gains.c1=2.0')
+    args = ap.parse_args(argv)
+    if args.duration <= 0:
+        ap.error('--duration must be > 0')
+    try:
+        code = run(args.scenario, args.out, args.duration, args.mode, args.overrides)
+    except ConfigError as exc:
+        print(f'pam-run: configuration error: {exc}', file=sys.stderr)
+        return 2
+    print(f'pam-run: {"done" if code == 0 else "stopped"}; logs and params in {args.out}')
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

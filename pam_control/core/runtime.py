@@ -1,0 +1,83 @@
+"""Settings of the three nodes that are not part of a scenario (rates, timeouts, safety).
+
+Declared once here with their metadata; the nodes declare them as ROS parameters from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pam_control.core.params import param
+
+
+@dataclass(frozen=True)
+class PlantSimSettings:
+    """plant_sim: timing, watchdog and safe state."""
+
+    mode: str = param('wall', description='wall: fixed physics step against the wall clock; '
+                                          'lockstep: publish /clock and advance one control '
+                                          'period per received command',
+                      choices=('wall', 'lockstep'), read_only=True)
+    physics_rate: float = param(1000.0, description='wall mode: integration rate', unit='Hz',
+                                low=1.0, high=100_000.0, read_only=True)
+    publish_rate: float = param(1000.0, description='wall mode: joint_states rate (a divisor '
+                                                    'of physics_rate)', unit='Hz', low=1.0,
+                                high=100_000.0, read_only=True)
+    control_rate: float = param(1000.0, description='lockstep: control period = 1/rate',
+                                unit='Hz', low=1.0, high=100_000.0, read_only=True)
+    substeps: int = param(1, description='lockstep: RK4 steps per control period', low=1,
+                          read_only=True)
+    watchdog_timeout: float = param(0.5, description='no command for this long: apply '
+                                                      'safe_voltage (P1 = P2 = P0) and report',
+                                    unit='s', low=0.001, high=10.0)
+    lockstep_timeout: float = param(0.5, description='lockstep: longest wait (wall time) for '
+                                                     'the command of a step', unit='s',
+                                    low=0.001, high=60.0)
+    safe_voltage: float = param(0.0, description='u applied when the watchdog engages',
+                                unit='V', low=-100.0, high=100.0)
+    startup_timeout: float = param(30.0, description='lockstep: longest wait for the '
+                                                     'controller and reference to be '
+                                                     'discovered before the first step',
+                                   unit='s', low=0.0, high=600.0, read_only=True)
+    wait_for_subscribers: int = param(1, description='lockstep: joint_states subscribers to '
+                                                     'wait for before the first step (the '
+                                                     'controller, plus a recorder)',
+                                      low=1, high=100, read_only=True)
+    duration: float = param(0.0, description='simulated time after which the plant stops '
+                                             'stepping (0: run until shut down)', unit='s',
+                            low=0.0)
+
+
+@dataclass(frozen=True)
+class ControllerNodeSettings:
+    """adaptive_controller: input checks, dt clamp, divergence and safe command."""
+
+    sync: str = param('latest', description='latest: use the latest reference and applied '
+                                            'voltage; lockstep: wait for the reference with the '
+                                            "joint state's stamp and the applied voltage of the "
+                                            'last step (deterministic)',
+                      choices=('latest', 'lockstep'), read_only=True)
+    dt_min: float = param(1e-5, description='dt from stamps is clamped to [dt_min, dt_max]',
+                          unit='s', low=1e-9, high=1.0)
+    dt_max: float = param(0.05, description='dt from stamps is clamped to [dt_min, dt_max]',
+                          unit='s', low=1e-6, high=10.0)
+    stale_timeout: float = param(0.5, description='a JointState older than this is not used',
+                                 unit='s', low=1e-3, high=60.0)
+    state_bound: float = param(50.0, description='|x1| or |x2| beyond this: diverged, ERROR, '
+                                                 'command safe_voltage', low=0.0, low_open=True)
+    signal_bound: float = param(1e6, description='|r1|, |r2| or |v| beyond this: diverged',
+                                low=0.0, low_open=True)
+    safe_voltage: float = param(0.0, description='command sent once diverged', unit='V',
+                                low=-100.0, high=100.0)
+    drift_warn: float = param(100.0, description='WARN when an estimate is farther than this '
+                                                 'from its leakage centre', low=0.0,
+                              low_open=True)
+
+
+@dataclass(frozen=True)
+class ReferenceNodeSettings:
+    """reference: publication rate (wall clock) or one sample per /clock tick (sim time)."""
+
+    rate: float = param(1000.0, description='wall clock: publication rate; with use_sim_time '
+                                            'one sample is published per /clock tick',
+                        unit='Hz', low=1.0, high=100_000.0, read_only=True)

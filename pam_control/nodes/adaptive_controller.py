@@ -1,0 +1,278 @@
+"""adaptive_controller: the paper's controller (core.controller) on each JointState.
+
+Subscribes ``joint_states`` (sensor_msgs/JointState, ``pam_joint``), ``valve_applied``
+(std_msgs/Float64, V: what the valve really applied, for delta_u = u - v) and ``reference``
+(trajectory_msgs/JointTrajectory, one point: y_r, y_r_dot, y_r_ddot). Publishes
+``valve_command`` (std_msgs/Float64, V), ``controller_state`` (sensor_msgs/JointState whose
+``name`` lists the signals of :class:`pam_control.core.controller.Signals` and ``position`` their
+values, stamped with the joint state's stamp: self-describing and recordable) and
+``/diagnostics`` (1 Hz).
+
+Never publishes a NaN: a JointState that is stale, out of order, non-finite or has wrong-length
+arrays is dropped (WARN, throttled log); a diverged loop (state or r1, r2, v beyond their
+bounds, or a numerical error) latches ERROR and commands ``safe_voltage``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory
+
+from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
+                                         ControllerConfig)
+from pam_control.core.errors import NumericalError
+from pam_control.core.runtime import ControllerNodeSettings
+from pam_control.core.scenario import resolve_b0
+from pam_control.nodes.common import (JOINT, LOOP_QOS, declare_record, load_node_scenario,
+                                      rebuild, spin, validated_updates)
+
+
+class AdaptiveController(Node):
+    """Thin wrapper: read the message, call the core, fill the message."""
+
+    def __init__(self) -> None:
+        super().__init__('adaptive_controller')
+        sc = load_node_scenario(self)
+        self._b0_plant = resolve_b0(sc)
+        self._names = declare_record(self, sc.controller, 'controller')
+        values = {n: self.get_parameter(n).value for n in self._names}
+        self.cfg: ControllerConfig = rebuild(ControllerConfig, self._names, 'controller', values)
+        self._set_names = declare_record(self, ControllerNodeSettings(), 'node')
+        self.settings: ControllerNodeSettings = rebuild(
+            ControllerNodeSettings, self._set_names, 'node',
+            {n: self.get_parameter(n).value for n in self._set_names})
+        self.ctrl = AdaptiveBacksteppingController(self.cfg, self._b0())
+        validated_updates(self, self._names, 'controller', ControllerConfig, self._reconfigure)
+        validated_updates(self, self._set_names, 'node', ControllerNodeSettings,
+                          self._set_settings)
+
+        self._ref: tuple[float, float, float] | None = None
+        self._refs: dict[int, tuple[float, float, float]] = {}   # lockstep: by stamp [ns]
+        self._u: float | None = None
+        self._n_applied = 0
+        self._n_steps = 0
+        self._pending: deque[JointState] = deque()
+        self._last_stamp: int | None = None
+        self._diverged: str | None = None
+        self._rejected = 0
+        self._rejected_window = 0
+        self._clamped = 0
+        self._sat_window: deque[bool] = deque(maxlen=1000)
+        self._last_warn = 0.0
+        self._last_sig: Any = None
+
+        self.pub_cmd = self.create_publisher(Float64, 'valve_command', LOOP_QOS)
+        self.pub_state = self.create_publisher(JointState, 'controller_state', LOOP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_state, LOOP_QOS)
+        self.create_subscription(Float64, 'valve_applied', self._on_applied, LOOP_QOS)
+        self.create_subscription(JointTrajectory, 'reference', self._on_reference, LOOP_QOS)
+        self._state_msg = JointState()
+        self._state_msg.name = list(SIGNAL_NAMES)
+        self._diag_prev = (time.monotonic(), 0)
+        self.create_timer(1.0, self._diagnostics)
+        self.get_logger().info(f'adaptive_controller: b0 = {self.ctrl.b0:.6g}, v_form '
+                               f'{self.cfg.v_form}, D term {self.cfg.robust.d_term}, sync '
+                               f'{self.settings.sync}')
+
+    def _b0(self) -> float:
+        b0 = self.cfg.b0
+        return b0 if isinstance(b0, float) else self._b0_plant
+
+    def _reconfigure(self, cfg: ControllerConfig) -> None:
+        """A validated runtime change: new gains, same state (r1, r2, estimates)."""
+        old = self.ctrl
+        new = AdaptiveBacksteppingController(cfg, self._b0())
+        new.r1, new.r2 = old.r1, old.r2
+        new.d1_hat, new.d2_hat, new.D_hat = old.d1_hat, old.d2_hat, old.D_hat
+        new._prev = old._prev
+        self.cfg, self.ctrl = cfg, new
+
+    def _set_settings(self, s: ControllerNodeSettings) -> None:
+        self.settings = s
+
+    # -- inputs ------------------------------------------------------------------------------
+    def _on_applied(self, msg: Float64) -> None:
+        if math.isfinite(msg.data):
+            self._u = msg.data
+        else:
+            self._reject('non-finite valve_applied')
+        self._n_applied += 1
+        self._drain()
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        if len(msg.points) != 1:
+            self._reject('reference must hold exactly one point')
+            return
+        p = msg.points[0]
+        if not (len(p.positions) == len(p.velocities) == len(p.accelerations) == 1):
+            self._reject('reference point needs one position, velocity and acceleration')
+            return
+        ref = (p.positions[0], p.velocities[0], p.accelerations[0])
+        if not all(math.isfinite(v) for v in ref):
+            self._reject('non-finite reference')
+            return
+        self._ref = ref
+        if self.settings.sync == 'lockstep':
+            st = msg.header.stamp
+            self._refs[st.sec * 1_000_000_000 + st.nanosec] = ref
+            self._drain()
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if self.settings.sync == 'lockstep':
+            self._pending.append(msg)
+            self._drain()
+        else:
+            self._process(msg, self._ref, self._u)
+
+    def _drain(self) -> None:
+        """Lockstep: step every pending JointState whose reference and applied u are here."""
+        while self._pending:
+            msg = self._pending[0]
+            st = msg.header.stamp
+            key = st.sec * 1_000_000_000 + st.nanosec
+            ref = self._refs.get(key)
+            # the plant publishes one valve_applied per step, before joint_states: step k needs
+            # the (k+1)-th, which carries the u of the last period
+            if ref is None or self._n_applied <= self._n_steps:
+                return
+            self._pending.popleft()
+            self._refs = {k: v for k, v in self._refs.items() if k > key}
+            self._process(msg, ref, self._u)
+
+    # -- the step ----------------------------------------------------------------------------
+    def _process(self, msg: JointState, ref: tuple[float, float, float] | None,
+                 u: float | None) -> None:
+        x = self._validate(msg)
+        if x is None:
+            return
+        if ref is None:
+            self._reject('no reference yet')
+            return
+        x1, x2, stamp_ns = x
+        if self._last_stamp is None:
+            dt = 0.0
+        else:
+            dt = (stamp_ns - self._last_stamp) * 1e-9
+            s = self.settings
+            if dt < s.dt_min or dt > s.dt_max:
+                self._clamped += 1
+                dt = min(max(dt, s.dt_min), s.dt_max)
+        self._last_stamp = stamp_ns
+        self._n_steps += 1
+        if self._diverged is None:
+            try:
+                sig = self.ctrl.step(x1, x2, ref[0], ref[1], ref[2], u, dt)
+            except NumericalError as exc:
+                self._diverge(f'numerical error: {exc}')
+                sig = None
+            if sig is not None:
+                s = self.settings
+                if not (abs(x1) < s.state_bound and abs(x2) < s.state_bound):
+                    self._diverge(f'state left its bound {s.state_bound}: x1={x1:.4g}, '
+                                  f'x2={x2:.4g}')
+                elif not (abs(sig.r1) < s.signal_bound and abs(sig.r2) < s.signal_bound
+                          and abs(sig.v) < s.signal_bound):
+                    self._diverge(f'r1, r2 or v left its bound {s.signal_bound}')
+        else:
+            sig = None
+        if sig is None or self._diverged is not None:
+            self.pub_cmd.publish(Float64(data=self.settings.safe_voltage))
+            return
+        self.pub_cmd.publish(Float64(data=sig.v_cmd))
+        if u is not None and self._last_sig is not None:
+            self._sat_window.append(abs(u - self._last_sig.v_cmd) > 1e-9 * max(1.0, abs(u)))
+        self._last_sig = sig
+        sm = self._state_msg
+        sm.header.stamp = msg.header.stamp
+        sm.position = list(sig)
+        self.pub_state.publish(sm)
+
+    def _validate(self, msg: JointState) -> tuple[float, float, int] | None:
+        try:
+            i = msg.name.index(JOINT)
+        except ValueError:
+            self._reject(f'joint_states without {JOINT!r}')
+            return None
+        n = len(msg.name)
+        if len(msg.position) != n or len(msg.velocity) != n:
+            self._reject('joint_states arrays of the wrong length')
+            return None
+        x1, x2 = msg.position[i], msg.velocity[i]
+        if not (math.isfinite(x1) and math.isfinite(x2)):
+            self._reject('non-finite joint state')
+            return None
+        st = msg.header.stamp
+        ns = st.sec * 1_000_000_000 + st.nanosec
+        if self._last_stamp is not None and ns <= self._last_stamp:
+            self._reject('out-of-order or repeated joint_states stamp')
+            return None
+        age = self.get_clock().now().nanoseconds - ns
+        if age > self.settings.stale_timeout * 1e9:
+            self._reject(f'stale joint_states ({age * 1e-9:.3f} s old)')
+            return None
+        return x1, x2, ns
+
+    def _reject(self, why: str) -> None:
+        self._rejected += 1
+        self._rejected_window += 1
+        now = time.monotonic()
+        if now - self._last_warn > 1.0:      # throttled: one line a second at most
+            self._last_warn = now
+            self.get_logger().warn(f'input not used: {why} ({self._rejected} so far)')
+
+    def _diverge(self, why: str) -> None:
+        if self._diverged is None:
+            self._diverged = why
+            self.get_logger().error(f'diverged: {why}; commanding safe voltage '
+                                    f'{self.settings.safe_voltage} V from now on')
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def _diagnostics(self) -> None:
+        now = time.monotonic()
+        t0, n0 = self._diag_prev
+        rate = (self._n_steps - n0) / max(now - t0, 1e-9)
+        self._diag_prev = (now, self._n_steps)
+        a = self.cfg.adaptation
+        c = self.ctrl
+        drift = max(abs(c.d1_hat - a.d10), abs(c.d2_hat - a.d20), abs(c.D_hat - a.D0))
+        sat_frac = sum(self._sat_window) / len(self._sat_window) if self._sat_window else 0.0
+        st = DiagnosticStatus(name='adaptive_controller: loop', hardware_id='pam_joint')
+        if self._diverged is not None:
+            st.level, st.message = DiagnosticStatus.ERROR, f'diverged: {self._diverged}'
+        elif self._rejected_window:
+            st.level = DiagnosticStatus.WARN
+            st.message = f'{self._rejected_window} inputs not used in the last second'
+        elif drift > self.settings.drift_warn:
+            st.level, st.message = DiagnosticStatus.WARN, f'estimate drift {drift:.3g}'
+        elif self._n_steps == n0:
+            st.level, st.message = DiagnosticStatus.WARN, 'no joint_states in the last second'
+        else:
+            st.level, st.message = DiagnosticStatus.OK, 'tracking'
+        self._rejected_window = 0
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            ('loop_rate_hz', f'{rate:.1f}'), ('steps', self._n_steps),
+            ('saturation_fraction', f'{sat_frac:.3f}'), ('rejected_inputs', self._rejected),
+            ('dt_clamped', self._clamped), ('estimate_drift', f'{drift:.4g}'),
+            ('d1_hat', f'{c.d1_hat:.6g}'), ('d2_hat', f'{c.d2_hat:.6g}'),
+            ('D_hat', f'{c.D_hat:.6g}'), ('diverged', self._diverged or 'no'))]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run pam_control adaptive_controller``."""
+    return spin(AdaptiveController, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

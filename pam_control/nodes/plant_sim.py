@@ -1,0 +1,261 @@
+"""plant_sim: integrates the PAM joint and plays the valve, over ROS 2.
+
+Subscribes ``valve_command`` (std_msgs/Float64, V). Publishes ``joint_states``
+(sensor_msgs/JointState, ``pam_joint``: rad, rad/s, N m), ``valve_applied`` (std_msgs/Float64,
+the voltage actually applied after the saturation (12), V), ``/diagnostics`` (1 Hz) and, in
+lockstep mode, ``/clock``.
+
+- wall mode: a thread integrates at ``physics_rate`` against absolute deadlines (rclpy timers
+  skip late ticks) and publishes at ``publish_rate``.
+- lockstep mode: publishes /clock(t_k), valve_applied (u of the last period), joint_states(t_k),
+  then waits (at most ``lockstep_timeout``) for the command of step k and integrates one control
+  period. Deterministic; the same RK4 and the same ZOH as the offline simulator.
+- watchdog: no command for ``watchdog_timeout`` (or a lockstep wait that times out) applies
+  ``safe_voltage`` (0 V: P1 = P2 = P0) and reports it; joint_states keep coming.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from pam_control.core.integrators import rk4_step2
+from pam_control.core.model import PlantConfig, make_plant, sat
+from pam_control.core.runtime import PlantSimSettings
+from pam_control.nodes.common import (JOINT, LOOP_QOS, declare_record, load_node_scenario,
+                                      rebuild, s_to_stamp, spin, validated_updates)
+
+
+class PlantSim(Node):
+    """The plant and valve as a node."""
+
+    def __init__(self) -> None:
+        super().__init__('plant_sim')
+        sc = load_node_scenario(self)
+        self._plant_names = declare_record(self, sc.plant, 'plant')
+        self.plant_cfg: PlantConfig = rebuild(PlantConfig, self._plant_names, 'plant', {
+            n: self.get_parameter(n).value for n in self._plant_names})
+        self._set_names = declare_record(self, PlantSimSettings(), 'node')
+        self.settings: PlantSimSettings = rebuild(PlantSimSettings, self._set_names, 'node', {
+            n: self.get_parameter(n).value for n in self._set_names})
+        validated_updates(self, self._set_names, 'node', PlantSimSettings, self._set_settings)
+        self.plant = make_plant(self.plant_cfg)
+        self.x1, self.x2 = self.plant_cfg.x0
+        self.t = 0.0
+        self.u = 0.0                       # applied (after saturation / watchdog)
+        self._lock = threading.Condition()
+        self._v: float | None = None       # last valid command
+        self._n_cmd = 0
+        self._last_cmd_wall = time.monotonic()
+        self._safe = False
+        self._bad_cmd = 0
+        self._lockstep_timeouts = 0
+        self._published = 0
+        self._running = True
+
+        self.pub_js = self.create_publisher(JointState, 'joint_states', LOOP_QOS)
+        self.pub_applied = self.create_publisher(Float64, 'valve_applied', LOOP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_clock = (self.create_publisher(Clock, '/clock', LOOP_QOS)
+                          if self.settings.mode == 'lockstep' else None)
+        self._sub_cmd = self.create_subscription(Float64, 'valve_command', self._on_command,
+                                                 LOOP_QOS)
+        self._diag_prev = (time.monotonic(), 0)
+        self.create_timer(1.0, self._diagnostics)
+        self._js = JointState()
+        self._js.name = [JOINT]
+        self._thread = threading.Thread(target=self._loop, name='plant_loop', daemon=True)
+        self._thread.start()
+        self.get_logger().info(
+            f'plant_sim: {self.plant_cfg.model} plant, u_M = {self.plant_cfg.u_M} V, mode '
+            f'{self.settings.mode}, scenario {sc.name}')
+
+    def _set_settings(self, s: PlantSimSettings) -> None:
+        self.settings = s
+
+    # -- inputs ------------------------------------------------------------------------------
+    def _on_command(self, msg: Float64) -> None:
+        v = msg.data
+        with self._lock:
+            if not math.isfinite(v):
+                self._bad_cmd += 1       # never applied; the watchdog covers a silent line
+                self._n_cmd += 1
+                self._lock.notify_all()
+                return
+            self._v = v
+            self._n_cmd += 1
+            self._last_cmd_wall = time.monotonic()
+            self._lock.notify_all()
+
+    # -- outputs -----------------------------------------------------------------------------
+    def _publish(self, stamp_s: float | None) -> None:
+        js = self._js
+        if stamp_s is None:
+            js.header.stamp = self.get_clock().now().to_msg()
+        else:
+            s_to_stamp(stamp_s, js.header.stamp)
+        x1, x2, u = self.x1, self.x2, self.u
+        js.position = [x1]
+        js.velocity = [x2]
+        js.effort = [self.plant.effort(self.t, x1, x2, u)]
+        self.pub_applied.publish(Float64(data=u))
+        self.pub_js.publish(js)
+        self._published += 1
+
+    def _integrate(self, h: float, n: int) -> None:
+        deriv = getattr(self.plant, '_deriv', self.plant.deriv)
+        x1, x2, u, t = self.x1, self.x2, self.u, self.t
+        for j in range(n):
+            x1, x2 = rk4_step2(deriv, t + j * h, x1, x2, u, h)
+            x1, x2 = self.plant.constrain(x1, x2)
+        if not (math.isfinite(x1) and math.isfinite(x2)):
+            self.get_logger().error('plant state became non-finite; holding the last state')
+            return
+        self.x1, self.x2 = x1, x2
+
+    # -- loops -------------------------------------------------------------------------------
+    def _loop(self) -> None:
+        try:
+            if self.settings.mode == 'lockstep':
+                self._wait_for_peers()
+                self._run_lockstep()
+            else:
+                self._run_wall()
+        except Exception:            # publishing races a shutdown: quiet if that is what it was
+            if self.context.ok() and self._running:
+                raise
+            return
+        if self._running:       # the duration is over: end the process (pam-run waits for it)
+            self.get_logger().info(f'plant_sim: simulated {self.t:.3f} s; shutting down')
+            self._running = False
+            self.context.try_shutdown()
+
+    def _run_wall(self) -> None:
+        s = self.settings
+        h = 1.0 / s.physics_rate
+        every = max(1, int(round(s.physics_rate / s.publish_rate)))
+        k = 0
+        deadline = time.monotonic()
+        while self._running:
+            now = time.monotonic()
+            with self._lock:
+                stale = now - self._last_cmd_wall > self.settings.watchdog_timeout
+                if stale or self._v is None:
+                    self._engage_safe(stale)
+                    self.u = self.settings.safe_voltage
+                else:
+                    self._release_safe()
+                    self.u = sat(self._v, self.plant.u_M)
+            if k % every == 0:
+                self._publish(None)
+            self._integrate(h, 1)
+            self.t += h
+            k += 1
+            if s.duration > 0.0 and self.t >= s.duration:
+                break
+            deadline += h
+            delay = deadline - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            elif delay < -0.1:           # more than 100 ms behind: do not try to catch up
+                deadline = time.monotonic()
+
+    def _wait_for_peers(self) -> None:
+        """Lockstep: a sample published before discovery has matched is lost, and the loop
+        would start in the watchdog's safe state. Wait (bounded) for a command publisher and for
+        subscribers of joint_states and /clock."""
+        s = self.settings
+        end = time.monotonic() + s.startup_timeout
+        while self._running and time.monotonic() < end:
+            if (self._sub_cmd.get_publisher_count() > 0
+                    and self.pub_js.get_subscription_count() >= s.wait_for_subscribers
+                    and self.pub_clock.get_subscription_count() > 0):
+                time.sleep(0.2)      # let the other side's matching settle too
+                return
+            time.sleep(0.02)
+        self.get_logger().warn('lockstep: peers not matched after '
+                               f'{self.settings.startup_timeout} s; starting anyway')
+
+    def _run_lockstep(self) -> None:
+        s = self.settings
+        Tc = 1.0 / s.control_rate
+        h = Tc / s.substeps
+        k = 0
+        clock = Clock()
+        while self._running and (s.duration <= 0.0 or k * Tc <= s.duration + 1e-12):
+            self.t = k * Tc
+            s_to_stamp(self.t, clock.clock)
+            self.pub_clock.publish(clock)
+            self._publish(self.t)
+            with self._lock:
+                got = self._lock.wait_for(lambda k=k: self._n_cmd > k or not self._running,
+                                          timeout=self.settings.lockstep_timeout)
+                if not self._running:
+                    return
+                if got and self._v is not None and self._n_cmd > k:
+                    self._release_safe()
+                    self.u = sat(self._v, self.plant.u_M)
+                else:
+                    self._lockstep_timeouts += 1
+                    self._engage_safe(True)
+                    self.u = self.settings.safe_voltage
+                    self._n_cmd = max(self._n_cmd, k + 1)   # a late command is not re-used
+            self._integrate(h, s.substeps)
+            k += 1
+
+    def _engage_safe(self, because_stale: bool) -> None:
+        if because_stale and not self._safe:
+            self._safe = True
+            self.get_logger().warn(f'watchdog: no command for '
+                                   f'{self.settings.watchdog_timeout} s; applying safe voltage '
+                                   f'{self.settings.safe_voltage} V')
+
+    def _release_safe(self) -> None:
+        if self._safe:
+            self._safe = False
+            self.get_logger().info('watchdog: commands are back')
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def _diagnostics(self) -> None:
+        now = time.monotonic()
+        t0, n0 = self._diag_prev
+        rate = (self._published - n0) / max(now - t0, 1e-9)
+        self._diag_prev = (now, self._published)
+        st = DiagnosticStatus(name='plant_sim: valve and joint', hardware_id='pam_joint_sim')
+        if self._safe:
+            st.level, st.message = DiagnosticStatus.WARN, 'watchdog engaged: safe voltage applied'
+        elif self._bad_cmd:
+            st.level, st.message = DiagnosticStatus.WARN, 'non-finite commands were ignored'
+        else:
+            st.level, st.message = DiagnosticStatus.OK, 'running'
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            ('mode', self.settings.mode), ('watchdog', 'engaged' if self._safe else 'ok'),
+            ('publish_rate_hz', f'{rate:.1f}'), ('sim_time_s', f'{self.t:.3f}'),
+            ('applied_voltage', f'{self.u:.4f}'), ('ignored_commands', self._bad_cmd),
+            ('lockstep_timeouts', self._lockstep_timeouts))]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+    def close(self) -> None:
+        """Stop the loop thread before the node is destroyed."""
+        self._running = False
+        with self._lock:
+            self._lock.notify_all()
+        self._thread.join(timeout=2.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run pam_control plant_sim``."""
+    return spin(PlantSim, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

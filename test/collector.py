@@ -1,0 +1,94 @@
+"""A test helper process: subscribe to loop topics and dump what arrived to a JSON file.
+
+    python test/collector.py OUT.json [--quiet-exit SECONDS]
+
+Runs until SIGINT/SIGTERM, or until no message has arrived for --quiet-exit seconds after the
+first one. Each record: [receive time (s, monotonic), stamp (s) or null, values...].
+"""
+
+import argparse
+import json
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from rclpy.signals import SignalHandlerOptions
+
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from pam_control.nodes.common import install_stop_handlers
+
+# a deep reader queue: the collector must lose nothing while it is busy
+LOOP_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument('out')
+    ap.add_argument('--quiet-exit', type=float, default=0.0)
+    args = ap.parse_args()
+    stop = install_stop_handlers()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = Node('test_collector')
+    data = {'joint_states': [], 'controller_state': [], 'valve_command': [],
+            'valve_applied': [], 'diagnostics': []}
+    last = [None]
+
+    def stamp(m):
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+    def on_js(m):
+        last[0] = time.monotonic()
+        data['joint_states'].append([last[0], stamp(m), list(m.position), list(m.velocity)])
+
+    def on_state(m):
+        last[0] = time.monotonic()
+        data['controller_state'].append([last[0], stamp(m), list(m.name), list(m.position)])
+
+    def on_f(name):
+        def f(m):
+            last[0] = time.monotonic()
+            data[name].append([last[0], None, m.data])
+        return f
+
+    def on_diag(m):
+        for s in m.status:
+            data['diagnostics'].append([time.monotonic(), stamp(m), s.name, int.from_bytes(
+                s.level, 'little') if isinstance(s.level, bytes) else int(s.level), s.message,
+                {kv.key: kv.value for kv in s.values}])
+
+    node.create_subscription(JointState, 'joint_states', on_js, LOOP_QOS)
+    node.create_subscription(JointState, 'controller_state', on_state, LOOP_QOS)
+    node.create_subscription(Float64, 'valve_command', on_f('valve_command'), LOOP_QOS)
+    node.create_subscription(Float64, 'valve_applied', on_f('valve_applied'), LOOP_QOS)
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    from rclpy.experimental import EventsExecutor
+    ex = EventsExecutor()
+    ex.add_node(node)
+    print('collector ready', flush=True)
+    try:
+        while not stop.is_set() and rclpy.ok():
+            ex.spin_once(timeout_sec=0.05)
+            if args.quiet_exit and last[0] and time.monotonic() - last[0] > args.quiet_exit:
+                break
+        # asked to stop: drain what is still queued (until 0.5 s of quiet, 10 s at most)
+        end = time.monotonic() + 10.0
+        while rclpy.ok() and time.monotonic() < end and (
+                last[0] is None or time.monotonic() - last[0] < 0.5):
+            ex.spin_once(timeout_sec=0.05)
+            if last[0] is None:
+                break
+    except KeyboardInterrupt:
+        pass
+    with open(args.out, 'w') as fh:
+        json.dump(data, fh)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,189 @@
+"""The nodes over real DDS: real processes, real topics, no mocks.
+
+Margins are for a loaded 2-core machine: counts within wide bands, timeouts of tens of seconds.
+Every process is stopped in ``finally``. DDS traffic is isolated per test run (test/dds.py).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pam_control.core.metrics import compute_metrics
+from pam_control.core.scenario import load_scenario
+from pam_control.core.simulator import simulate
+
+sys.path.insert(0, __import__('os').path.dirname(__file__))
+import dds  # noqa: E402
+
+pytestmark = pytest.mark.dds
+
+
+def pam_run(tmp, *args, timeout=300):
+    return subprocess.run([sys.executable, '-m', 'pam_control.cli.run', *args,
+                           '--out', str(tmp / 'run')], env=dds.env(), capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def series(collected, topic, name):
+    recs = collected[topic]
+    names = recs[0][2]
+    i = names.index(name)
+    return np.array([r[1] for r in recs]), np.array([r[3][i] for r in recs])
+
+
+def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path):
+    # case1_sin for 12 s in lockstep: every sample of the node loop equals the offline run
+    # (same RK4, same ZOH, same controller code) to 1e-9, and the error after t = 10 s is
+    # within the offline bound of test_scenarios (rms < 0.03 rad).
+    col = dds.Collector(tmp_path)
+    try:
+        r = pam_run(tmp_path, 'case1_sin', '--duration', '12',
+                    '--set', 'node.wait_for_subscribers=2')
+        assert r.returncode == 0, r.stderr + (tmp_path / 'run' / 'plant_sim.log').read_text()
+    finally:
+        data = col.stop()
+    js = data['joint_states']
+    t = np.array([m[1] for m in js])
+    x1 = np.array([m[2][0] for m in js])
+    off = simulate(load_scenario('case1_sin', ['sim.duration=12.0']))
+    assert len(js) == len(off['t']) == 12001
+    np.testing.assert_allclose(t, off['t'], atol=1e-9)
+    np.testing.assert_allclose(x1, off['x1'], rtol=0, atol=1e-9)
+    tc, v = series(data, 'controller_state', 'v')
+    np.testing.assert_allclose(v, off['v'], rtol=0, atol=1e-9)
+    _, e = series(data, 'controller_state', 'e')
+    m = compute_metrics(tc, e, off['u_applied'], off['v_cmd'], t_start=10.0, settle_band=0.05)
+    assert m['rms_error'] < 0.03
+    assert all(math.isfinite(c[2]) for c in data['valve_command'])
+
+
+def test_wall_clock_loop_runs_at_200_hz_for_10_s(tmp_path):
+    col = dds.Collector(tmp_path)
+    try:
+        r = pam_run(tmp_path, 'physical_sin', '--mode', 'wall', '--duration', '10',
+                    '--set', 'node.publish_rate=200.0')
+        assert r.returncode == 0, r.stderr
+    finally:
+        data = col.stop()
+    n_cmd = len(data['valve_command'])
+    # wall mode starts publishing at once; the collector is matched by discovery a few seconds
+    # later, so measure the rate over what it received: 200 Hz within 10 %
+    t = np.array([m[1] for m in data['joint_states']])
+    assert len(t) > 1000
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    assert 180.0 < rate < 210.0, rate
+    assert 0.004 < np.median(np.diff(t)) < 0.006
+    plant = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    assert any(180.0 < float(d[5]['publish_rate_hz']) < 210.0 for d in plant)
+    # the controller commands from the moment discovery has matched it with the reference
+    # (seconds, on a loaded machine); from then on it answers every joint state
+    t_first = data['valve_command'][0][0]
+    n_js_after = sum(1 for r in data['joint_states'] if r[0] >= t_first)
+    assert n_js_after > 600
+    assert n_cmd >= 0.95 * n_js_after, (n_cmd, n_js_after)
+    x1 = np.array([m[2][0] for m in data['joint_states']])
+    assert np.all(np.abs(x1) < 1.3)
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    assert ctrl and ctrl[-1][3] == 0, ctrl[-1:]          # OK at the end
+
+
+def test_plant_watchdog_engages_when_the_controller_is_killed(tmp_path):
+    params = {'/**': {'scenario': 'physical_sin'},
+              'plant_sim': {'node.publish_rate': 200.0}}
+    col = dds.Collector(tmp_path)
+    procs = [dds.start_node(n, params, tmp_path) for n in
+             ('adaptive_controller', 'reference', 'plant_sim')]
+    try:
+        assert dds.wait_for(lambda: (tmp_path / 'plant_sim.log').stat().st_size > 0, 30)
+        time.sleep(6.0)                         # the loop runs with commands
+        procs[0].send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        time.sleep(3.0)
+    finally:
+        data = col.stop()
+        dds.stop(*procs)
+    applied = [(r[0], r[2]) for r in data['valve_applied']]
+    before = [u for t, u in applied if t < t_kill - 0.2]
+    after = [u for t, u in applied if t > t_kill + 0.5 + 1.0]    # watchdog 0.5 s, 1 s margin
+    assert any(abs(u) > 1e-6 for u in before)                     # it was being controlled
+    assert len(after) > 100                                       # joint_states keep coming
+    assert all(u == 0.0 for u in after)                           # the safe voltage
+    js_after = [r for r in data['joint_states'] if r[0] > t_kill + 1.5]
+    assert len(js_after) > 100
+    plant = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    assert any(d[3] == 1 and 'watchdog' in d[4] for d in plant)
+
+
+def test_corrupted_joint_states_are_dropped_and_flagged(tmp_path):
+    params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 200.0}}
+    col = dds.Collector(tmp_path)
+    procs = [dds.start_node(n, params, tmp_path) for n in
+             ('adaptive_controller', 'reference', 'plant_sim')]
+    try:
+        time.sleep(4.0)
+        inj = subprocess.run([sys.executable, str(dds.HERE / 'inject.py'), '20'],
+                             env=dds.env(), capture_output=True, text=True, timeout=120)
+        assert 'injected' in inj.stdout, inj.stdout + inj.stderr
+        time.sleep(1.5)
+        alive = procs[0].poll() is None
+    finally:
+        data = col.stop()
+        dds.stop(*procs)
+    assert alive, (tmp_path / 'adaptive_controller.log').read_text()
+    cmds = [r[2] for r in data['valve_command']]
+    assert all(math.isfinite(c) for c in cmds)
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    rejected = max(int(d[5]['rejected_inputs']) for d in ctrl)
+    assert rejected >= 100                      # 20 rounds of 5 bad messages
+    assert any(d[3] == 1 for d in ctrl)         # WARN raised
+    assert not any(d[3] == 2 for d in ctrl)     # never ERROR: the loop is fine
+    # the loop kept commanding during and after the injection
+    t_end = data['valve_command'][-1][0]
+    assert sum(1 for r in data['valve_command'] if r[0] > t_end - 1.0) > 100
+    log = (tmp_path / 'adaptive_controller.log').read_text()
+    assert log.count('input not used') < 20     # throttled, not one line per message
+
+
+def test_invalid_parameters_are_rejected(tmp_path):
+    # at start: a params file with a negative gain, an int for a float, a NaN
+    for bad in ({'controller.gains.c1': -1.0}, {'controller.gains.c1': 5},
+                {'controller.robust.delta_c': float('nan')}, {'scenario': 'nope'}):
+        p = dds.start_node('adaptive_controller', {'adaptive_controller': bad}, tmp_path)
+        try:
+            assert p.wait(timeout=60) == 2
+        finally:
+            dds.stop(p)
+        log = (tmp_path / 'adaptive_controller.log').read_text()
+        assert 'configuration error' in log and next(iter(bad)) in log
+        assert 'Traceback' not in log
+    # at run time: rejected with a reason, the node keeps its value
+    p = dds.start_node('adaptive_controller', {'adaptive_controller': {}}, tmp_path)
+    try:
+        def set_(name, value):
+            r = subprocess.run([sys.executable, str(dds.HERE / 'set_param.py'),
+                                'adaptive_controller', name, value], env=dds.env(),
+                               capture_output=True, text=True, timeout=90)
+            return json.loads(r.stdout.strip().splitlines()[-1])
+        r = set_('controller.gains.c1', '-1.0')
+        assert r['successful'] is False and 'c1' in r['reason']
+        r = set_('controller.robust.d_term', 'sgn')
+        assert r['successful'] is False and 'd_term' in r['reason']
+        r = set_('controller.gains.c1', '"abc"')
+        assert r['successful'] is False
+        r = set_('controller.adaptation.l_d1', '.nan')
+        assert r['successful'] is False
+        r = set_('controller.initial.d1_hat', '1.0')
+        assert r['successful'] is False                       # read-only
+        r = set_('controller.gains.c1', '2.0')
+        assert r['successful'] is True
+        assert p.poll() is None
+    finally:
+        dds.stop(p)
