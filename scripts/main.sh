@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
-# Set up from nothing and run the main job; outputs go to ${OUT:-results}.
+# Set up from nothing, then the main job: the closed loop of separate node processes
+# (plant_sim, adaptive_controller, reference) for 20 s on the default scenario, and the offline
+# reproduction of the paper's Section V. Outputs go to ${OUT:-results}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 OUT=${OUT:-results}
+.venv/bin/pam-run case1_sin --duration 20 --out "$OUT/loop"
 .venv/bin/pam-reproduce --out "$OUT/paper"
+echo "main: node loop in $OUT/loop, paper reproduction in $OUT/paper"

@@ -187,3 +187,20 @@ def test_invalid_parameters_are_rejected(tmp_path):
         assert p.poll() is None
     finally:
         dds.stop(p)
+
+
+@pytest.mark.parametrize('name', ['plant_sim', 'adaptive_controller', 'reference'])
+def test_each_node_runs_alone_with_no_params_file_and_stops_on_sigint(tmp_path, name):
+    # `ros2 run pam_control <name>` with no params file: the default scenario, no error
+    log = tmp_path / f'{name}.log'
+    p = subprocess.Popen([sys.executable, '-m', f'pam_control.nodes.{name}'], env=dds.env(),
+                         stdout=log.open('wb'), stderr=subprocess.STDOUT,
+                         start_new_session=True)
+    try:
+        time.sleep(4.0)
+        assert p.poll() is None, log.read_text()
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=30) == 0
+    finally:
+        dds.stop(p)
+    assert 'Traceback' not in log.read_text()

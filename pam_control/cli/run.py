@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import json
 import os
 import signal
 import subprocess
@@ -52,6 +53,9 @@ def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
             'node.sync': 'lockstep' if lock else 'latest', 'use_sim_time': lock}},
         'reference': {'ros__parameters': {'use_sim_time': lock}},
     }
+    if lock:   # the reference one control period ahead: off the critical path of a step
+        rate = float((extra or {}).get('plant_sim', {}).get('node.control_rate', 1000.0))
+        out['reference']['ros__parameters']['node.lookahead'] = 1.0 / rate
     for node, params in (extra or {}).items():
         out.setdefault(node, {'ros__parameters': {}})['ros__parameters'].update(params)
     return out
@@ -133,6 +137,9 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
                              ('plant', 'controller', 'reference')])   # fail before starting
     out.mkdir(parents=True, exist_ok=True)
     params_file = out / 'params.yaml'
+    extra = dict(extra or {})
+    extra['plant_sim'] = {'node.stats_file': str((out / 'loop_stats.json').resolve()),
+                          **extra.get('plant_sim', {})}
     params_file.write_text(yaml.safe_dump(node_params(scenario, mode, duration, overrides,
                                                       extra), sort_keys=False))
     env = child_env(domain_id)
@@ -196,7 +203,14 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f'pam-run: configuration error: {exc}', file=sys.stderr)
         return 2
-    print(f'pam-run: {"done" if code == 0 else "stopped"}; logs and params in {args.out}')
+    stats = args.out / 'loop_stats.json'
+    if stats.exists():
+        st = json.loads(stats.read_text())
+        print(f'pam-run: {st["sim_time_s"]:.3f} s simulated, {st["joint_states_published"]} '
+              f'joint states, {st["commands_received"]} commands, {st["commands_lost"]} lost, '
+              f'latency p50 {st["latency_p50_ms"] or float("nan"):.3f} ms')
+    print(f'pam-run: {"done" if code == 0 else "stopped"}; params, logs and loop_stats.json '
+          f'in {args.out}')
     return code
 
 

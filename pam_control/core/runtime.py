@@ -25,6 +25,11 @@ class PlantSimSettings:
                                 high=100_000.0, read_only=True)
     control_rate: float = param(1000.0, description='lockstep: control period = 1/rate',
                                 unit='Hz', low=1.0, high=100_000.0, read_only=True)
+    lookahead: float = param(0.0, description='with use_sim_time: also publish the sample for '
+                                              't + lookahead on each tick (one control period '
+                                              'takes the reference off the lockstep critical '
+                                              'path); 0 = off', unit='s', low=0.0, high=1.0,
+                             read_only=True)
     substeps: int = param(1, description='lockstep: RK4 steps per control period', low=1,
                           read_only=True)
     watchdog_timeout: float = param(0.5, description='no command for this long: apply '
@@ -43,6 +48,9 @@ class PlantSimSettings:
                                                      'wait for before the first step (the '
                                                      'controller, plus a recorder)',
                                       low=1, high=100, read_only=True)
+    stats_file: str = param('', description='if set, a JSON file written at shutdown with the '
+                                            'loop statistics (samples, commands, lost, '
+                                            'latency percentiles)', read_only=True)
     duration: float = param(0.0, description='simulated time after which the plant stops '
                                              'stepping (0: run until shut down)', unit='s',
                             low=0.0)
@@ -81,3 +89,8 @@ class ReferenceNodeSettings:
     rate: float = param(1000.0, description='wall clock: publication rate; with use_sim_time '
                                             'one sample is published per /clock tick',
                         unit='Hz', low=1.0, high=100_000.0, read_only=True)
+    lookahead: float = param(0.0, description='with use_sim_time: also publish the sample for '
+                                              't + lookahead on each tick (one control period '
+                                              'takes the reference off the lockstep critical '
+                                              'path); 0 = off', unit='s', low=0.0, high=1.0,
+                             read_only=True)

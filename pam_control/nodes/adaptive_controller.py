@@ -55,6 +55,7 @@ class AdaptiveController(Node):
                           self._set_settings)
 
         self._ref: tuple[float, float, float] | None = None
+        self._ref_ns = 0
         self._refs: dict[int, tuple[float, float, float]] = {}   # lockstep: by stamp [ns]
         self._u: float | None = None
         self._n_applied = 0
@@ -120,18 +121,41 @@ class AdaptiveController(Node):
         if not all(math.isfinite(v) for v in ref):
             self._reject('non-finite reference')
             return
-        self._ref = ref
+        st = msg.header.stamp
+        ns = st.sec * 1_000_000_000 + st.nanosec
         if self.settings.sync == 'lockstep':
-            st = msg.header.stamp
-            self._refs[st.sec * 1_000_000_000 + st.nanosec] = ref
+            self._refs[ns] = ref
             self._drain()
+        else:
+            self._ref, self._ref_ns = ref, ns
 
     def _on_joint_state(self, msg: JointState) -> None:
         if self.settings.sync == 'lockstep':
             self._pending.append(msg)
             self._drain()
         else:
-            self._process(msg, self._ref, self._u)
+            self._process(msg, self._held_reference(msg), self._u)
+
+    def _held_reference(self, msg: JointState) -> tuple[float, float, float] | None:
+        """Wall mode: the latest reference sample carried to the joint state's stamp by its own
+        derivatives (second-order hold, at most 0.1 s ahead)."""
+        if self._ref is None:
+            return None
+        st = msg.header.stamp
+        dt = (st.sec * 1_000_000_000 + st.nanosec - self._ref_ns) * 1e-9
+        dt = min(max(dt, 0.0), 0.1)
+        y, yd, ydd = self._ref
+        return y + dt * (yd + 0.5 * dt * ydd), yd + dt * ydd, ydd
+
+    def _match(self, key: int) -> tuple[float, float, float] | None:
+        """Lockstep: the reference stamped within 1 us of ``key`` (stamps are rounded to the
+        nanosecond on both sides)."""
+        ref = self._refs.get(key)
+        if ref is None:
+            for k, v in self._refs.items():
+                if abs(k - key) <= 1000:
+                    return v
+        return ref
 
     def _drain(self) -> None:
         """Lockstep: step every pending JointState whose reference and applied u are here."""
@@ -145,7 +169,7 @@ class AdaptiveController(Node):
             if ref is None or self._n_applied <= self._n_steps:
                 return
             self._pending.popleft()
-            self._refs = {k: v for k, v in self._refs.items() if k > key}
+            self._refs = {k: v for k, v in self._refs.items() if k > key + 1000}
             self._process(msg, ref, self._u)
 
     # -- the step ----------------------------------------------------------------------------

@@ -16,6 +16,7 @@ lockstep mode, ``/clock``.
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -58,6 +59,11 @@ class PlantSim(Node):
         self._bad_cmd = 0
         self._lockstep_timeouts = 0
         self._published = 0
+        self._published_mono = 0.0        # when the last joint_states went out
+        self._first_mono = 0.0            # ... and the first
+        self._first_cpu = 0.0
+        self._first_cmd_sample: int | None = None
+        self._latency: list[float] = []    # joint_states publish -> command receipt [s]
         self._running = True
 
         self.pub_js = self.create_publisher(JointState, 'joint_states', LOOP_QOS)
@@ -91,7 +97,11 @@ class PlantSim(Node):
                 return
             self._v = v
             self._n_cmd += 1
-            self._last_cmd_wall = time.monotonic()
+            now = time.monotonic()
+            self._last_cmd_wall = now
+            if self._first_cmd_sample is None:
+                self._first_cmd_sample = self._published
+            self._latency.append(now - self._published_mono)
             self._lock.notify_all()
 
     # -- outputs -----------------------------------------------------------------------------
@@ -106,6 +116,10 @@ class PlantSim(Node):
         js.velocity = [x2]
         js.effort = [self.plant.effort(self.t, x1, x2, u)]
         self.pub_applied.publish(Float64(data=u))
+        self._published_mono = time.monotonic()
+        if self._published == 0:
+            self._first_mono = self._published_mono
+            self._first_cpu = time.process_time()
         self.pub_js.publish(js)
         self._published += 1
 
@@ -244,12 +258,34 @@ class PlantSim(Node):
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
 
+    def stats(self) -> dict[str, float | int | None]:
+        """Loop statistics: samples published, commands received, commands lost (samples after
+        the first command that got none), latency percentiles [ms]."""
+        lat = sorted(self._latency)
+
+        def pct(q: float) -> float | None:
+            return 1e3 * lat[min(len(lat) - 1, int(q * len(lat)))] if lat else None
+        first = self._first_cmd_sample
+        expected = 0 if first is None else self._published - first
+        return {'joint_states_published': self._published, 'commands_received': self._n_cmd,
+                'commands_expected': expected,
+                'commands_lost': max(0, expected - self._n_cmd - 1),  # the last may be in flight
+                'latency_p50_ms': pct(0.5), 'latency_p99_ms': pct(0.99),
+                'latency_max_ms': pct(1.0), 'sim_time_s': self.t,
+                'loop_wall_s': self._published_mono - self._first_mono,
+                'cpu_fraction': ((time.process_time() - self._first_cpu)
+                                 / max(self._published_mono - self._first_mono, 1e-9)),
+                'ignored_commands': self._bad_cmd, 'lockstep_timeouts': self._lockstep_timeouts}
+
     def close(self) -> None:
-        """Stop the loop thread before the node is destroyed."""
+        """Stop the loop thread before the node is destroyed; write the stats file."""
         self._running = False
         with self._lock:
             self._lock.notify_all()
         self._thread.join(timeout=2.0)
+        if self.settings.stats_file:
+            with open(self.settings.stats_file, 'w') as fh:
+                json.dump(self.stats(), fh, indent=2)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ Wall clock: ``rate`` Hz, t counted from the node's start. With use_sim_time: one
 
 from __future__ import annotations
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -18,7 +19,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.core.reference import ReferenceConfig, make_reference
 from pam_control.core.runtime import ReferenceNodeSettings
 from pam_control.nodes.common import (JOINT, LOOP_QOS, declare_record, load_node_scenario,
-                                      rebuild, spin, stamp_to_s, validated_updates)
+                                      rebuild, s_to_stamp, spin, stamp_to_s, validated_updates)
 
 
 class Reference(Node):
@@ -40,6 +41,7 @@ class Reference(Node):
         self._msg.joint_names = [JOINT]
         self._point = JointTrajectoryPoint()
         self._msg.points = [self._point]
+        self._ticked = False
         if self.get_parameter('use_sim_time').value:
             self.create_subscription(Clock, '/clock', self._on_clock, LOOP_QOS)
         else:
@@ -57,7 +59,15 @@ class Reference(Node):
         self.pub.publish(self._msg)
 
     def _on_clock(self, msg: Clock) -> None:
-        self._publish(stamp_to_s(msg.clock), msg.clock)
+        t = stamp_to_s(msg.clock)
+        ahead = self.settings.lookahead
+        if ahead <= 0.0 or not self._ticked:
+            self._publish(t, msg.clock)
+            self._ticked = True
+        if ahead > 0.0:
+            stamp = Time()
+            s_to_stamp(t + ahead, stamp)
+            self._publish(t + ahead, stamp)
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()
