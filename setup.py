@@ -18,9 +18,9 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     python_requires='>=3.10',
-    install_requires=['setuptools', 'numpy', 'pyyaml', 'matplotlib'],
+    install_requires=['setuptools', 'numpy', 'pyyaml', 'matplotlib', 'rosbags>=0.10'],
     extras_require={
-        'test': ['pytest', 'hypothesis', 'ruff'],
+        'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support'],
     },
     zip_safe=False,
     maintainer='pam_control developers',
@@ -36,7 +36,10 @@ setup(
             'plant_sim = pam_control.nodes.plant_sim:main',
             'adaptive_controller = pam_control.nodes.adaptive_controller:main',
             'reference = pam_control.nodes.reference:main',
+            'recorder = pam_control.nodes.recorder:main',
+            'replay = pam_control.nodes.replay:main',
             'pam-run = pam_control.cli.run:main',
+            'pam-report = pam_control.cli.report:main',
         ],
     },
 )

@@ -32,7 +32,7 @@ from pam_control.core.runtime import (ControllerNodeSettings, PlantSimSettings,
                                       ReferenceNodeSettings)
 from pam_control.core.scenario import load_scenario, parse_override
 
-NODES = ('plant_sim', 'adaptive_controller', 'reference')
+NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 
 
 def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
@@ -131,8 +131,12 @@ class _Stop(Exception):
 
 def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[str],
         timeout: float | None = None, extra: dict[str, dict[str, Any]] | None = None,
-        domain_id: int | None = None) -> int:
-    """Run the loop; return 0 when the plant finished its duration, non-zero otherwise."""
+        domain_id: int | None = None, record: bool = False, storage: str = 'mcap') -> int:
+    """Run the loop; return 0 when the plant finished its duration, non-zero otherwise.
+
+    With ``record`` a recorder process writes every loop topic to ``out/bag`` (the plant waits
+    for it in lockstep), and is stopped last, so the bag holds the whole run.
+    """
     load_scenario(scenario, [o for o in overrides if o.split('=', 1)[0].split('.')[0] in
                              ('plant', 'controller', 'reference')])   # fail before starting
     out.mkdir(parents=True, exist_ok=True)
@@ -140,6 +144,14 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     extra = dict(extra or {})
     extra['plant_sim'] = {'node.stats_file': str((out / 'loop_stats.json').resolve()),
                           **extra.get('plant_sim', {})}
+    if record:
+        if (out / 'bag').exists():
+            raise ConfigError('--record', f'{out / "bag"} exists; a bag is never overwritten')
+        extra['plant_sim'].setdefault('node.wait_for_subscribers', 2)
+        extra['recorder'] = {'output': str((out / 'bag').resolve()), 'storage': storage,
+                             'use_sim_time': mode == 'lockstep',
+                             'custom_data': json.dumps({'scenario': scenario, 'mode': mode,
+                                                        'overrides': json.dumps(overrides)})}
     params_file.write_text(yaml.safe_dump(node_params(scenario, mode, duration, overrides,
                                                       extra), sort_keys=False))
     env = child_env(domain_id)
@@ -152,7 +164,9 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     code = 0
     try:
         # controller and reference first, so the plant's first sample finds them listening
-        for name in ('adaptive_controller', 'reference', 'plant_sim'):
+        names = (('recorder',) if record else ()) + ('adaptive_controller', 'reference',
+                                                     'plant_sim')
+        for name in names:
             procs[name] = start_node(name, params_file, out / f'{name}.log', env)
         limit = time.monotonic() + (timeout if timeout is not None
                                     else 60.0 + 3.0 * duration)
@@ -179,7 +193,14 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         print(f'pam-run: {exc}; stopping the nodes', file=sys.stderr)
         code = 130
     finally:
+        rec = procs.pop('recorder', None)
         stop_all(procs)
+        if rec is not None:             # last, once nothing publishes any more
+            stop_all({'recorder': rec}, grace=15.0)
+            if rec.returncode not in (0, None):
+                print(f'pam-run: recorder exited with {rec.returncode}; see '
+                      f'{out}/recorder.log', file=sys.stderr)
+                code = code or 1
         for s, h in old.items():
             signal.signal(s, h)
     return code
@@ -195,11 +216,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--out', type=Path, required=True)
     ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                     help='parameter for every node, e.g. controller.gains.c1=2.0')
+    ap.add_argument('--record', action='store_true', help='record every loop topic to OUT/bag')
+    ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    ap.add_argument('--report', action='store_true',
+                    help='with --record: render figures and metrics from the bag to OUT/report')
     args = ap.parse_args(argv)
     if args.duration <= 0:
         ap.error('--duration must be > 0')
     try:
-        code = run(args.scenario, args.out, args.duration, args.mode, args.overrides)
+        code = run(args.scenario, args.out, args.duration, args.mode, args.overrides,
+                   record=args.record or args.report, storage=args.storage)
     except ConfigError as exc:
         print(f'pam-run: configuration error: {exc}', file=sys.stderr)
         return 2
@@ -210,7 +236,11 @@ def main(argv: list[str] | None = None) -> int:
               f'joint states, {st["commands_received"]} commands, {st["commands_lost"]} lost, '
               f'latency p50 {st["latency_p50_ms"] or float("nan"):.3f} ms')
     print(f'pam-run: {"done" if code == 0 else "stopped"}; params, logs and loop_stats.json '
-          f'in {args.out}')
+          f'in {args.out}' + (f', bag in {args.out / "bag"}' if args.record or args.report
+                              else ''))
+    if code == 0 and args.report:
+        from pam_control.cli.report import main as report
+        code = report([str(args.out / 'bag'), '--out', str(args.out / 'report')])
     return code
 
 

@@ -16,6 +16,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import typing
 from collections.abc import Callable
 from typing import Any
@@ -29,6 +30,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from pam_control.bag_io import BagError
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import build, set_dotted, to_dict, walk
 from pam_control.core.scenario import Scenario, load_scenario, yaml_load
@@ -181,9 +183,15 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
         # shut down from another thread; spin_once in a loop does.
         while not stop.is_set() and rclpy.ok(context=node.context):
             executor.spin_once(timeout_sec=0.1)
+        # a node that must not lose what is queued (the recorder) drains until 0.3 s of quiet
+        idle = getattr(node, 'idle_for', None)
+        end = time.monotonic() + 5.0
+        while idle is not None and rclpy.ok(context=node.context) and time.monotonic() < end \
+                and idle() < 0.3:
+            executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, ParameterException) as exc:
+    except (ConfigError, ParameterException, BagError) as exc:
         # a bad params file: one clear line, no traceback, exit 2
         print(f'configuration error: {exc}', file=sys.stderr, flush=True)
         code = 2

@@ -223,6 +223,8 @@ class PlantSim(Node):
                     self._n_cmd = max(self._n_cmd, k + 1)   # a late command is not re-used
             self._integrate(h, s.substeps)
             k += 1
+        if self._running:       # the applied input of the last period, for recorders
+            self.pub_applied.publish(Float64(data=self.u))
 
     def _engage_safe(self, because_stale: bool) -> None:
         if because_stale and not self._safe:

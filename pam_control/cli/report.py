@@ -1,0 +1,65 @@
+"""pam-report: turn a bag of the loop into the figures and metrics.json that pam-sim writes.
+
+    pam-report bags/run1 --out results/run1_report
+
+The same code as pam-sim (core.metrics.compute_metrics, plots.write_figures), the same keys.
+The metric settings (t_start, settle_band) and the parameters come from the scenario stored in
+the bag's custom_data by pam-run --record; --scenario or --set override them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pam_control.bag_io import BagError, describe, loop_series, read_bag
+from pam_control.cli.sim import write_outputs
+from pam_control.core.errors import ConfigError
+from pam_control.core.metrics import compute_metrics
+from pam_control.core.scenario import load_scenario
+from pam_control.core.simulator import resolved_parameters
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of pam-report."""
+    ap = argparse.ArgumentParser(prog='pam-report', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('bag', type=Path)
+    ap.add_argument('--out', type=Path, required=True)
+    ap.add_argument('--scenario', help='scenario for metric settings and parameters '
+                                       '(default: the one stored in the bag)')
+    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE')
+    ap.add_argument('--format', choices=('csv', 'npz'), default='csv')
+    ap.add_argument('--no-plots', action='store_true')
+    args = ap.parse_args(argv)
+    try:
+        info, messages = read_bag(args.bag)
+        data = loop_series(messages)
+        name = args.scenario or info.custom_data.get('scenario', 'case1_sin')
+        overrides = json.loads(info.custom_data.get('overrides', '[]')) + args.overrides
+        sc = load_scenario(name, [o for o in overrides if o.split('.')[0] in
+                                  ('plant', 'controller', 'reference', 'metrics', 'sim')])
+    except (BagError, ConfigError) as exc:
+        print(f'pam-report: {exc}', file=sys.stderr)
+        return 2
+    if info.recovered:
+        print(f'pam-report: warning: {info.recovered}', file=sys.stderr)
+    t = data['t'] - data['t'][0]
+    data['t'] = t
+    m = compute_metrics(t, data['e'], data['u_applied'], data['v_cmd'],
+                        t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band)
+    m['parameters'] = resolved_parameters(sc)
+    m['bag'] = {'path': str(args.bag), 'topics': info.counts, 'recovered': info.recovered}
+    write_outputs(None, args.out, args.format, not args.no_plots, metrics=m, data=data,
+                  title=f'{sc.name} (bag)')
+    print(describe(info))
+    rms = 'n/a' if m['rms_error'] is None else f'{m["rms_error"]:.4g}'
+    print(f'pam-report: {len(t)} steps; rms_error(t >= {sc.metrics.t_start:g} s) = {rms} rad; '
+          f'outputs in {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,123 @@
+"""recorder: writes the loop's topics to a rosbag2 bag through ``rosbags``, CDR bytes untouched.
+
+    ros2 run pam_control recorder --ros-args -p output:=bags/run1
+    ros2 run pam_control recorder --ros-args -p output:=bags/run1 -p storage:=sqlite3 \\
+        -p "topics:=[joint_states, valve_command]"
+
+Subscribes with ``raw=True`` and hands the serialized bytes to the writer (no conversion). Each
+topic's QoS is taken from its publisher when one is known, written into metadata.yaml as the
+offered profile, so ``ros2 bag play`` replays with it. Time stamps are receive times on the
+node's clock (sim time with use_sim_time). The bag is flushed every ``flush_period`` seconds (a
+SIGKILL loses at most that much) and closed on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from pam_control.bag_io import LOOP_TYPES, BagError, BagWriter, QosSpec
+from pam_control.nodes.common import LOOP_QOS, spin
+
+
+def _msg_class(msgtype: str) -> Any:
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+class Recorder(Node):
+    """Raw subscriptions to a bag writer."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder')
+        ro = dict(read_only=True)
+        output = self.declare_parameter('output', '', ParameterDescriptor(
+            description='bag directory to create (never overwritten); required', **ro)).value
+        topics = self.declare_parameter('topics', list(LOOP_TYPES), ParameterDescriptor(
+            description='topics to record (default: every loop topic)', **ro)).value
+        storage = self.declare_parameter('storage', 'mcap', ParameterDescriptor(
+            description='mcap (default, as Jazzy ros2 bag) or sqlite3',
+            additional_constraints='one of: mcap, sqlite3', **ro)).value
+        period = self.declare_parameter('flush_period', 1.0, ParameterDescriptor(
+            description='seconds between flushes (what a SIGKILL may lose) [s]', **ro)).value
+        custom = self.declare_parameter('custom_data', '{}', ParameterDescriptor(
+            description='JSON object of strings stored in metadata.yaml (custom_data)',
+            **ro)).value
+        if not output:
+            raise BagError('parameter output (the bag directory) is required')
+        try:
+            custom_data = {str(k): str(v) for k, v in json.loads(custom).items()}
+        except (ValueError, AttributeError) as exc:
+            raise BagError(f'custom_data must be a JSON object: {exc}') from exc
+        self.writer = BagWriter(Path(output), storage, custom_data)
+        self._closed = False
+        self._last = time.monotonic()
+        for topic in topics:
+            msgtype = LOOP_TYPES.get(topic) or self._discover(topic)
+            if msgtype is None:
+                self.get_logger().warn(f'{topic}: type unknown (no publisher yet); skipped')
+                continue
+            qos = self._offered_qos(topic)
+            self.writer.add_topic(topic, msgtype, qos)
+            sub_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE
+                                 if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL
+                                 if qos.transient_local else DurabilityPolicy.VOLATILE)
+            self.create_subscription(_msg_class(msgtype), topic, self._writer_for(topic),
+                                     sub_qos, raw=True)
+        self.create_timer(period, self.writer.flush)
+        self.get_logger().info(f'recording {", ".join(self.writer.counts)} to {output} '
+                               f'({storage})')
+
+    def _discover(self, topic: str) -> str | None:
+        for name, types in self.get_topic_names_and_types():
+            if name.lstrip('/') == topic.lstrip('/') and types:
+                return types[0]
+        return None
+
+    def _offered_qos(self, topic: str) -> QosSpec:
+        infos = self.get_publishers_info_by_topic(topic)
+        if not infos:
+            return QosSpec(reliable=True, depth=LOOP_QOS.depth)
+        q = infos[0].qos_profile
+        # discovery does not carry the history depth (it reads 0): keep the loop's
+        return QosSpec(reliable=q.reliability == ReliabilityPolicy.RELIABLE,
+                       depth=q.depth if q.depth > 0 else LOOP_QOS.depth,
+                       transient_local=q.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+
+    def _writer_for(self, topic: str) -> Any:
+        clock = self.get_clock()
+        write = self.writer.write
+
+        def on_message(data: bytes) -> None:
+            self._last = time.monotonic()
+            write(topic, clock.now().nanoseconds, data)
+        return on_message
+
+    def idle_for(self) -> float:
+        """Seconds since the last message (the spin loop drains until it is quiet)."""
+        return time.monotonic() - self._last
+
+    def close(self) -> None:
+        """Flush and close the bag (called once the spin loop ends)."""
+        if not self._closed:
+            self._closed = True
+            self.writer.close()
+            counts = ', '.join(f'{t}: {n}' for t, n in self.writer.counts.items())
+            self.get_logger().info(f'bag closed: {counts}')
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run pam_control recorder --ros-args -p output:=DIR``."""
+    return spin(Recorder, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

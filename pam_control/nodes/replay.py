@@ -1,0 +1,153 @@
+"""replay: publish a bag's messages with their original timing, CDR bytes untouched.
+
+    replay BAG [--rate 2.0] [--start 5.0] [--topics joint_states valve_applied]
+               [--remap joint_states:=/replayed/joint_states] [--loop] [--clock]
+
+Publishes each message at t0 + (t_msg - t_first) / rate on the wall clock (absolute deadlines, so
+timing errors do not accumulate), from --start seconds into the bag. --clock also publishes
+/clock with the bag's time before each message, so nodes with use_sim_time follow the bag.
+Uses: re-driving adaptive_controller open loop with a recorded plant (replay joint_states,
+valve_applied and reference), or feeding any recorded topic to other nodes. QoS: the offered
+profile recorded in the bag when there is one, else reliable keep-last 100.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from pam_control.bag_io import BagError
+from pam_control.nodes.common import install_stop_handlers
+
+
+def _msg_class(msgtype: str) -> Any:
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def read_raw(bag: Path, topics: list[str] | None) -> tuple[list[tuple[str, str, int, bytes]],
+                                                              dict[str, Any]]:
+    """Raw messages (topic, type, t_ns, bytes) of a closed bag, and each topic's offered QoS."""
+    from rosbags.highlevel import AnyReader
+    if not (bag / 'metadata.yaml').exists():
+        raise BagError(f'{bag}: not a closed rosbag2 bag (no metadata.yaml)')
+    try:
+        with AnyReader([bag]) as reader:
+            conns = [c for c in reader.connections if not topics or c.topic in topics]
+            if topics:
+                missing = set(topics) - {c.topic for c in conns}
+                if missing:
+                    raise BagError(f'{bag}: no topic {", ".join(sorted(missing))}')
+            qos = {c.topic: (c.ext.offered_qos_profiles[0] if getattr(c.ext,
+                   'offered_qos_profiles', None) else None) for c in conns}
+            msgs = [(c.topic, c.msgtype, t, bytes(raw))
+                    for c, t, raw in reader.messages(connections=conns)]
+    except BagError:
+        raise
+    except Exception as exc:
+        raise BagError(f'{bag}: cannot read the bag: {type(exc).__name__}: {exc}') from exc
+    return msgs, qos
+
+
+def _qos(profile: Any) -> QoSProfile:
+    if profile is None:
+        return QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    reliable = getattr(profile.reliability, 'name', '') == 'RELIABLE'
+    transient = getattr(profile.durability, 'name', '') == 'TRANSIENT_LOCAL'
+    return QoSProfile(depth=max(1, int(profile.depth) or 100),
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient
+                      else DurabilityPolicy.VOLATILE)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run pam_control replay BAG ...``."""
+    argv = sys.argv[1:] if argv is None else argv
+    ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
+    argv = argv[:argv.index('--ros-args')] if ros_args else argv
+    ap = argparse.ArgumentParser(prog='replay', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('bag', type=Path)
+    ap.add_argument('--rate', type=float, default=1.0, help='time factor (2.0: twice as fast)')
+    ap.add_argument('--start', type=float, default=0.0, help='seconds into the bag')
+    ap.add_argument('--topics', nargs='*', help='only these topics')
+    ap.add_argument('--remap', action='append', default=[], metavar='FROM:=TO')
+    ap.add_argument('--loop', action='store_true', help='start again at the end')
+    ap.add_argument('--clock', action='store_true', help='publish /clock from the bag time')
+    ap.add_argument('--wait-subscribers', type=int, default=0,
+                    help='wait (at most 30 s) for this many subscribers on each topic')
+    args = ap.parse_args(argv)
+    if not args.rate > 0.0:
+        ap.error('--rate must be > 0')
+    remap = {}
+    for r in args.remap:
+        if ':=' not in r:
+            ap.error(f'--remap {r!r}: expected FROM:=TO')
+        a, b = r.split(':=', 1)
+        remap[a] = b
+    try:
+        msgs, qos = read_raw(args.bag, args.topics)
+    except BagError as exc:
+        print(f'replay: {exc}', file=sys.stderr)
+        return 2
+    if not msgs:
+        print(f'replay: {args.bag}: no messages', file=sys.stderr)
+        return 2
+    t_first = msgs[0][2]
+    msgs = [m for m in msgs if m[2] >= t_first + int(args.start * 1e9)]
+    stop = install_stop_handlers()
+    rclpy.init(args=['--ros-args', *ros_args[1:]] if ros_args else None,
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = Node('replay')
+    pubs = {}
+    for topic, msgtype, _, _ in msgs:
+        if topic not in pubs:
+            pubs[topic] = node.create_publisher(_msg_class(msgtype), remap.get(topic, topic),
+                                                _qos(qos.get(topic)))
+    clock_pub = node.create_publisher(Clock, '/clock', 10) if args.clock else None
+    end = time.monotonic() + 30.0
+    while args.wait_subscribers and time.monotonic() < end and not stop.is_set() and any(
+            p.get_subscription_count() < args.wait_subscribers for p in pubs.values()):
+        time.sleep(0.05)
+    n = 0
+    try:
+        while not stop.is_set():
+            t0_bag = msgs[0][2]
+            t0 = time.monotonic()
+            clock = Clock()
+            for topic, _, t_ns, data in msgs:
+                due = t0 + (t_ns - t0_bag) * 1e-9 / args.rate
+                while not stop.is_set():
+                    delay = due - time.monotonic()
+                    if delay <= 0.0:
+                        break
+                    time.sleep(min(delay, 0.1))
+                if stop.is_set():
+                    break
+                if clock_pub is not None:
+                    clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 1_000_000_000)
+                    clock_pub.publish(clock)
+                pubs[topic].publish(data)
+                n += 1
+            if not args.loop:
+                break
+    finally:
+        node.get_logger().info(f'replayed {n} messages')
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

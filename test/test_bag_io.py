@@ -1,0 +1,126 @@
+"""Bags without DDS: round trip, an independent reader, and bad bags get clear errors."""
+
+import subprocess
+import sys
+
+import pytest
+
+from pam_control.bag_io import BagError, BagWriter, QosSpec, _typestore, read_bag
+
+
+def _write_bag(path, n=500, storage='mcap', close=True):
+    ts = _typestore()
+    Float64 = ts.types['std_msgs/msg/Float64']
+    JointState = ts.types['sensor_msgs/msg/JointState']
+    Header = ts.types['std_msgs/msg/Header']
+    Time = ts.types['builtin_interfaces/msg/Time']
+    import numpy as np
+    w = BagWriter(path, storage, {'scenario': 'case1_sin'})
+    w.add_topic('valve_command', 'std_msgs/msg/Float64', QosSpec())
+    w.add_topic('joint_states', 'sensor_msgs/msg/JointState', QosSpec(reliable=False))
+    for k in range(n):
+        t = k * 1_000_000
+        w.write('valve_command', t, ts.serialize_cdr(Float64(data=0.001 * k),
+                                                    'std_msgs/msg/Float64'))
+        js = JointState(header=Header(stamp=Time(sec=0, nanosec=t), frame_id=''),
+                        name=['pam_joint'], position=np.array([0.5 * k]),
+                        velocity=np.array([1.0]), effort=np.array([0.0]))
+        w.write('joint_states', t + 1, ts.serialize_cdr(js, 'sensor_msgs/msg/JointState'))
+        if k % 100 == 99:
+            w.flush()
+    if close:
+        w.close()
+    return w
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_round_trip(tmp_path, storage):
+    _write_bag(tmp_path / 'b', storage=storage)
+    info, msgs = read_bag(tmp_path / 'b')
+    assert info.counts == {'valve_command': 500, 'joint_states': 500}
+    assert info.custom_data == {'scenario': 'case1_sin'}
+    assert [m.t_ns for m in msgs] == sorted(m.t_ns for m in msgs)
+    cmds = [m.msg.data for m in msgs if m.topic == 'valve_command']
+    assert cmds == [0.001 * k for k in range(500)]
+    meta = (tmp_path / 'b' / 'metadata.yaml').read_text()
+    assert 'version: 9' in meta and 'offered_qos_profiles' in meta and 'best_effort' in meta
+    assert ('storage_identifier: mcap' in meta) == (storage == 'mcap')
+
+
+def test_an_independent_reader_decodes_the_same_bag(tmp_path):
+    # mcap + mcap-ros2-support share no code with rosbags
+    _write_bag(tmp_path / 'b')
+    code = f"""
+import sys
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+counts, cmds = {{}}, []
+with open({str(next((tmp_path / "b").glob("*.mcap")))!r}, "rb") as f:
+    for schema, channel, message, msg in make_reader(
+            f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        if channel.topic == "valve_command":
+            cmds.append(msg.data)
+        else:
+            assert list(msg.name) == ["pam_joint"]
+print(counts["valve_command"], counts["joint_states"], sum(cmds))
+"""
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    n1, n2, total = out.stdout.split()
+    assert (int(n1), int(n2)) == (500, 500)
+    assert abs(float(total) - sum(0.001 * k for k in range(500))) < 1e-9
+
+
+def test_a_bag_never_closed_is_recovered_up_to_the_last_flush(tmp_path):
+    w = _write_bag(tmp_path / 'b', n=450, close=False)     # flushed at 100, 200, 300, 400
+    del w                                                   # as if SIGKILLed: no close()
+    info, msgs = read_bag(tmp_path / 'b')
+    assert info.recovered and 'metadata.yaml' in info.recovered
+    assert 400 <= info.counts['valve_command'] <= 450
+
+
+def test_a_truncated_file_is_read_to_the_cut_or_refused_clearly(tmp_path):
+    _write_bag(tmp_path / 'b', n=500)
+    f = next((tmp_path / 'b').glob('*.mcap'))
+    data = f.read_bytes()
+    (tmp_path / 'b' / 'metadata.yaml').unlink()
+    f.write_bytes(data[: len(data) // 2])
+    info, msgs = read_bag(tmp_path / 'b')
+    assert info.recovered and 0 < len(msgs) < 1000
+
+
+def test_bad_bags_get_clear_errors(tmp_path):
+    with pytest.raises(BagError, match='no such bag'):
+        read_bag(tmp_path / 'missing')
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(BagError, match='empty directory'):
+        read_bag(tmp_path / 'empty')
+    (tmp_path / 'foreign').mkdir()
+    (tmp_path / 'foreign' / 'notes.txt').write_text('hello')
+    with pytest.raises(BagError, match='not a rosbag2 bag'):
+        read_bag(tmp_path / 'foreign')
+    (tmp_path / 'fake').mkdir()
+    (tmp_path / 'fake' / 'x.mcap').write_bytes(b'this is not mcap at all' * 10)
+    with pytest.raises(BagError, match='not readable as MCAP'):
+        read_bag(tmp_path / 'fake')
+    (tmp_path / 'badmeta').mkdir()
+    (tmp_path / 'badmeta' / 'metadata.yaml').write_text('rosbag2_bagfile_information: 3\n')
+    with pytest.raises(BagError, match='cannot read the bag'):
+        read_bag(tmp_path / 'badmeta')
+    with pytest.raises(BagError, match='never overwritten'):
+        BagWriter(tmp_path / 'empty')
+
+
+def test_pam_report_on_a_bad_bag_exits_2_with_a_message(tmp_path):
+    (tmp_path / 'empty').mkdir()
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.report', str(tmp_path / 'empty'),
+                        '--out', str(tmp_path / 'o')], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and 'empty directory' in r.stderr and 'Traceback' not in r.stderr
+    _write_bag(tmp_path / 'nostate')
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.report',
+                        str(tmp_path / 'nostate'), '--out', str(tmp_path / 'o')],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and 'controller_state' in r.stderr

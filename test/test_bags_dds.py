@@ -1,0 +1,164 @@
+"""Recording, replay and reports over real DDS: real processes, real topics."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pam_control.bag_io import read_bag
+from pam_control.core.scenario import load_scenario
+from pam_control.core.simulator import simulate
+
+sys.path.insert(0, os.path.dirname(__file__))
+import dds  # noqa: E402
+
+pytestmark = pytest.mark.dds
+LOOP = ('joint_states', 'controller_state', 'valve_command', 'valve_applied', 'reference',
+        '/clock')
+
+
+@pytest.fixture(scope='module')
+def lockstep_bag(tmp_path_factory):
+    """One recorded lockstep run of case1_sin, 12 s (pam-run --record)."""
+    tmp = tmp_path_factory.mktemp('rec')
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.run', 'case1_sin',
+                        '--duration', '12', '--record', '--out', str(tmp / 'run')],
+                       env=dds.env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return tmp / 'run'
+
+
+def test_round_trip_counts_and_order(lockstep_bag):
+    info, msgs = read_bag(lockstep_bag / 'bag')
+    stats = json.loads((lockstep_bag / 'loop_stats.json').read_text())
+    assert info.recovered is None
+    assert info.counts['joint_states'] == stats['joint_states_published'] == 12001
+    assert info.counts['valve_command'] == stats['commands_received'] == 12001
+    assert info.counts['controller_state'] == 12001
+    assert info.counts['valve_applied'] == 12002          # one per step, plus the last period
+    for topic in LOOP:
+        t = [m.t_ns for m in msgs if m.topic == topic]
+        assert t == sorted(t), topic
+    stamps = [m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
+              for m in msgs if m.topic == 'joint_states']
+    assert stamps == [k * 1_000_000 for k in range(12001)]
+    meta = (lockstep_bag / 'bag' / 'metadata.yaml').read_text()
+    assert 'version: 9' in meta and 'storage_identifier: mcap' in meta
+    assert meta.count('offered_qos_profiles') >= len(LOOP) and 'depth: 100' in meta
+
+
+def test_independent_reader(lockstep_bag):
+    mcap = next((lockstep_bag / 'bag').glob('*.mcap'))
+    code = f"""
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+n, x = 0, []
+with open({str(mcap)!r}, "rb") as f:
+    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+    for _, ch, _, msg in reader.iter_decoded_messages(topics=["joint_states"]):
+        n += 1
+        x.append(msg.position[0])
+print(n, repr(x[-1]))
+"""
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    n, last = out.stdout.split()
+    _, msgs = read_bag(lockstep_bag / 'bag', ['joint_states'])
+    assert int(n) == 12001 and float(last) == msgs[-1].msg.position[0]
+
+
+def test_lockstep_bag_gives_the_offline_metrics(lockstep_bag, tmp_path):
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.report',
+                        str(lockstep_bag / 'bag'), '--out', str(tmp_path / 'rep')],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / 'rep' / 'metrics.json').read_text())
+    off = simulate(load_scenario('case1_sin', ['sim.duration=12.0'])).metrics
+    for key in ('rms_error', 'max_abs_error', 'saturation_fraction', 'total_variation_u',
+                'settling_time', 'samples'):
+        assert m[key] == pytest.approx(off[key], rel=1e-9, abs=1e-12), key
+    assert set(off) <= set(m)
+    assert {'fig_tracking.png', 'fig_u_v.png', 'fig_r1_r2.png'} <= {
+        p.name for p in (tmp_path / 'rep').iterdir()}
+
+
+def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
+    # the bag's time is sim time at 1 ms per step; replayed at rate 0.5 the messages must come
+    # 2 ms apart: median within 0.2 ms, 95 % within 2 ms of the schedule
+    col = dds.Collector(tmp_path)
+    try:
+        r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
+                            str(lockstep_bag / 'bag'), '--topics', 'valve_command',
+                            '--rate', '0.5', '--start', '9.0', '--wait-subscribers', '1'],
+                           env=dds.env(), capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+    finally:
+        data = col.stop()
+    t = np.array([c[0] for c in data['valve_command']])
+    assert len(t) >= 0.99 * 3001
+    err = np.abs(np.diff(t) - 0.002)
+    assert np.median(err) < 2e-4 and np.quantile(err, 0.95) < 2e-3
+    assert abs((t[-1] - t[0]) - 6.0) < 0.3
+    _, msgs = read_bag(lockstep_bag / 'bag', ['valve_command'])
+    want = [m.msg.data for m in msgs if m.t_ns >= 9_000_000_000]
+    assert [c[2] for c in data['valve_command']] == want[:len(t)]
+
+
+def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
+    # a recorded plant (joint_states, valve_applied, reference and /clock) re-drives a fresh
+    # controller; with the same code and inputs it commands what the recorded one did
+    col = dds.Collector(tmp_path)
+    ctrl = dds.start_node('adaptive_controller', {'adaptive_controller': {
+        'scenario': 'case1_sin', 'use_sim_time': True, 'node.sync': 'lockstep'}}, tmp_path)
+    try:
+        time.sleep(2.0)
+        r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
+                            str(lockstep_bag / 'bag'), '--topics', 'joint_states',
+                            'valve_applied', 'reference', '--clock', '--rate', '0.5',
+                            '--wait-subscribers', '1',
+                            '--remap', 'valve_command:=recorded_valve_command'],
+                           env=dds.env(), capture_output=True, text=True, timeout=200)
+        assert r.returncode == 0, r.stderr
+        time.sleep(1.0)
+    finally:
+        data = col.stop()
+        dds.stop(ctrl)
+    _, msgs = read_bag(lockstep_bag / 'bag', ['valve_command'])
+    rec = [m.msg.data for m in msgs]
+    new = [c[2] for c in data['valve_command']]
+    assert len(new) >= 0.99 * len(rec)
+    assert np.allclose(new[:1000], rec[:1000], atol=1e-9)
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_the_recorder_flushes_on_signals(tmp_path, sig):
+    params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 500.0},
+              'recorder': {'output': str(tmp_path / 'bag')}}
+    procs = [dds.start_node(n, params, tmp_path) for n in
+             ('recorder', 'adaptive_controller', 'reference', 'plant_sim')]
+    try:
+        time.sleep(8.0)
+        t_kill = time.monotonic()
+        procs[0].send_signal(sig)
+        rc = procs[0].wait(timeout=30)
+    finally:
+        dds.stop(*procs)
+    info, msgs = read_bag(tmp_path / 'bag')
+    n = info.counts.get('joint_states', 0)
+    if sig == signal.SIGKILL:
+        assert info.recovered is not None                  # said clearly
+        # at most the last second lost: >= (recording time - 1 s) at 500 Hz, with margin for
+        # discovery at the start
+        assert n >= 500 * 2
+    else:
+        assert rc == 0 and info.recovered is None
+        assert n >= 500 * 3
+    assert t_kill > 0
