@@ -6,6 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 OUT=${OUT:-results}
-.venv/bin/pam-run case1_sin --duration 20 --out "$OUT/loop"
+RUN="$OUT/loop-$(date +%Y%m%d-%H%M%S)"          # a new folder each run: bags are never overwritten
+.venv/bin/pam-run case1_sin --duration 20 --record --report --out "$RUN"
 .venv/bin/pam-reproduce --out "$OUT/paper"
-echo "main: node loop in $OUT/loop, paper reproduction in $OUT/paper"
+echo "main: node loop with its bag and report in $RUN (bag/, report/); paper reproduction in $OUT/paper"

@@ -181,8 +181,12 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
         executor.add_node(node)
         # Not executor.spin(): Jazzy's EventsExecutor.spin() never returns once the context is
         # shut down from another thread; spin_once in a loop does.
-        while not stop.is_set() and rclpy.ok(context=node.context):
-            executor.spin_once(timeout_sec=0.1)
+        ctx, ok, spin_once, i = node.context, rclpy.ok, executor.spin_once, 0
+        while not stop.is_set():
+            spin_once(timeout_sec=0.1)
+            i += 1      # a shut-down context raises out of spin_once; check it now and then
+            if not i & 63 and not ok(context=ctx):
+                break
         # a node that must not lose what is queued (the recorder) drains until 0.3 s of quiet
         idle = getattr(node, 'idle_for', None)
         end = time.monotonic() + 5.0

@@ -93,12 +93,18 @@ class Recorder(Node):
                        transient_local=q.durability == DurabilityPolicy.TRANSIENT_LOCAL)
 
     def _writer_for(self, topic: str) -> Any:
-        clock = self.get_clock()
         write = self.writer.write
+        if self.get_parameter('use_sim_time').value:
+            clock = self.get_clock()
+
+            def now_ns() -> int:
+                return clock.now().nanoseconds
+        else:
+            now_ns = time.time_ns     # the system clock, as the ROS clock; a fifth of the cost
 
         def on_message(data: bytes) -> None:
             self._last = time.monotonic()
-            write(topic, clock.now().nanoseconds, data)
+            write(topic, now_ns(), data)
         return on_message
 
     def idle_for(self) -> float:
