@@ -1,8 +1,8 @@
 """Helpers of the DDS tests: isolated environment, node and collector processes, cleanup.
 
-Every test run gets its own ROS_DOMAIN_ID (from the pid, 101-200, away from the launcher's
-1-100) and discovery on localhost only, so parallel runs never cross-talk. Every process a test
-starts is stopped in ``finally`` (SIGINT, then SIGKILL).
+Every test gets its own ROS_DOMAIN_ID (101-220, starting from the pid, away from the
+launcher's 1-100) and discovery on localhost only, so tests and parallel runs never cross-talk.
+Every process a test starts is stopped in ``finally`` (SIGINT, then SIGKILL).
 """
 
 from __future__ import annotations
@@ -20,12 +20,19 @@ import yaml
 from pam_control.cli.run import child_env, stop_all
 
 HERE = Path(__file__).resolve().parent
-DOMAIN = 101 + os.getpid() % 100
+_domain = [101 + os.getpid() % 120]
+
+
+def new_domain() -> int:
+    """Move to the next ROS_DOMAIN_ID (101-220): each test talks on a domain of its own, so a
+    process an earlier test left behind cannot reach it."""
+    _domain[0] = 101 + (_domain[0] - 101 + 1) % 120
+    return _domain[0]
 
 
 def env() -> dict[str, str]:
-    """The isolated environment of this test run."""
-    e = child_env(DOMAIN)
+    """The isolated environment of the current test."""
+    e = child_env(_domain[0])
     e['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     return e
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -16,8 +15,7 @@ from pam_control.bag_io import read_bag
 from pam_control.core.scenario import load_scenario
 from pam_control.core.simulator import simulate
 
-sys.path.insert(0, os.path.dirname(__file__))
-import dds  # noqa: E402
+import dds
 
 pytestmark = pytest.mark.dds
 LOOP = ('joint_states', 'controller_state', 'valve_command', 'valve_applied', 'reference',
@@ -26,10 +24,12 @@ LOOP = ('joint_states', 'controller_state', 'valve_command', 'valve_applied', 'r
 
 @pytest.fixture(scope='module')
 def lockstep_bag(tmp_path_factory):
-    """One recorded lockstep run of case1_sin, 12 s (pam-run --record)."""
+    """One recorded lockstep run of case1_sin, 12 s (pam-run --record), on a domain of its own."""
+    dds.new_domain()
     tmp = tmp_path_factory.mktemp('rec')
     r = subprocess.run([sys.executable, '-m', 'pam_control.cli.run', 'case1_sin',
-                        '--duration', '12', '--record', '--out', str(tmp / 'run')],
+                        '--duration', '12', '--record', '--set', 'node.lockstep_timeout=10.0',
+                        '--out', str(tmp / 'run')],
                        env=dds.env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     return tmp / 'run'

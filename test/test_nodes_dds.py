@@ -20,8 +20,7 @@ from pam_control.core.metrics import compute_metrics
 from pam_control.core.scenario import load_scenario
 from pam_control.core.simulator import simulate
 
-sys.path.insert(0, __import__('os').path.dirname(__file__))
-import dds  # noqa: E402
+import dds
 
 pytestmark = pytest.mark.dds
 
@@ -46,7 +45,7 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path):
     col = dds.Collector(tmp_path)
     try:
         r = pam_run(tmp_path, 'case1_sin', '--duration', '12',
-                    '--set', 'node.wait_for_subscribers=2')
+                    '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0')
         assert r.returncode == 0, r.stderr + (tmp_path / 'run' / 'plant_sim.log').read_text()
     finally:
         data = col.stop()
@@ -57,7 +56,11 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path):
     assert len(js) == len(off['t']) == 12001
     np.testing.assert_allclose(t, off['t'], atol=1e-9)
     np.testing.assert_allclose(x1, off['x1'], rtol=0, atol=1e-9)
+    stats = json.loads((tmp_path / 'run' / 'loop_stats.json').read_text())
+    assert stats['lockstep_timeouts'] == 0 and stats['commands_lost'] == 0
     tc, v = series(data, 'controller_state', 'v')
+    assert len(tc) == 12001 and np.all(np.diff(tc) > 0), (len(tc), tc[:3])
+    np.testing.assert_allclose(tc, off['t'], atol=1e-9)
     np.testing.assert_allclose(v, off['v'], rtol=0, atol=1e-9)
     _, e = series(data, 'controller_state', 'e')
     m = compute_metrics(tc, e, off['u_applied'], off['v_cmd'], t_start=10.0, settle_band=0.05)

@@ -35,8 +35,12 @@ class PlantSimSettings:
     watchdog_timeout: float = param(0.5, description='no command for this long: apply '
                                                       'safe_voltage (P1 = P2 = P0) and report',
                                     unit='s', low=0.001, high=10.0)
-    lockstep_timeout: float = param(0.5, description='lockstep: longest wait (wall time) for '
-                                                     'the command of a step', unit='s',
+    lockstep_timeout: float = param(2.0, description='lockstep: longest wait (wall time) for '
+                                                     'the command of a step, then the safe '
+                                                     'voltage (a stalled simulation is not a '
+                                                     'safety event: longer than the wall '
+                                                     'watchdog, so a loaded machine keeps the '
+                                                     'run deterministic)', unit='s',
                                     low=0.001, high=60.0)
     safe_voltage: float = param(0.0, description='u applied when the watchdog engages',
                                 unit='V', low=-100.0, high=100.0)
