@@ -43,7 +43,7 @@ class QosSpec:
     """The QoS a topic was offered with (written into metadata.yaml for ros2 bag play)."""
 
     reliable: bool = True
-    depth: int = 100
+    depth: int = 1000
     transient_local: bool = False
 
     def to_rosbags(self) -> Any:

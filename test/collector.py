@@ -30,6 +30,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('out')
     ap.add_argument('--quiet-exit', type=float, default=0.0)
+    ap.add_argument('--topics', nargs='*', help='only these (default: all five)')
     args = ap.parse_args()
     stop = install_stop_handlers()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -61,11 +62,15 @@ def main():
                 s.level, 'little') if isinstance(s.level, bytes) else int(s.level), s.message,
                 {kv.key: kv.value for kv in s.values}])
 
-    node.create_subscription(JointState, 'joint_states', on_js, LOOP_QOS)
-    node.create_subscription(JointState, 'controller_state', on_state, LOOP_QOS)
-    node.create_subscription(Float64, 'valve_command', on_f('valve_command'), LOOP_QOS)
-    node.create_subscription(Float64, 'valve_applied', on_f('valve_applied'), LOOP_QOS)
-    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    subs = {'joint_states': (JointState, on_js, LOOP_QOS),
+            'controller_state': (JointState, on_state, LOOP_QOS),
+            'valve_command': (Float64, on_f('valve_command'), LOOP_QOS),
+            'valve_applied': (Float64, on_f('valve_applied'), LOOP_QOS),
+            'diagnostics': (DiagnosticArray, on_diag, 10)}
+    for name, (typ, cb, qos) in subs.items():
+        if not args.topics or name in args.topics:
+            node.create_subscription(typ, '/diagnostics' if name == 'diagnostics' else name,
+                                     cb, qos)
     from rclpy.experimental import EventsExecutor
     ex = EventsExecutor()
     ex.add_node(node)

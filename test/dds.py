@@ -54,9 +54,12 @@ def start_node(name: str, params: dict, tmp: Path, remaps: list[str] | None = No
 class Collector:
     """The collector process (test/collector.py) as a context manager."""
 
-    def __init__(self, tmp: Path, quiet_exit: float = 0.0) -> None:
+    def __init__(self, tmp: Path, quiet_exit: float = 0.0,
+                 topics: list[str] | None = None) -> None:
         self.out = tmp / 'collected.json'
         cmd = [sys.executable, str(HERE / 'collector.py'), str(self.out)]
+        if topics:
+            cmd += ['--topics', *topics]
         if quiet_exit:
             cmd += ['--quiet-exit', str(quiet_exit)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

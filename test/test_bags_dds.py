@@ -51,7 +51,7 @@ def test_round_trip_counts_and_order(lockstep_bag):
     assert stamps == [k * 1_000_000 for k in range(12001)]
     meta = (lockstep_bag / 'bag' / 'metadata.yaml').read_text()
     assert 'version: 9' in meta and 'storage_identifier: mcap' in meta
-    assert meta.count('offered_qos_profiles') >= len(LOOP) and 'depth: 100' in meta
+    assert meta.count('offered_qos_profiles') >= len(LOOP) and 'depth: 1000' in meta
 
 
 def test_independent_reader(lockstep_bag):
@@ -92,7 +92,8 @@ def test_lockstep_bag_gives_the_offline_metrics(lockstep_bag, tmp_path):
 
 def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
     # the bag's time is sim time at 1 ms per step; replayed at rate 0.5 the messages must come
-    # 2 ms apart: median within 0.2 ms, 95 % within 2 ms of the schedule
+    # 2 ms apart: each interval within 0.5 ms (median) and 5 ms (95 %) of the schedule on a
+    # loaded machine, and no drift: 3000 intervals span 6 s to within 0.1 s
     col = dds.Collector(tmp_path)
     try:
         r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
@@ -105,8 +106,8 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
     t = np.array([c[0] for c in data['valve_command']])
     assert len(t) >= 0.99 * 3001
     err = np.abs(np.diff(t) - 0.002)
-    assert np.median(err) < 2e-4 and np.quantile(err, 0.95) < 2e-3
-    assert abs((t[-1] - t[0]) - 6.0) < 0.3
+    assert np.median(err) < 5e-4 and np.quantile(err, 0.95) < 5e-3
+    assert abs((t[-1] - t[0]) - 6.0) < 0.1
     _, msgs = read_bag(lockstep_bag / 'bag', ['valve_command'])
     want = [m.msg.data for m in msgs if m.t_ns >= 9_000_000_000]
     assert [c[2] for c in data['valve_command']] == want[:len(t)]

@@ -35,8 +35,10 @@ from pam_control.core.errors import ConfigError
 from pam_control.core.params import build, set_dotted, to_dict, walk
 from pam_control.core.scenario import Scenario, load_scenario, yaml_load
 
-#: The loop's topics: reliable, keep-last 100 (a 1 kHz loop survives a 0.1 s hiccup).
-LOOP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+#: The loop's topics: reliable, keep-last 1000. The depth is also the writer's history: a reader
+#: (a recorder) that falls more than `depth` samples behind loses the oldest, so 1000 lets it
+#: lag a full second at 1 kHz without losing anything.
+LOOP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST)
 JOINT = 'pam_joint'
 DEFAULT_SCENARIO = 'case1_sin'

@@ -191,7 +191,9 @@ class PlantSim(Node):
             if (self._sub_cmd.get_publisher_count() > 0
                     and self.pub_js.get_subscription_count() >= s.wait_for_subscribers
                     and self.pub_clock.get_subscription_count() > 0):
-                time.sleep(0.2)      # let the other side's matching settle too
+                # let the matching settle on the other side and between the other nodes (the
+                # recorder and the controller, which the plant cannot see)
+                time.sleep(0.5)
                 return
             time.sleep(0.02)
         self.get_logger().warn('lockstep: peers not matched after '

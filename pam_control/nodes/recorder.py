@@ -66,7 +66,7 @@ class Recorder(Node):
                 continue
             qos = self._offered_qos(topic)
             self.writer.add_topic(topic, msgtype, qos)
-            sub_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE
+            sub_qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE
                                  if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL
                                  if qos.transient_local else DurabilityPolicy.VOLATILE)

@@ -8,7 +8,7 @@ timing errors do not accumulate), from --start seconds into the bag. --clock als
 /clock with the bag's time before each message, so nodes with use_sim_time follow the bag.
 Uses: re-driving adaptive_controller open loop with a recorded plant (replay joint_states,
 valve_applied and reference), or feeding any recorded topic to other nodes. QoS: the offered
-profile recorded in the bag when there is one, else reliable keep-last 100.
+profile recorded in the bag when there is one, else reliable keep-last 1000.
 """
 
 from __future__ import annotations
@@ -61,10 +61,10 @@ def read_raw(bag: Path, topics: list[str] | None) -> tuple[list[tuple[str, str, 
 
 def _qos(profile: Any) -> QoSProfile:
     if profile is None:
-        return QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     reliable = getattr(profile.reliability, 'name', '') == 'RELIABLE'
     transient = getattr(profile.durability, 'name', '') == 'TRANSIENT_LOCAL'
-    return QoSProfile(depth=max(1, int(profile.depth) or 100),
+    return QoSProfile(depth=max(1, int(profile.depth) or 1000),
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient
