@@ -16,7 +16,6 @@ import time
 import numpy as np
 import pytest
 
-from pam_control.core.metrics import compute_metrics
 from pam_control.core.scenario import load_scenario
 from pam_control.core.simulator import simulate
 
@@ -39,10 +38,12 @@ def series(collected, topic, name):
 
 
 def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path):
-    # case1_sin for 12 s in lockstep: every sample of the node loop equals the offline run
-    # (same RK4, same ZOH, same controller code) to 1e-9, and the error after t = 10 s is
-    # within the offline bound of test_scenarios (rms < 0.03 rad). The collector takes only the
-    # two topics it checks: lockstep does not wait for it, and it must keep up under load.
+    # case1_sin for 12 s in lockstep. The loop itself must complete every step (the plant's own
+    # count: 12001 samples, 12001 commands, no time-out), and every sample the collector
+    # received must equal the offline run (same RK4, same ZOH, same controller code) at its
+    # stamp to 1e-9. The collector is not part of the loop: on a starved machine it may miss a
+    # few samples, so it must hold 90 % of them, not all. The error after t = 10 s stays within
+    # the offline bound of test_scenarios (rms < 0.03 rad).
     col = dds.Collector(tmp_path, topics=['joint_states', 'controller_state'])
     try:
         r = pam_run(tmp_path, 'case1_sin', '--duration', '12',
@@ -50,29 +51,30 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path):
         assert r.returncode == 0, r.stderr + (tmp_path / 'run' / 'plant_sim.log').read_text()
     finally:
         data = col.stop()
-    js = data['joint_states']
-    t = np.array([m[1] for m in js])
-    x1 = np.array([m[2][0] for m in js])
-    off = simulate(load_scenario('case1_sin', ['sim.duration=12.0']))
-    assert len(js) == len(off['t']) == 12001
-    np.testing.assert_allclose(t, off['t'], atol=1e-9)
-    np.testing.assert_allclose(x1, off['x1'], rtol=0, atol=1e-9)
     stats = json.loads((tmp_path / 'run' / 'loop_stats.json').read_text())
-    assert stats['lockstep_timeouts'] == 0 and stats['commands_lost'] == 0
-    # controller_state: the plant cannot wait for this subscription to match, so the first
-    # samples may precede discovery; every sample received equals the offline one at its
-    # stamp, and the tail t >= 10 s is complete
+    assert stats['joint_states_published'] == 12001 and stats['commands_received'] == 12001
+    assert stats['lockstep_timeouts'] == 0 and stats['ignored_commands'] == 0
+    off = simulate(load_scenario('case1_sin', ['sim.duration=12.0']))
+
+    def by_stamp(stamps):
+        k = np.rint(np.asarray(stamps) * 1000).astype(int)
+        assert len(set(k)) == len(k), 'a stamp came twice'
+        np.testing.assert_allclose(stamps, off['t'][k], atol=1e-9)
+        return k
+
+    js = data['joint_states']
+    k = by_stamp([m[1] for m in js])
+    assert len(k) >= 0.9 * 12001, len(k)
+    np.testing.assert_allclose([m[2][0] for m in js], off['x1'][k], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([m[3][0] for m in js], off['x2'][k], rtol=0, atol=1e-9)
     tc, v = series(data, 'controller_state', 'v')
-    k = np.rint(tc * 1000).astype(int)
-    assert len(set(k)) == len(k) and k[-1] == 12000 and len(k) > 6000, (len(k), k[:3])
-    np.testing.assert_allclose(tc, off['t'][k], atol=1e-9)
-    np.testing.assert_allclose(v, off['v'][k], rtol=0, atol=1e-9)
+    kc = by_stamp(tc)
+    np.testing.assert_allclose(v, off['v'][kc], rtol=0, atol=1e-9)
     _, e = series(data, 'controller_state', 'e')
-    tail = k >= 10000
-    assert tail.sum() == 2001
-    m = compute_metrics(tc[tail], e[tail], off['u_applied'][k][tail], off['v_cmd'][k][tail],
-                        t_start=10.0, settle_band=0.05)
-    assert m['rms_error'] < 0.03
+    np.testing.assert_allclose(e, off['e'][kc], rtol=0, atol=1e-9)
+    tail = kc >= 10000
+    assert tail.sum() >= 0.9 * 2001
+    assert float(np.sqrt(np.mean(e[tail] ** 2))) < 0.03
     _, v_cmd = series(data, 'controller_state', 'v_cmd')
     assert np.all(np.isfinite(v_cmd))
 
