@@ -25,11 +25,6 @@ class PlantSimSettings:
                                 high=100_000.0, read_only=True)
     control_rate: float = param(1000.0, description='lockstep: control period = 1/rate',
                                 unit='Hz', low=1.0, high=100_000.0, read_only=True)
-    lookahead: float = param(0.0, description='with use_sim_time: also publish the sample for '
-                                              't + lookahead on each tick (one control period '
-                                              'takes the reference off the lockstep critical '
-                                              'path); 0 = off', unit='s', low=0.0, high=1.0,
-                             read_only=True)
     substeps: int = param(1, description='lockstep: RK4 steps per control period', low=1,
                           read_only=True)
     watchdog_timeout: float = param(0.5, description='no command for this long: apply '
