@@ -163,7 +163,7 @@ class AdaptiveController(Node):
             msg = self._pending[0]
             st = msg.header.stamp
             key = st.sec * 1_000_000_000 + st.nanosec
-            ref = self._refs.get(key)
+            ref = self._match(key)
             # the plant publishes one valve_applied per step, before joint_states: step k needs
             # the (k+1)-th, which carries the u of the last period
             if ref is None or self._n_applied <= self._n_steps:
