@@ -236,13 +236,13 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     if not states:
         raise BagError('the bag has no controller_state topic: nothing to report')
     names = list(states[0].msg.name)
-    rows = np.array([list(m.msg.position) for m in states if list(m.msg.name) == names])
-    stamps = np.array([_stamp_ns(m.msg.header.stamp) for m in states
-                       if list(m.msg.name) == names])
+    states = [m for m in states if list(m.msg.name) == names]
+    rows = np.array([list(m.msg.position) for m in states])
+    stamps = np.array([stamp_ns(m.msg.header.stamp) for m in states])
     data: dict[str, np.ndarray] = {'t': stamps * 1e-9}
     for j, n in enumerate(names):
         data[n] = rows[:, j]
-    js = {_stamp_ns(m.msg.header.stamp): m.msg for m in messages if m.topic == 'joint_states'}
+    js = {stamp_ns(m.msg.header.stamp): m.msg for m in messages if m.topic == 'joint_states'}
     x1 = np.full(len(stamps), np.nan)
     x2 = np.full(len(stamps), np.nan)
     for k, s in enumerate(stamps):
@@ -251,7 +251,7 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
             i = list(j.name).index('pam_joint')
             x1[k], x2[k] = j.position[i], j.velocity[i]
     data['x1'], data['x2'] = x1, x2
-    refs = {_stamp_ns(m.msg.header.stamp): m.msg.points[0] for m in messages
+    refs = {stamp_ns(m.msg.header.stamp): m.msg.points[0] for m in messages
             if m.topic == 'reference' and m.msg.points}
     yr = np.full(len(stamps), np.nan)
     yrd = np.full(len(stamps), np.nan)
@@ -272,7 +272,8 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     return data
 
 
-def _stamp_ns(st: Any) -> int:
+def stamp_ns(st: Any) -> int:
+    """A builtin_interfaces/Time (message or rosbags record) in integer nanoseconds."""
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 

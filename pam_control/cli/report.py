@@ -52,8 +52,7 @@ def main(argv: list[str] | None = None) -> int:
                         t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band)
     m['parameters'] = resolved_parameters(sc)
     m['bag'] = {'path': str(args.bag), 'topics': info.counts, 'recovered': info.recovered}
-    write_outputs(None, args.out, args.format, not args.no_plots, metrics=m, data=data,
-                  title=f'{sc.name} (bag)')
+    write_outputs(data, m, args.out, args.format, not args.no_plots, title=f'{sc.name} (bag)')
     print(describe(info))
     rms = 'n/a' if m['rms_error'] is None else f'{m["rms_error"]:.4g}'
     print(f'pam-report: {len(t)} steps; rms_error(t >= {sc.metrics.t_start:g} s) = {rms} rad; '

@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name in args.scenarios or scenario_names():
         res = simulate(load_scenario(name, args.overrides))
-        write_outputs(res, args.out / name, plots=not args.no_plots, title=name)
+        write_outputs(res.data, res.metrics, args.out / name, plots=not args.no_plots, title=name)
         rows.append((name, res.metrics))
     text = table(rows)
     args.out.mkdir(parents=True, exist_ok=True)

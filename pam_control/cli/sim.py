@@ -17,16 +17,13 @@ import numpy as np
 
 from pam_control.core.errors import ConfigError
 from pam_control.core.scenario import load_scenario, scenario_names
-from pam_control.core.simulator import SimResult, simulate
+from pam_control.core.simulator import simulate
 
 
-def write_outputs(result: SimResult | Any, out: Path, fmt: str = 'csv', plots: bool = True,
-                  metrics: dict[str, Any] | None = None, data: dict[str, np.ndarray] | None = None,
-                  title: str = '') -> list[Path]:
+def write_outputs(data: dict[str, np.ndarray], metrics: dict[str, Any], out: Path,
+                  fmt: str = 'csv', plots: bool = True, title: str = '') -> list[Path]:
     """Write the series (CSV or NPZ), metrics.json and the figures of a run into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    data = result.data if data is None else data
-    metrics = result.metrics if metrics is None else metrics
     names = list(data)
     files = []
     if fmt == 'npz':
@@ -70,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'pam-sim: configuration error: {exc}', file=sys.stderr)
         return 2
     res = simulate(sc)
-    write_outputs(res, args.out, args.format, not args.no_plots, title=sc.name)
+    write_outputs(res.data, res.metrics, args.out, args.format, not args.no_plots, title=sc.name)
     m = res.metrics
     state = ('bounded' if m['bounded']
              else f'DIVERGED at t = {m["t_unbounded"]:.3f} s ({m["reason"]})')

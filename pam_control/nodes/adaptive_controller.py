@@ -26,6 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
 
+from pam_control.bag_io import stamp_ns
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
                                          ControllerConfig)
 from pam_control.core.errors import NumericalError
@@ -121,8 +122,7 @@ class AdaptiveController(Node):
         if not all(math.isfinite(v) for v in ref):
             self._reject('non-finite reference')
             return
-        st = msg.header.stamp
-        ns = st.sec * 1_000_000_000 + st.nanosec
+        ns = stamp_ns(msg.header.stamp)
         if self.settings.sync == 'lockstep':
             self._refs[ns] = ref
             self._drain()
@@ -141,8 +141,7 @@ class AdaptiveController(Node):
         derivatives (second-order hold, at most 0.1 s ahead)."""
         if self._ref is None:
             return None
-        st = msg.header.stamp
-        dt = (st.sec * 1_000_000_000 + st.nanosec - self._ref_ns) * 1e-9
+        dt = (stamp_ns(msg.header.stamp) - self._ref_ns) * 1e-9
         dt = min(max(dt, 0.0), 0.1)
         y, yd, ydd = self._ref
         return y + dt * (yd + 0.5 * dt * ydd), yd + dt * ydd, ydd
@@ -161,8 +160,7 @@ class AdaptiveController(Node):
         """Lockstep: step every pending JointState whose reference and applied u are here."""
         while self._pending:
             msg = self._pending[0]
-            st = msg.header.stamp
-            key = st.sec * 1_000_000_000 + st.nanosec
+            key = stamp_ns(msg.header.stamp)
             ref = self._match(key)
             # the plant publishes one valve_applied per step, before joint_states: step k needs
             # the (k+1)-th, which carries the u of the last period
@@ -234,8 +232,7 @@ class AdaptiveController(Node):
         if not (math.isfinite(x1) and math.isfinite(x2)):
             self._reject('non-finite joint state')
             return None
-        st = msg.header.stamp
-        ns = st.sec * 1_000_000_000 + st.nanosec
+        ns = stamp_ns(msg.header.stamp)
         if self._last_stamp is not None and ns <= self._last_stamp:
             self._reject('out-of-order or repeated joint_states stamp')
             return None

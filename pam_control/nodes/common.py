@@ -11,6 +11,7 @@ keeps its old record.
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import signal
@@ -149,6 +150,12 @@ def validated_updates(node: Node, names: list[str], prefix: str, cls: Any,
         apply(record)
         return SetParametersResult(successful=True)
     node.add_on_set_parameters_callback(on_set)
+
+
+def msg_class(msgtype: str) -> Any:
+    """The Python class of a message type named 'pkg/msg/Type'."""
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
 def stamp_to_s(stamp: Any) -> float:

@@ -13,7 +13,6 @@ SIGKILL loses at most that much) and closed on SIGINT/SIGTERM.
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from pathlib import Path
@@ -24,12 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_control.bag_io import LOOP_TYPES, BagError, BagWriter, QosSpec
-from pam_control.nodes.common import LOOP_QOS, spin
-
-
-def _msg_class(msgtype: str) -> Any:
-    pkg, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+from pam_control.nodes.common import LOOP_QOS, msg_class, spin
 
 
 class Recorder(Node):
@@ -70,7 +64,7 @@ class Recorder(Node):
                                  if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL
                                  if qos.transient_local else DurabilityPolicy.VOLATILE)
-            self.create_subscription(_msg_class(msgtype), topic, self._writer_for(topic),
+            self.create_subscription(msg_class(msgtype), topic, self._writer_for(topic),
                                      sub_qos, raw=True)
         self.create_timer(period, self.writer.flush)
         self.get_logger().info(f'recording {", ".join(self.writer.counts)} to {output} '

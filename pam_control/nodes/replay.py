@@ -14,7 +14,6 @@ profile recorded in the bag when there is one, else reliable keep-last 1000.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import time
 from pathlib import Path
@@ -27,12 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from pam_control.bag_io import BagError
-from pam_control.nodes.common import install_stop_handlers
-
-
-def _msg_class(msgtype: str) -> Any:
-    pkg, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+from pam_control.nodes.common import install_stop_handlers, msg_class
 
 
 def read_raw(bag: Path, topics: list[str] | None) -> tuple[list[tuple[str, str, int, bytes]],
@@ -113,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     pubs = {}
     for topic, msgtype, _, _ in msgs:
         if topic not in pubs:
-            pubs[topic] = node.create_publisher(_msg_class(msgtype), remap.get(topic, topic),
+            pubs[topic] = node.create_publisher(msg_class(msgtype), remap.get(topic, topic),
                                                 _qos(qos.get(topic)))
     clock_pub = node.create_publisher(Clock, '/clock', 10) if args.clock else None
     end = time.monotonic() + 30.0
