@@ -56,20 +56,16 @@ def main() -> None:
     finally:
         stop_all(procs)
     s = json.loads(stats.read_text())
-    info, msgs = read_bag(tmp / 'bag')
-    st = [m.msg.header.stamp.sec + m.msg.header.stamp.nanosec * 1e-9 for m in msgs
-          if m.topic == 'joint_states']
+    info, _ = read_bag(tmp / 'bag')
     size = sum(f.stat().st_size for f in (tmp / 'bag').iterdir())
     print(f'recorder, {args.storage}, wall loop at 1 kHz for {args.duration:g} s')
     print(f'  plant published {s["joint_states_published"]} joint_states and valve_applied; '
           f'controller sent {s["commands_received"]} commands')
     for t in sorted(info.counts):
         print(f'  bag {t}: {info.counts[t]}')
-    lost = s['joint_states_published'] - info.counts.get('joint_states', 0)
-    span = round((st[-1] - st[0]) * 1000) + 1 if st else 0
-    print(f'  joint_states not in the bag: {lost}; within the span the bag covers, '
-          f'{len(st)} recorded of ~{span} published (1 ms apart), so the rest were published '
-          f'before discovery matched the recorder')
+    missing = s['joint_states_published'] - info.counts.get('joint_states', 0)
+    # wall mode starts at once: some of these may precede discovery; the bag cannot tell
+    print(f'  joint_states not in the bag: {missing} of {s["joint_states_published"]}')
     print(f'  recorder CPU: {100 * (c1 - c0) / (w1 - w0):.1f} % of one core')
     print(f'  bag size: {size / 1e6:.1f} MB, {size / 1e6 / (args.duration / 60):.1f} MB/min')
 
