@@ -41,8 +41,7 @@ def main() -> None:
     stats = tmp / 'stats.json'
     mode = 'lockstep' if args.lockstep else 'wall'
     extra = {'plant_sim': {'node.physics_rate': args.rate, 'node.publish_rate': args.rate,
-                           'node.control_rate': args.rate, 'node.stats_file': str(stats)},
-             'reference': {'node.rate': args.rate}}
+                           'node.control_rate': args.rate, 'node.stats_file': str(stats)}}
     params = tmp / 'params.yaml'
     params.write_text(yaml.safe_dump(node_params(args.scenario, mode, args.duration, [], extra)))
     env = child_env(150 + os.getpid() % 50)

@@ -24,7 +24,7 @@ class BagError(ValueError):
 #: Message types of the loop's topics (rosbags names).
 LOOP_TYPES = {
     'joint_states': 'sensor_msgs/msg/JointState',
-    'controller_state': 'sensor_msgs/msg/JointState',
+    'controller_state': 'trajectory_msgs/msg/JointTrajectory',
     'valve_command': 'std_msgs/msg/Float64',
     'valve_applied': 'std_msgs/msg/Float64',
     'reference': 'trajectory_msgs/msg/JointTrajectory',
@@ -224,9 +224,10 @@ def _read_truncated_mcap(mcap_path: Path, topics: Sequence[str] | None
 def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     """The loop's series, named as the offline simulator's columns, from a recorded bag.
 
-    One row per controller step (``controller_state``): t is its stamp; every signal of the
-    controller by name; x1, x2 from the joint state with that stamp; y_r from the reference with
-    that stamp when recorded, else x1 - e; u_applied[k], the input applied over [t_k, t_k+1), is
+    One row per controller step (each point of each ``controller_state`` message, at header.stamp
+    + time_from_start): t is its time; every signal of the controller by name; x1, x2 from the
+    joint state with that stamp; y_r from the reference sample with that time when recorded,
+    else x1 - e; u_applied[k], the input applied over [t_k, t_k+1), is
     the u that the controller measured at step k+1 (the last one: the last valve_applied).
 
     Raises:
@@ -235,10 +236,14 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     states = [m for m in messages if m.topic == 'controller_state']
     if not states:
         raise BagError('the bag has no controller_state topic: nothing to report')
-    names = list(states[0].msg.name)
-    states = [m for m in states if list(m.msg.name) == names]
-    rows = np.array([list(m.msg.position) for m in states])
-    stamps = np.array([stamp_ns(m.msg.header.stamp) for m in states])
+    names = list(states[0].msg.joint_names)
+    samples: dict[int, list[float]] = {}
+    for m in states:
+        if list(m.msg.joint_names) == names:
+            for s, p in _points(m.msg):
+                samples[s] = list(p.positions)
+    stamps = np.array(sorted(samples), dtype=np.int64)
+    rows = np.array([samples[int(s)] for s in stamps])
     data: dict[str, np.ndarray] = {'t': stamps * 1e-9}
     for j, n in enumerate(names):
         data[n] = rows[:, j]
@@ -251,8 +256,7 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
             i = list(j.name).index('pam_joint')
             x1[k], x2[k] = j.position[i], j.velocity[i]
     data['x1'], data['x2'] = x1, x2
-    refs = {stamp_ns(m.msg.header.stamp): m.msg.points[0] for m in messages
-            if m.topic == 'reference' and m.msg.points}
+    refs = {s: p for m in messages if m.topic == 'reference' for s, p in _points(m.msg)}
     yr = np.full(len(stamps), np.nan)
     yrd = np.full(len(stamps), np.nan)
     yrdd = np.full(len(stamps), np.nan)
@@ -270,6 +274,13 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
         u[-1] = applied[-1] if applied else data['u'][-1]
         data['u_applied'] = u
     return data
+
+
+def _points(msg: Any) -> list[tuple[int, Any]]:
+    """A JointTrajectory's points with their absolute times [ns]: stamp + time_from_start."""
+    t0 = stamp_ns(msg.header.stamp)
+    return [(t0 + int(p.time_from_start.sec) * 1_000_000_000 + int(p.time_from_start.nanosec),
+             p) for p in msg.points]
 
 
 def stamp_ns(st: Any) -> int:

@@ -15,6 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory
 
 from rclpy.signals import SignalHandlerOptions
 
@@ -48,7 +49,10 @@ def main():
 
     def on_state(m):
         last[0] = time.monotonic()
-        data['controller_state'].append([last[0], stamp(m), list(m.name), list(m.position)])
+        names = list(m.joint_names)
+        for p in m.points:     # one point per control step, at stamp + time_from_start
+            t = stamp(m) + p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+            data['controller_state'].append([last[0], t, names, list(p.positions)])
 
     def on_f(name):
         def f(m):
@@ -63,7 +67,7 @@ def main():
                 {kv.key: kv.value for kv in s.values}])
 
     subs = {'joint_states': (JointState, on_js, LOOP_QOS),
-            'controller_state': (JointState, on_state, LOOP_QOS),
+            'controller_state': (JointTrajectory, on_state, LOOP_QOS),
             'valve_command': (Float64, on_f('valve_command'), LOOP_QOS),
             'valve_applied': (Float64, on_f('valve_applied'), LOOP_QOS),
             'diagnostics': (DiagnosticArray, on_diag, 10)}

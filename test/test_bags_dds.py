@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from pam_control.bag_io import read_bag
+from pam_control.bag_io import loop_series, read_bag
 from pam_control.core.scenario import load_scenario
 from pam_control.core.simulator import simulate
 
@@ -41,7 +41,8 @@ def test_round_trip_counts_and_order(lockstep_bag):
     assert info.recovered is None
     assert info.counts['joint_states'] == stats['joint_states_published'] == 12001
     assert info.counts['valve_command'] == stats['commands_received'] == 12001
-    assert info.counts['controller_state'] == 12001
+    assert info.counts['controller_state'] == 1201          # 10 steps per message
+    assert len(loop_series(msgs)['t']) == 12001
     assert info.counts['valve_applied'] == 12002          # one per step, plus the last period
     for topic in LOOP:
         t = [m.t_ns for m in msgs if m.topic == topic]

@@ -53,9 +53,11 @@ def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
             'node.sync': 'lockstep' if lock else 'latest', 'use_sim_time': lock}},
         'reference': {'ros__parameters': {'use_sim_time': lock}},
     }
-    if lock:   # the reference one control period ahead: off the critical path of a step
-        rate = float((extra or {}).get('plant_sim', {}).get('node.control_rate', 1000.0))
-        out['reference']['ros__parameters']['node.lookahead'] = 1.0 / rate
+    # reference windows of 12 samples, one per control period, sent every 10 periods: each
+    # step's exact y_r is there before the step (off the lockstep critical path)
+    rate = float((extra or {}).get('plant_sim', {}).get('node.control_rate', 1000.0))
+    out['reference']['ros__parameters'].update({'node.point_period': 1.0 / rate,
+                                                'node.rate': rate / 10.0, 'node.points': 12})
     for node, params in (extra or {}).items():
         out.setdefault(node, {'ros__parameters': {}})['ros__parameters'].update(params)
     return out

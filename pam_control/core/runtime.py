@@ -76,6 +76,10 @@ class ControllerNodeSettings:
                                 low=0.0, low_open=True)
     safe_voltage: float = param(0.0, description='command sent once diverged', unit='V',
                                 low=-100.0, high=100.0)
+    state_batch: int = param(10, description='control steps per controller_state message (every '
+                                             'step is published; batching saves a publish per '
+                                             'step); 1 = one message per step', low=1,
+                             high=1000, read_only=True)
     drift_warn: float = param(100.0, description='WARN when an estimate is farther than this '
                                                  'from its leakage centre', low=0.0,
                               low_open=True)
@@ -83,13 +87,16 @@ class ControllerNodeSettings:
 
 @dataclass(frozen=True)
 class ReferenceNodeSettings:
-    """reference: publication rate (wall clock) or one sample per /clock tick (sim time)."""
+    """reference: windows of y_r samples, ``rate`` messages per second of wall or sim time."""
 
-    rate: float = param(1000.0, description='wall clock: publication rate; with use_sim_time '
-                                            'one sample is published per /clock tick',
-                        unit='Hz', low=1.0, high=100_000.0, read_only=True)
-    lookahead: float = param(0.0, description='with use_sim_time: also publish the sample for '
-                                              't + lookahead on each tick (one control period '
-                                              'takes the reference off the lockstep critical '
-                                              'path); 0 = off', unit='s', low=0.0, high=1.0,
-                             read_only=True)
+    rate: float = param(100.0, description='messages per second (wall clock or sim time); each '
+                                           'carries a window of samples',
+                        unit='Hz', low=0.1, high=100_000.0, read_only=True)
+    points: int = param(12, description='samples per message, point_period apart from the '
+                                        "message's stamp; points * point_period should cover "
+                                        '1 / rate so a window is always current',
+                        low=1, high=10_000, read_only=True)
+    point_period: float = param(0.001, description='time between the samples of a window (the '
+                                                   'control period, for exact samples at each '
+                                                   'step)', unit='s', low=1e-6, high=10.0,
+                                read_only=True)

@@ -2,11 +2,13 @@
 
 Subscribes ``joint_states`` (sensor_msgs/JointState, ``pam_joint``), ``valve_applied``
 (std_msgs/Float64, V: what the valve really applied, for delta_u = u - v) and ``reference``
-(trajectory_msgs/JointTrajectory, one point: y_r, y_r_dot, y_r_ddot). Publishes
-``valve_command`` (std_msgs/Float64, V), ``controller_state`` (sensor_msgs/JointState whose
-``name`` lists the signals of :class:`pam_control.core.controller.Signals` and ``position`` their
-values, stamped with the joint state's stamp: self-describing and recordable) and
-``/diagnostics`` (1 Hz).
+(trajectory_msgs/JointTrajectory: a window of samples of y_r, y_r_dot, y_r_ddot, each at
+header.stamp + time_from_start). Publishes ``valve_command`` (std_msgs/Float64, V),
+``controller_state`` (trajectory_msgs/JointTrajectory whose ``joint_names`` list the signals of
+:class:`pam_control.core.controller.Signals` and whose points hold their values at every control
+step, ``state_batch`` steps per message, each point at header.stamp + time_from_start = the
+joint state's stamp: self-describing, recordable, and one publish per batch instead of one per
+step) and ``/diagnostics`` (1 Hz).
 
 Never publishes a NaN: a JointState that is stale, out of order, non-finite or has wrong-length
 arrays is dropped (WARN, throttled log); a diverged loop (state or r1, r2, v beyond their
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from bisect import bisect_left, bisect_right
 from collections import deque
 from typing import Any
 
@@ -24,7 +27,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.bag_io import stamp_ns
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
@@ -55,9 +58,9 @@ class AdaptiveController(Node):
         validated_updates(self, self._set_names, 'node', ControllerNodeSettings,
                           self._set_settings)
 
-        self._ref: tuple[float, float, float] | None = None
-        self._ref_ns = 0
-        self._refs: dict[int, tuple[float, float, float]] = {}   # lockstep: by stamp [ns]
+        # reference windows, newest last: (sample times [ns], samples (y_r, y_r_dot, y_r_ddot))
+        self._windows: deque[tuple[list[int], list[tuple[float, float, float]]]] = deque(
+            maxlen=8)
         self._u: float | None = None
         self._n_applied = 0
         self._n_steps = 0
@@ -72,13 +75,17 @@ class AdaptiveController(Node):
         self._last_sig: Any = None
 
         self.pub_cmd = self.create_publisher(Float64, 'valve_command', LOOP_QOS)
-        self.pub_state = self.create_publisher(JointState, 'controller_state', LOOP_QOS)
+        self.pub_state = self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, 'joint_states', self._on_joint_state, LOOP_QOS)
         self.create_subscription(Float64, 'valve_applied', self._on_applied, LOOP_QOS)
         self.create_subscription(JointTrajectory, 'reference', self._on_reference, LOOP_QOS)
-        self._state_msg = JointState()
-        self._state_msg.name = list(SIGNAL_NAMES)
+        # controller_state: one message whose points are filled in place (publish serializes
+        # at once, so reuse is safe, and building message objects is most of a step's cost)
+        self._state_msg = JointTrajectory(joint_names=list(SIGNAL_NAMES), points=[
+            JointTrajectoryPoint() for _ in range(self.settings.state_batch)])
+        self._n_batch = 0
+        self._batch_ns = 0
         self._diag_prev = (time.monotonic(), 0)
         self.create_timer(1.0, self._diagnostics)
         self.get_logger().info(f'adaptive_controller: b0 = {self.ctrl.b0:.6g}, v_form '
@@ -111,23 +118,30 @@ class AdaptiveController(Node):
         self._drain()
 
     def _on_reference(self, msg: JointTrajectory) -> None:
-        if len(msg.points) != 1:
-            self._reject('reference must hold exactly one point')
+        if not msg.points:
+            self._reject('reference without points')
             return
-        p = msg.points[0]
-        if not (len(p.positions) == len(p.velocities) == len(p.accelerations) == 1):
-            self._reject('reference point needs one position, velocity and acceleration')
-            return
-        ref = (p.positions[0], p.velocities[0], p.accelerations[0])
-        if not all(math.isfinite(v) for v in ref):
-            self._reject('non-finite reference')
-            return
-        ns = stamp_ns(msg.header.stamp)
+        t0 = stamp_ns(msg.header.stamp)
+        times: list[int] = []
+        values: list[tuple[float, float, float]] = []
+        for p in msg.points:
+            if not (len(p.positions) == len(p.velocities) == len(p.accelerations) == 1):
+                self._reject('reference point needs one position, velocity and acceleration')
+                return
+            ref = (p.positions[0], p.velocities[0], p.accelerations[0])
+            if not all(math.isfinite(v) for v in ref):
+                self._reject('non-finite reference')
+                return
+            d = p.time_from_start
+            t = t0 + d.sec * 1_000_000_000 + d.nanosec
+            if times and t <= times[-1]:
+                self._reject('reference points not in increasing time order')
+                return
+            times.append(t)
+            values.append(ref)
+        self._windows.append((times, values))
         if self.settings.sync == 'lockstep':
-            self._refs[ns] = ref
             self._drain()
-        else:
-            self._ref, self._ref_ns = ref, ns
 
     def _on_joint_state(self, msg: JointState) -> None:
         if self.settings.sync == 'lockstep':
@@ -137,37 +151,46 @@ class AdaptiveController(Node):
             self._process(msg, self._held_reference(msg), self._u)
 
     def _held_reference(self, msg: JointState) -> tuple[float, float, float] | None:
-        """Wall mode: the latest reference sample carried to the joint state's stamp by its own
-        derivatives (second-order hold, at most 0.1 s ahead)."""
-        if self._ref is None:
+        """Wall mode: the newest reference sample at or before the joint state's stamp, carried
+        to that stamp by its own derivatives (second-order hold, at most 0.1 s)."""
+        if not self._windows:
             return None
-        dt = (stamp_ns(msg.header.stamp) - self._ref_ns) * 1e-9
-        dt = min(max(dt, 0.0), 0.1)
-        y, yd, ydd = self._ref
+        key = stamp_ns(msg.header.stamp)
+        # the newest window that has begun by the stamp, else the oldest one held
+        times, values = next((w for w in reversed(self._windows) if key >= w[0][0]),
+                             self._windows[0])
+        i = max(bisect_right(times, key) - 1, 0)
+        dt = min(max((key - times[i]) * 1e-9, -0.1), 0.1)
+        y, yd, ydd = values[i]
         return y + dt * (yd + 0.5 * dt * ydd), yd + dt * ydd, ydd
 
     def _match(self, key: int) -> tuple[float, float, float] | None:
-        """Lockstep: the reference stamped within 1 us of ``key`` (stamps are rounded to the
-        nanosecond on both sides)."""
-        ref = self._refs.get(key)
-        if ref is None:
-            for k, v in self._refs.items():
-                if abs(k - key) <= 1000:
-                    return v
-        return ref
+        """Lockstep: the reference sample stamped within 1 us of ``key`` (stamps are rounded to
+        the nanosecond on both sides)."""
+        for times, values in reversed(self._windows):
+            i = bisect_left(times, key - 1000)
+            if i < len(times) and times[i] - key <= 1000:
+                return values[i]
+        return None
 
     def _drain(self) -> None:
         """Lockstep: step every pending JointState whose reference and applied u are here."""
         while self._pending:
             msg = self._pending[0]
             key = stamp_ns(msg.header.stamp)
-            ref = self._match(key)
             # the plant publishes one valve_applied per step, before joint_states: step k needs
             # the (k+1)-th, which carries the u of the last period
-            if ref is None or self._n_applied <= self._n_steps:
+            if self._n_applied <= self._n_steps:
                 return
+            ref = self._match(key)
+            if ref is None:
+                if not (self._windows and self._windows[-1][0][0] > key + 1000):
+                    return
+                # a newer window starts after this step: its sample was lost (a window sent
+                # before discovery completed); hold the nearest one rather than stall forever
+                self._reject('no reference sample for this step; held the nearest')
+                ref = self._held_reference(msg)
             self._pending.popleft()
-            self._refs = {k: v for k, v in self._refs.items() if k > key + 1000}
             self._process(msg, ref, self._u)
 
     # -- the step ----------------------------------------------------------------------------
@@ -179,16 +202,16 @@ class AdaptiveController(Node):
         if ref is None:
             self._reject('no reference yet')
             return
-        x1, x2, stamp_ns = x
+        x1, x2, ns = x
         if self._last_stamp is None:
             dt = 0.0
         else:
-            dt = (stamp_ns - self._last_stamp) * 1e-9
+            dt = (ns - self._last_stamp) * 1e-9
             s = self.settings
             if dt < s.dt_min or dt > s.dt_max:
                 self._clamped += 1
                 dt = min(max(dt, s.dt_min), s.dt_max)
-        self._last_stamp = stamp_ns
+        self._last_stamp = ns
         self._n_steps += 1
         if self._diverged is None:
             try:
@@ -208,15 +231,43 @@ class AdaptiveController(Node):
             sig = None
         if sig is None or self._diverged is not None:
             self.pub_cmd.publish(Float64(data=self.settings.safe_voltage))
+            self.flush_state()
             return
         self.pub_cmd.publish(Float64(data=sig.v_cmd))
         if u is not None and self._last_sig is not None:
             self._sat_window.append(abs(u - self._last_sig.v_cmd) > 1e-9 * max(1.0, abs(u)))
         self._last_sig = sig
-        sm = self._state_msg
-        sm.header.stamp = msg.header.stamp
-        sm.position = list(sig)
-        self.pub_state.publish(sm)
+        # after the command: the state is off the loop's critical path
+        if not self._n_batch:
+            self._batch_ns = ns
+        d = ns - self._batch_ns
+        p = self._state_msg.points[self._n_batch]
+        p.positions = list(sig)
+        p.time_from_start.sec, p.time_from_start.nanosec = divmod(d, 1_000_000_000)
+        self._n_batch += 1
+        if self._n_batch >= len(self._state_msg.points):
+            self.flush_state()
+
+    def flush_state(self) -> None:
+        """Publish the steps batched so far as one controller_state message."""
+        n = self._n_batch
+        if not n:
+            return
+        m = self._state_msg
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(self._batch_ns, 1_000_000_000)
+        self._n_batch = 0
+        if n == len(m.points):
+            self.pub_state.publish(m)
+        else:       # a partial batch (shutdown, divergence): only the steps filled
+            self.pub_state.publish(JointTrajectory(header=m.header, joint_names=m.joint_names,
+                                                   points=m.points[:n]))
+
+    def close(self) -> None:
+        """On shutdown: the last, partial batch of controller_state is published too."""
+        try:
+            self.flush_state()
+        except Exception as exc:  # noqa: BLE001 - a context already shut down: nothing to do
+            self.get_logger().warn(f'last controller_state batch not published: {exc}')
 
     def _validate(self, msg: JointState) -> tuple[float, float, int] | None:
         try:

@@ -190,12 +190,15 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
         executor.add_node(node)
         # Not executor.spin(): Jazzy's EventsExecutor.spin() never returns once the context is
         # shut down from another thread; spin_once in a loop does.
+        prof = _profiler(node)
         ctx, ok, spin_once, i = node.context, rclpy.ok, executor.spin_once, 0
         while not stop.is_set():
             spin_once(timeout_sec=0.1)
             i += 1      # a shut-down context raises out of spin_once; check it now and then
             if not i & 63 and not ok(context=ctx):
                 break
+        if prof is not None:
+            prof()
         # a node that must not lose what is queued (the recorder) drains until 0.3 s of quiet
         idle = getattr(node, 'idle_for', None)
         end = time.monotonic() + 5.0
@@ -216,6 +219,21 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _profiler(node: Node) -> Callable[[], None] | None:
+    """PAM_PROFILE=DIR (for developers): profile the spin loop, dump DIR/<node>.prof at the end."""
+    out = os.environ.get('PAM_PROFILE')
+    if not out:
+        return None
+    import cProfile
+    prof = cProfile.Profile(time.process_time)
+    prof.enable()
+
+    def done() -> None:
+        prof.disable()
+        prof.dump_stats(os.path.join(out, f'{node.get_name()}.prof'))
+    return done
 
 
 def install_stop_handlers() -> threading.Event:

@@ -1,25 +1,31 @@
 """reference: publishes y_r with its first and second derivatives (Assumption 1).
 
-Publishes ``reference`` as trajectory_msgs/JointTrajectory with one point for ``pam_joint``:
-positions [y_r] (rad), velocities [y_r_dot] (rad/s), accelerations [y_r_ddot] (rad/s^2), and
-header.stamp = the time the sample is for. A standard, stamped message that holds exactly a
-trajectory sample with its derivatives, which is what y_r is; no custom .msg needed.
+Publishes ``reference`` as trajectory_msgs/JointTrajectory for ``pam_joint``: a window of
+``points`` samples, ``point_period`` apart, each with positions [y_r] (rad), velocities
+[y_r_dot] (rad/s), accelerations [y_r_ddot] (rad/s^2) and time_from_start = its time minus
+header.stamp (the first sample's time). A standard, stamped message made for exactly this: a
+trajectory with its derivatives. Sending 20 samples 100 times a second instead of one sample
+1000 times cuts the publishing cost (~0.2 ms of CPU per message here) tenfold, and the controller
+still gets the exact y_r at each control step.
 
-Wall clock: ``rate`` Hz, t counted from the node's start. With use_sim_time: one sample per
-/clock tick, for that tick's time (t = sim time), so a lockstep loop is deterministic.
+Wall clock: ``rate`` messages per second, t counted from the node's start. With use_sim_time: a
+window on the first /clock tick and then every 1 / rate of sim time, each starting at its tick
+(t = sim time), so a lockstep loop is deterministic; a window longer than 1 / rate keeps the
+reference off the lockstep critical path.
 """
 
 from __future__ import annotations
 
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pam_control.bag_io import stamp_ns
 from pam_control.core.reference import ReferenceConfig, make_reference
 from pam_control.core.runtime import ReferenceNodeSettings
 from pam_control.nodes.common import (JOINT, LOOP_QOS, declare_record, load_node_scenario,
-                                      rebuild, s_to_stamp, spin, stamp_to_s, validated_updates)
+                                      rebuild, spin, stamp_to_s, validated_updates)
 
 
 class Reference(Node):
@@ -37,37 +43,42 @@ class Reference(Node):
         self.settings = rebuild(ReferenceNodeSettings, snames, 'node',
                                 {n: self.get_parameter(n).value for n in snames})
         self.pub = self.create_publisher(JointTrajectory, 'reference', LOOP_QOS)
+        st = self.settings
+        if st.points * st.point_period < 1.0 / st.rate:
+            self.get_logger().warn(f'a window of {st.points} x {st.point_period} s does not cover '
+                                   f'the {1.0 / st.rate:.4g} s between messages: the controller '
+                                   'will extrapolate or wait')
         self._msg = JointTrajectory()
         self._msg.joint_names = [JOINT]
-        self._point = JointTrajectoryPoint()
-        self._msg.points = [self._point]
-        self._ticked = False
+        self._msg.points = [JointTrajectoryPoint() for _ in range(st.points)]
+        for i, p in enumerate(self._msg.points):
+            ns = int(round(i * st.point_period * 1e9))
+            p.time_from_start = Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        self._period_ns = int(round(1e9 / st.rate))
+        self._next_ns: int | None = None
         if self.get_parameter('use_sim_time').value:
             self.create_subscription(Clock, '/clock', self._on_clock, LOOP_QOS)
         else:
             self._t0 = self.get_clock().now().nanoseconds
-            self.create_timer(1.0 / self.settings.rate, self._on_timer)
+            self.create_timer(1.0 / st.rate, self._on_timer)
 
     def _set(self, cfg: ReferenceConfig) -> None:
         self.ref = make_reference(cfg)
 
     def _publish(self, t: float, stamp) -> None:  # noqa: ANN001 - builtin_interfaces/Time
-        y, yd, ydd = self.ref(t)
-        p = self._point
-        p.positions, p.velocities, p.accelerations = [y], [yd], [ydd]
+        """The window [t, t + (points - 1) * point_period], stamped ``stamp`` (time t)."""
+        ref, h = self.ref, self.settings.point_period
+        for i, p in enumerate(self._msg.points):
+            y, yd, ydd = ref(t + i * h)
+            p.positions, p.velocities, p.accelerations = [y], [yd], [ydd]
         self._msg.header.stamp = stamp
         self.pub.publish(self._msg)
 
     def _on_clock(self, msg: Clock) -> None:
-        t = stamp_to_s(msg.clock)
-        ahead = self.settings.lookahead
-        if ahead <= 0.0 or not self._ticked:
-            self._publish(t, msg.clock)
-            self._ticked = True
-        if ahead > 0.0:
-            stamp = Time()
-            s_to_stamp(t + ahead, stamp)
-            self._publish(t + ahead, stamp)
+        ns = stamp_ns(msg.clock)
+        if self._next_ns is None or ns >= self._next_ns - 1000:     # 1 us: stamps are rounded
+            self._next_ns = ns + self._period_ns
+            self._publish(stamp_to_s(msg.clock), msg.clock)
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()
