@@ -40,6 +40,9 @@ Options that resolve what the paper leaves open (each documented in the README's
   the paper never states delta.
 - ``initial``: d1_hat(0), d2_hat(0), D_hat(0); the paper gives only D_hat(0) = 0.
 - ``adaptation.projection_bound`` and ``v_limit``: safety bounds not in the paper (inf = off).
+- ``auxiliary``: ``enabled`` (default, the paper); ``disabled`` keeps r1 = r2 = 0, i.e. plain
+  adaptive backstepping with no saturation compensation, the baseline that measures what (14)
+  buys.
 
 Discrete time: :meth:`AdaptiveBacksteppingController.step` is called once per control period with
 the sampled measurement and the input u that was measured to be applied over the last period. It
@@ -139,6 +142,10 @@ class ControllerConfig:
                                                   'the proof of Section IV) or v = alpha_bar '
                                                   '(literal (25))',
                         choices=('inverse_b0', 'literal'))
+    auxiliary: str = param('enabled', description='enabled: the auxiliary system (14) (paper); '
+                                                  'disabled: r1 = r2 = 0, plain adaptive '
+                                                  'backstepping (a baseline)',
+                           choices=('enabled', 'disabled'))
     v_limit: float = param(_INF, description='not in the paper: hardware bound on the command '
                                              '|v|, distinct from the unknown u_M; inf = off',
                            unit='V', low=0.0, low_open=True, allow_inf=True)
@@ -236,8 +243,9 @@ def rates(cfg: ControllerConfig, b0: float, x1: float, x2: float, z2: float, r1:
         (r1_dot, r2_dot, d1_hat_dot, d2_hat_dot, D_hat_dot).
     """
     g, a = cfg.gains, cfg.adaptation
-    return (r2 - g.ck1 * r1,                                           # (14)
-            -g.ck2 * r2 + b0 * delta_u,                                # (14)
+    aux = cfg.auxiliary == 'enabled'
+    return (r2 - g.ck1 * r1 if aux else 0.0,                           # (14)
+            -g.ck2 * r2 + b0 * delta_u if aux else 0.0,                # (14)
             a.eta_d1 * (z2 * x1 - a.l_d1 * (d1_hat - a.d10)),          # (28)
             a.eta_d2 * (z2 * x2 - a.l_d2 * (d2_hat - a.d20)),          # (28)
             a.eta_D * (abs(z2) - a.l_D * (D_hat - a.D0)))              # (28)
@@ -290,7 +298,8 @@ class AdaptiveBacksteppingController:
                    a.projection_bound,
                    ('sign', 'tanh', 'psi_sgn').index(rb.d_term), rb.boundary_layer, rb.delta0,
                    rb.epsilon, rb.delta_c, rb.delta_x1, rb.delta_x2,
-                   1.0 / b0 if cfg.v_form == 'inverse_b0' else 1.0, cfg.v_limit)
+                   1.0 / b0 if cfg.v_form == 'inverse_b0' else 1.0, cfg.v_limit,
+                   cfg.auxiliary == 'enabled')
         self.reset()
 
     def reset(self) -> None:
@@ -329,7 +338,8 @@ class AdaptiveBacksteppingController:
             raise NumericalError(f'non-finite input: x1={x1}, x2={x2}, y_r={y_r}, '
                                  f'y_r_dot={y_r_dot}, y_r_ddot={y_r_ddot}')
         (c1, c2, ck1, ck2, b0, eta_d1, eta_d2, eta_D, l_d1, l_d2, l_D, d10, d20, D0, pbound,
-         d_term, bl, delta0, epsilon, delta_c, delta_x1, delta_x2, v_gain, v_limit) = self._k
+         d_term, bl, delta0, epsilon, delta_c, delta_x1, delta_x2, v_gain, v_limit,
+         aux) = self._k
         r1, r2 = self.r1, self.r2
         d1_hat, d2_hat, D_hat = self.d1_hat, self.d2_hat, self.D_hat
         prev = self._prev
@@ -345,7 +355,8 @@ class AdaptiveBacksteppingController:
                 raise NumericalError(f'non-finite applied input u={u}')
             delta_u = u_used - pv
             # forward Euler of (14) and (28) over the last period
-            r1, r2 = r1 + dt * (r2 - ck1 * r1), r2 + dt * (-ck2 * r2 + b0 * delta_u)
+            if aux:
+                r1, r2 = r1 + dt * (r2 - ck1 * r1), r2 + dt * (-ck2 * r2 + b0 * delta_u)
             d1_hat += dt * eta_d1 * (pz2 * px1 - l_d1 * (d1_hat - d10))
             d2_hat += dt * eta_d2 * (pz2 * px2 - l_d2 * (d2_hat - d20))
             D_hat += dt * eta_D * (abs(pz2) - l_D * (D_hat - D0))

@@ -19,7 +19,7 @@ import yaml
 from pam_control.core.controller import ControllerConfig
 from pam_control.core.errors import ConfigError
 from pam_control.core.model import PlantConfig, derived_coefficients
-from pam_control.core.params import build, deep_merge, param, set_dotted
+from pam_control.core.params import build, deep_merge, param, set_dotted, to_dict
 from pam_control.core.reference import ReferenceConfig
 
 
@@ -42,6 +42,22 @@ class SimConfig:
                                low=0.0, low_open=True)
     signal_bound: float = param(1e6, description='|v|, |r1|, |r2| or an estimate beyond this '
                                                  'counts as diverged', low=0.0, low_open=True)
+    noise_x1: float = param(0.0, description='sampled mode: std of white Gaussian noise on the '
+                                             'measured x1 the controller gets', unit='rad',
+                            low=0.0)
+    noise_x2: float = param(0.0, description='sampled mode: std of the noise on the measured x2',
+                            unit='rad/s', low=0.0)
+    noise_seed: int = param(0, description='seed of the measurement noise', low=0)
+    measurement_delay: float = param(0.0, description='sampled mode: the controller gets the '
+                                                      'measurement this much late (rounded to '
+                                                      'whole control periods)', unit='s',
+                                     low=0.0, high=1.0)
+    change_at: float = param(math.inf, description='sampled mode: time at which the plant '
+                                                   'parameters change to ``change``; inf = never',
+                             unit='s', low=0.0, allow_inf=True)
+    change: str = param('', description='the plant change: space-separated dotted overrides of '
+                                        'plant.* keys, e.g. "plant.linear.d2=1.3 '
+                                        'plant.linear.b0=1.6"')
 
 
 @dataclass(frozen=True)
@@ -170,7 +186,29 @@ def load_scenario(spec: str | dict[str, Any], overrides: list[str] | tuple[str, 
     for text in overrides:
         key, value = parse_override(text)
         set_dotted(data, key, value)
-    return build(Scenario, data)
+    sc = build(Scenario, data)
+    changed_plant(sc)           # a bad sim.change fails here, at load, not mid-run
+    return sc
+
+
+def changed_plant(sc: Scenario) -> PlantConfig | None:
+    """The plant after ``sim.change`` (None when there is no change).
+
+    Raises:
+        ConfigError: a change key outside plant.*, or a changed plant that does not validate.
+    """
+    if not sc.sim.change.strip():
+        return None
+    data = to_dict(sc.plant)
+    for text in sc.sim.change.split():
+        key, value = parse_override(text)
+        if not key.startswith('plant.'):
+            raise ConfigError('sim.change', f'{key!r}: only plant.* parameters can change')
+        set_dotted(data, key[len('plant.'):], value)
+    try:
+        return build(PlantConfig, data, 'plant')
+    except ConfigError as exc:
+        raise ConfigError('sim.change', str(exc)) from exc
 
 
 def resolve_b0(sc: Scenario) -> float:

@@ -8,6 +8,12 @@ Two modes:
 - ``continuous`` (for comparison with the paper's figures): the controller's states (14), (28)
   join the plant's in one RK4 integration, the law (26) evaluated at every stage.
 
+The sampled mode can also add what a real loop has (``sim.*``): white Gaussian noise on the
+measurement the controller gets, a measurement delay of whole control periods, and a change of
+the plant's parameters at ``change_at``. The recorded x1, x2 and the metrics are the true
+state's; the controller's own signals (e among them) are what it computed from what it got. Any
+object with the controller's ``step`` signature can be passed in (the baselines are).
+
 A run that leaves its bounds (``sim.state_bound``, ``sim.signal_bound``) or produces a
 non-finite value stops cleanly at that sample: the series end there, nothing NaN or inf is
 written, and the metrics say ``bounded: false`` with the time and the reason.
@@ -16,6 +22,7 @@ written, and the metrics say ``bounded: false`` with the time and the reason.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,13 +30,13 @@ import numpy as np
 
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
                                          command, law, project, rates)
-from pam_control.core.errors import NumericalError
+from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.integrators import rk4_step, rk4_step2
 from pam_control.core.metrics import compute_metrics
 from pam_control.core.model import derived_coefficients, make_plant, sat
 from pam_control.core.params import to_dict
 from pam_control.core.reference import make_reference
-from pam_control.core.scenario import Scenario, resolve_b0
+from pam_control.core.scenario import Scenario, changed_plant, resolve_b0
 
 #: Columns of a simulation: time, state, reference, the input the valve applied over
 #: [t, t + period), then every controller signal (see controller.Signals).
@@ -61,27 +68,49 @@ def _left_bounds(sc: Scenario, x1: float, x2: float, sig: tuple[float, ...]) -> 
     return None
 
 
-def _run_sampled(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, float | None]:
+def _run_sampled(sc: Scenario, ctrl: Any = None
+                 ) -> tuple[list[tuple[float, ...]], str | None, float | None]:
     plant = make_plant(sc.plant)
     ref = make_reference(sc.reference)
-    ctrl = AdaptiveBacksteppingController(sc.controller, resolve_b0(sc))
+    if ctrl is None:
+        ctrl = AdaptiveBacksteppingController(sc.controller, resolve_b0(sc))
     deriv = getattr(plant, '_deriv', plant.deriv)   # the physical plant's closure, no hop
     constrain, u_M = plant.constrain, plant.u_M
     step = ctrl.step
-    Tc = 1.0 / sc.sim.control_rate
-    n = int(round(sc.sim.duration * sc.sim.control_rate))
-    m = sc.sim.substeps
+    sim = sc.sim
+    Tc = 1.0 / sim.control_rate
+    n = int(round(sim.duration * sim.control_rate))
+    m = sim.substeps
     h = Tc / m
-    B, S = sc.sim.state_bound, sc.sim.signal_bound
+    B, S = sim.state_bound, sim.signal_bound
     x1, x2 = sc.plant.x0
     u_prev: float | None = None
     rows: list[tuple[float, ...]] = []
     append = rows.append
+    # what a real loop adds: measurement noise, measurement delay, a plant that changes
+    noisy = sim.noise_x1 > 0.0 or sim.noise_x2 > 0.0
+    rng = np.random.default_rng(sim.noise_seed)
+    delay = int(round(sim.measurement_delay * sim.control_rate))
+    past: deque[tuple[float, float]] = deque(maxlen=delay + 1)
+    after = changed_plant(sc)
+    k_change = (int(math.ceil(sim.change_at * sim.control_rate - 1e-9))
+                if after is not None and sim.change_at != math.inf else -1)
     for k in range(n + 1):
         t = k * Tc
+        if k == k_change:
+            plant = make_plant(after)
+            deriv = getattr(plant, '_deriv', plant.deriv)
+            constrain, u_M = plant.constrain, plant.u_M
         yr, yrd, yrdd = ref(t)
+        y1, y2 = x1, x2
+        if delay:
+            past.append((x1, x2))
+            y1, y2 = past[0]
+        if noisy:
+            w1, w2 = rng.standard_normal(2)
+            y1, y2 = y1 + sim.noise_x1 * w1, y2 + sim.noise_x2 * w2
         try:
-            sig = step(x1, x2, yr, yrd, yrdd, u_prev, Tc)
+            sig = step(y1, y2, yr, yrd, yrdd, u_prev, Tc)
         except NumericalError as exc:
             return rows, f'non-finite value: {exc}', t
         u = sat(sig.v_cmd, u_M)
@@ -148,21 +177,34 @@ def _run_continuous(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, 
     return rows, None, None
 
 
-def simulate(sc: Scenario) -> SimResult:
+def simulate(sc: Scenario, controller: Any = None) -> SimResult:
     """Run one scenario and compute its metrics.
 
     Args:
         sc: a validated scenario.
+        controller: a controller object to use instead of the scenario's (anything with the
+            ``step`` of :class:`AdaptiveBacksteppingController`, e.g. a baseline); sampled mode
+            only.
 
     Returns:
         The series (one array per name in :data:`COLUMNS`) and the metrics, which also hold
         every resolved parameter.
     """
-    run = _run_continuous if sc.sim.mode == 'continuous' else _run_sampled
-    rows, reason, t_fail = run(sc)
+    if sc.sim.mode == 'continuous':
+        if controller is not None:
+            raise ConfigError('sim.mode', 'a controller object runs in the sampled mode only')
+        if (sc.sim.noise_x1 or sc.sim.noise_x2 or sc.sim.measurement_delay
+                or sc.sim.change.strip()):
+            raise ConfigError('sim.mode', 'noise, delay and change need the sampled mode')
+        rows, reason, t_fail = _run_continuous(sc)
+    else:
+        rows, reason, t_fail = _run_sampled(sc, controller)
     arr = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
     data = {name: arr[:, j].copy() for j, name in enumerate(COLUMNS)}
-    metrics = compute_metrics(data['t'], data['e'], data['u_applied'], data['v_cmd'],
+    # the true tracking error (the controller's e is what it measured; equal without noise or
+    # delay)
+    metrics = compute_metrics(data['t'], data['x1'] - data['y_r'], data['u_applied'],
+                              data['v_cmd'],
                               t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band,
                               bounded=reason is None, t_unbounded=t_fail, reason=reason)
     metrics['parameters'] = resolved_parameters(sc)

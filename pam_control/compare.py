@@ -1,0 +1,268 @@
+"""Controller comparison: the paper's controller against its own variants and a tuned PID.
+
+ROS-free; ``benchmarks/report.py`` turns it into ``docs/benchmarks.md``.
+
+Controllers (:data:`CONTROLLERS`):
+
+- ``paper_sign``: the paper's law with sign(z2) D_hat, as printed in (26);
+- ``paper_tanh``: the same with tanh(z2 / boundary_layer) D_hat (the smooth variant);
+- ``no_aux``: the paper's law without the auxiliary system, r1 = r2 = 0 (what (14) buys);
+- ``pid``: :class:`~pam_control.core.baselines.PIDController`, back-calculation anti-windup,
+  tuned by :func:`tune_pid`.
+
+PID tuning (:func:`tune_pid`), the same for every plant and reproducible: the gains are searched
+on the plant's nominal sin scenario, in units normalised by the controller's b0 (kp = Kp / b0,
+ki = Kp / (b0 Ti), kd = Kp Td / b0), subject to a noise budget (:data:`NOISE_BUDGET`: the
+command noise that the sensor noise of the noise cases would cause stays within 10 % of u_M),
+over the grid Kp in :data:`KP_GRID`, 1/Ti in
+:data:`INV_TI_GRID`, Td in :data:`TD_GRID`, then a pattern search: a 3 x 3 x 3 grid of factors
+0.6 / 1 / 1.6 around the best, repeated until the centre stays best (at most
+:data:`MAX_REFINE` rounds); the objective is the RMS error over t >= metrics.t_start, and
+a run that leaves its bounds is never chosen. The tuned PID then runs, unchanged, on every
+scenario of that plant (so on the perturbed ones it is as untuned as the paper's controller).
+
+Monte Carlo (:func:`monte_carlo`): d1 and d2 each drawn uniformly in +-50 %, the plant's b0 in
++-20 % (the controller keeps the nominal b0), u_M in +-30 % and the initial state shifted
+uniformly by +-0.5 rad and +-0.5 rad/s, from one seeded generator; every controller sees the
+same draws. Runs go through any :class:`concurrent.futures.Executor` (a process pool by default;
+a Dask or Ray executor can be passed in unchanged): tasks are plain tuples, results plain dicts.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_control.core.baselines import PIDConfig, PIDController
+from pam_control.core.errors import ConfigError
+from pam_control.core.params import build
+from pam_control.core.scenario import Scenario, load_scenario, resolve_b0
+from pam_control.core.simulator import simulate
+
+CONTROLLERS: tuple[str, ...] = ('paper_sign', 'paper_tanh', 'no_aux', 'pid')
+LABELS: dict[str, str] = {'paper_sign': 'paper, sign(z2)', 'paper_tanh': 'paper, tanh (smooth)',
+                          'no_aux': 'no auxiliary (r1 = r2 = 0)',
+                          'pid': 'PID + back-calculation'}
+_OVERRIDES: dict[str, tuple[str, ...]] = {
+    'paper_sign': ('controller.robust.d_term=sign',),
+    'paper_tanh': ('controller.robust.d_term=tanh',),
+    'no_aux': ('controller.auxiliary=disabled',),
+    'pid': (),
+}
+METRIC_KEYS: tuple[str, ...] = ('rms_error', 'max_abs_error', 'settling_time',
+                                'total_variation_u', 'saturation_fraction', 'bounded',
+                                't_unbounded', 'reason')
+
+KP_GRID: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0)
+INV_TI_GRID: tuple[float, ...] = (0.0, 0.2, 1.0, 5.0)
+TD_GRID: tuple[float, ...] = (0.0, 0.05, 0.2, 0.5, 1.0)
+REFINE: tuple[float, ...] = (0.6, 1.0, 1.6)
+MAX_REFINE = 8
+#: The tuning's noise budget: gains whose command noise under the sensor noise of the noise
+#: cases (SIGMA_X1 rad, SIGMA_X2 rad/s), sqrt((kp SIGMA_X1)^2 + (kd SIGMA_X2)^2), exceeds
+#: NOISE_BUDGET u_M are not allowed. Without a bound the best PID on a noise-free, delay-free
+#: 1 kHz loop is a relay: the search drives the gains up without end.
+SIGMA_X1, SIGMA_X2, NOISE_BUDGET = 0.002, 0.02, 0.1
+
+
+@dataclass(frozen=True)
+class Case:
+    """One row group of the table: a scenario, what is added to it, and its plant family."""
+
+    label: str
+    scenario: str
+    overrides: tuple[str, ...] = ()
+    family: str = 'case1'          # whose tuned PID it uses: case1, case2 or physical
+    paper: bool = False            # one of the paper's four cases
+
+
+FAMILY_TUNING: dict[str, str] = {'case1': 'case1_sin', 'case2': 'case2_sin',
+                                 'physical': 'physical_sin'}
+
+CASES: tuple[Case, ...] = (
+    Case('case1_sin', 'case1_sin', paper=True),
+    Case('case1_exp', 'case1_exp', paper=True),
+    Case('case2_sin', 'case2_sin', family='case2', paper=True),
+    Case('case2_exp', 'case2_exp', family='case2', paper=True),
+    Case('physical_sin', 'physical_sin', family='physical'),
+    Case('physical_step', 'physical_step', family='physical'),
+    Case('case1_sin + sensor noise (2 mrad, 20 mrad/s)', 'case1_sin',
+         ('sim.noise_x1=0.002', 'sim.noise_x2=0.02', 'sim.noise_seed=1')),
+    Case('physical_sin + sensor noise (2 mrad, 20 mrad/s)', 'physical_sin',
+         ('sim.noise_x1=0.002', 'sim.noise_x2=0.02', 'sim.noise_seed=1'), family='physical'),
+    Case('case1_sin + 1 ms measurement delay', 'case1_sin', ('sim.measurement_delay=0.001',)),
+    Case('case1_sin + 5 ms measurement delay', 'case1_sin', ('sim.measurement_delay=0.005',)),
+    Case('physical_sin + 5 ms measurement delay', 'physical_sin',
+         ('sim.measurement_delay=0.005',), family='physical'),
+    Case('case1_sin, at 10 s: d2 x1.5, b0 x0.8', 'case1_sin',
+         ('sim.change_at=10.0', 'sim.change=plant.linear.d2=0.975 plant.linear.b0=1.6')),
+    Case('physical_sin, at 10 s: inertia J x2', 'physical_sin',
+         ('sim.change_at=10.0', 'sim.change=plant.physical.J=0.1'), family='physical'),
+)
+
+#: A task for :func:`run_task`: (scenario, overrides, PID gains as a dict or None).
+Task = tuple[str, tuple[str, ...], 'dict[str, Any] | None']
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Run one simulation; picklable in and out, so any executor can run it."""
+    scenario, overrides, pid = task
+    sc = load_scenario(scenario, list(overrides))
+    ctrl = PIDController(build(PIDConfig, pid, 'pid')) if pid is not None else None
+    m = simulate(sc, ctrl).metrics
+    return {k: m[k] for k in METRIC_KEYS}
+
+
+def task_for(case: Case, kind: str, pid: PIDConfig | None,
+             extra: Sequence[str] = ()) -> Task:
+    """The task of one controller on one case (``pid`` is needed for kind ``pid``)."""
+    if kind not in CONTROLLERS:
+        raise ConfigError('controller', f'{kind!r}: expected one of {", ".join(CONTROLLERS)}')
+    if kind == 'pid' and pid is None:
+        raise ConfigError('controller', 'the PID needs its gains (tune_pid)')
+    ov = tuple(case.overrides) + _OVERRIDES[kind] + tuple(extra)
+    return (case.scenario, ov, asdict(pid) if kind == 'pid' and pid is not None else None)
+
+
+def run_all(tasks: Iterable[Task], executor: Executor | None = None,
+            workers: int | None = None) -> list[dict[str, Any]]:
+    """Run tasks through ``executor`` (default: a process pool of ``workers``), in order."""
+    tasks = list(tasks)
+    if executor is None:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as ex:
+            return run_all(tasks, ex)
+    futures = [executor.submit(run_task, t) for t in tasks]
+    return [f.result() for f in futures]
+
+
+def _score(m: dict[str, Any]) -> float:
+    rms = m['rms_error']
+    return rms if m['bounded'] and rms is not None and math.isfinite(rms) else math.inf
+
+
+def pid_from_normalised(Kp: float, inv_Ti: float, Td: float, b0: float) -> PIDConfig:
+    """PID gains from the b0-normalised ones (see the module docstring)."""
+    return PIDConfig(kp=Kp / b0, ki=Kp * inv_Ti / b0, kd=Kp * Td / b0)
+
+
+def tune_pid(scenario: str, executor: Executor | None = None, workers: int | None = None
+             ) -> tuple[PIDConfig, dict[str, Any]]:
+    """The documented grid search (module docstring) on one scenario.
+
+    Returns:
+        The best gains and a record of the search: normalised gains, RMS, runs.
+    """
+    sc = load_scenario(scenario)
+    b0 = resolve_b0(sc)
+    grid = [(kp, it, td) for kp in KP_GRID for it in INV_TI_GRID for td in TD_GRID]
+    best, best_s, runs = _search(scenario, grid, b0, executor, workers)
+    rounds = 0
+    while math.isfinite(best_s) and rounds < MAX_REFINE:   # pattern search around the best
+        kp0, it0, td0 = best
+        fine = list(dict.fromkeys((kp0 * a, it0 * b, td0 * c)
+                                  for a in REFINE for b in REFINE for c in REFINE))
+        cand, cand_s, n = _search(scenario, fine, b0, executor, workers)
+        runs += n
+        rounds += 1
+        if not cand_s < best_s:
+            break                       # the best is the centre: a local optimum
+        best, best_s = cand, cand_s
+    if not math.isfinite(best_s):
+        raise ConfigError('pid', f'no PID on the grid keeps {scenario} bounded')
+    return pid_from_normalised(*best, b0), {
+        'scenario': scenario, 'b0': b0, 'Kp': best[0], 'inv_Ti': best[1], 'Td': best[2],
+        'rms_error': best_s, 'runs': runs, 'refine_rounds': rounds}
+
+
+def _search(scenario: str, grid: list[tuple[float, float, float]], b0: float,
+            executor: Executor | None, workers: int | None
+            ) -> tuple[tuple[float, float, float], float, int]:
+    u_M = load_scenario(scenario).plant.u_M
+    pids = [pid_from_normalised(*g, b0) for g in grid]
+    ok = [math.hypot(p.kp * SIGMA_X1, p.kd * SIGMA_X2) <= NOISE_BUDGET * u_M for p in pids]
+    tasks: list[Task] = [(scenario, (), asdict(p)) for p, k in zip(pids, ok) if k]
+    res = iter(run_all(tasks, executor, workers))
+    scores = [_score(next(res)) if k else math.inf for k in ok]
+    i = int(np.argmin(scores))         # ties: the first, i.e. the smallest gains
+    return grid[i], scores[i], len(grid)
+
+
+def draws(sc: Scenario, n: int, seed: int) -> list[tuple[str, ...]]:
+    """n seeded parameter draws for a linear-plant scenario, as overrides (module docstring)."""
+    if sc.plant.model != 'linear' or sc.plant.linear is None:
+        raise ConfigError('plant.model', 'the Monte Carlo draws perturb the linear model (48)')
+    lin, rng = sc.plant.linear, np.random.default_rng(seed)
+    b0_nominal = resolve_b0(sc)
+    out = []
+    for _ in range(n):
+        f = [float(x) for x in rng.uniform([0.5, 0.5, 0.8, 0.7, -0.5, -0.5],
+                                           [1.5, 1.5, 1.2, 1.3, 0.5, 0.5])]
+        out.append((f'plant.linear.d1={lin.d1 * f[0]!r}', f'plant.linear.d2={lin.d2 * f[1]!r}',
+                    f'plant.linear.b0={lin.b0 * f[2]!r}', f'plant.u_M={sc.plant.u_M * f[3]!r}',
+                    f'plant.x0=[{sc.plant.x0[0] + f[4]!r}, {sc.plant.x0[1] + f[5]!r}]',
+                    f'controller.b0={b0_nominal!r}'))
+    return out
+
+
+def monte_carlo(case: Case, kinds: Sequence[str], n: int, seed: int,
+                pids: dict[str, PIDConfig], executor: Executor | None = None,
+                workers: int | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Every controller of ``kinds`` on the same n draws of ``case``; metrics per draw."""
+    ds = draws(load_scenario(case.scenario, list(case.overrides)), n, seed)
+    tasks = [task_for(case, k, pids.get(case.family), d) for k in kinds for d in ds]
+    res = run_all(tasks, executor, workers)
+    return {k: res[i * n:(i + 1) * n] for i, k in enumerate(kinds)}
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Share bounded and the RMS error distribution over the bounded draws."""
+    rms = np.array([m['rms_error'] for m in runs if m['bounded'] and m['rms_error'] is not None])
+    q = (lambda p: float(np.percentile(rms, p))) if rms.size else (lambda p: math.nan)
+    return {'n': len(runs), 'bounded_share': sum(m['bounded'] for m in runs) / max(len(runs), 1),
+            'rms_median': q(50), 'rms_p90': q(90), 'rms_max': q(100)}
+
+
+def numpy_step(state: dict[str, Any], cfg: Any, b0: float, x1: float, x2: float, y_r: float,
+               y_r_dot: float, y_r_ddot: float, u: float | None, dt: float) -> np.ndarray:
+    """The controller's step written with numpy (vector state, np ufuncs), for the speed
+    comparison only: same law, same discretisation as AdaptiveBacksteppingController.step
+    (sign or tanh D term, no projection, no v_limit).
+
+    ``state`` holds 'th' = [r1, r2, d1_hat, d2_hat, D_hat] and 'prev' = [x1, x2, z2, v] or None.
+    Returns [v, z1, z2, r1, r2, d1_hat, d2_hat, D_hat].
+    """
+    g, a, rb = cfg.gains, cfg.adaptation, cfg.robust
+    th = state['th']
+    prev = state['prev']
+    if prev is not None:
+        px1, px2, pz2, pv = prev
+        du = (pv if u is None else u) - pv
+        rate = np.array([th[1] - g.ck1 * th[0], -g.ck2 * th[1] + b0 * du,
+                         a.eta_d1 * (pz2 * px1 - a.l_d1 * (th[2] - a.d10)),
+                         a.eta_d2 * (pz2 * px2 - a.l_d2 * (th[3] - a.d20)),
+                         a.eta_D * (np.abs(pz2) - a.l_D * (th[4] - a.D0))])
+        th = th + dt * rate
+        th[4] = np.maximum(th[4], 0.0)
+        state['th'] = th
+    r1, r2, d1h, d2h, Dh = th
+    z1 = x1 - y_r - r1
+    alpha1 = -g.c1 * z1 - g.ck1 * r1
+    z2 = x2 - alpha1 - y_r_dot - r2
+    r1_dot = r2 - g.ck1 * r1
+    alpha1_dot = -g.c1 * (x2 - y_r_dot - r1_dot) - g.ck1 * r1_dot
+    sgn = np.sign(z2) if rb.d_term == 'sign' else np.tanh(z2 / rb.boundary_layer)
+    delta = rb.delta_c + rb.delta_x1 * np.abs(x1) + rb.delta_x2 * np.abs(x2)
+    xi = z2 * delta / rb.epsilon
+    q = rb.delta0 ** 2 - xi * xi
+    psi = np.where(np.abs(xi) >= rb.delta0, np.sign(xi), xi / (q * q + np.abs(xi)))
+    alpha_bar = (-z1 - g.c2 * z2 - d1h * x1 - d2h * x2 + y_r_ddot - sgn * Dh - g.ck2 * r2
+                 + alpha1_dot - delta * psi)
+    v = alpha_bar / b0 if cfg.v_form == 'inverse_b0' else alpha_bar
+    state['prev'] = (x1, x2, z2, v)
+    return np.array([v, z1, z2, r1, r2, d1h, d2h, Dh], dtype=float)
