@@ -29,6 +29,55 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def run_loop(rate: float = 1000.0, duration: float = 60.0, lockstep: bool = False,
+             scenario: str = 'physical_sin') -> dict:
+    """Run one loop of separate processes; its figures as a dict."""
+    tmp = Path(tempfile.mkdtemp(prefix='pam_bench_'))
+    stats = tmp / 'stats.json'
+    mode = 'lockstep' if lockstep else 'wall'
+    extra = {'plant_sim': {'node.physics_rate': rate, 'node.publish_rate': rate,
+                           'node.control_rate': rate, 'node.stats_file': str(stats)}}
+    params = tmp / 'params.yaml'
+    params.write_text(yaml.safe_dump(node_params(scenario, mode, duration, [], extra)))
+    env = child_env(150 + os.getpid() % 50)
+    procs = {}
+    c0: dict = {}
+    c1: dict = {}
+    try:
+        for name in ('adaptive_controller', 'reference', 'plant_sim'):
+            procs[name] = start_node(name, params, tmp / f'{name}.log', env)
+        t_start = time.monotonic()
+        time.sleep(min(5.0, 0.2 * duration))
+        c0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
+        w0 = time.monotonic()
+        procs['plant_sim'].wait(timeout=120 + 3 * duration)
+        w1 = time.monotonic()
+        wall = w1 - t_start
+    finally:
+        for n, p in procs.items():
+            try:
+                c1[n] = cpu_seconds(p.pid)
+            except (FileNotFoundError, ProcessLookupError):
+                c1[n] = None
+        stop_all(procs)
+    s = json.loads(stats.read_text())
+    cpu = {}
+    for n in procs:
+        if c1.get(n) is not None:
+            cpu[n] = 100 * (c1[n] - c0[n]) / (w1 - w0)
+        elif n == 'plant_sim':
+            cpu[n] = 100 * s['cpu_fraction']        # its own count (the process has ended)
+    return {'mode': mode, 'rate': rate, 'duration': duration, 'scenario': scenario,
+            'published': s['joint_states_published'], 'received': s['commands_received'],
+            'lost': s['commands_lost'], 'ignored': s['ignored_commands'],
+            'lockstep_timeouts': s['lockstep_timeouts'], 'p50_ms': s['latency_p50_ms'],
+            'p99_ms': s['latency_p99_ms'], 'max_ms': s['latency_max_ms'],
+            'command_rate_hz': s['commands_received'] / max(s['sim_time_s'], 1e-9)
+            if not lockstep else None,
+            'rtf': s['sim_time_s'] / s['loop_wall_s'] if lockstep else None,
+            'loop_wall_s': s['loop_wall_s'], 'wall_with_startup_s': wall, 'cpu': cpu}
+
+
 def main() -> None:
     """Run one loop and print its figures."""
     ap = argparse.ArgumentParser()
@@ -37,50 +86,20 @@ def main() -> None:
     ap.add_argument('--lockstep', action='store_true')
     ap.add_argument('--scenario', default='physical_sin')
     args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix='pam_bench_'))
-    stats = tmp / 'stats.json'
-    mode = 'lockstep' if args.lockstep else 'wall'
-    extra = {'plant_sim': {'node.physics_rate': args.rate, 'node.publish_rate': args.rate,
-                           'node.control_rate': args.rate, 'node.stats_file': str(stats)}}
-    params = tmp / 'params.yaml'
-    params.write_text(yaml.safe_dump(node_params(args.scenario, mode, args.duration, [], extra)))
-    env = child_env(150 + os.getpid() % 50)
-    procs = {}
-    try:
-        for name in ('adaptive_controller', 'reference', 'plant_sim'):
-            procs[name] = start_node(name, params, tmp / f'{name}.log', env)
-        t_start = time.monotonic()
-        time.sleep(min(5.0, 0.2 * args.duration))
-        c0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
-        w0 = time.monotonic()
-        procs['plant_sim'].wait(timeout=120 + 3 * args.duration)
-        w1 = time.monotonic()
-        wall = w1 - t_start
-    finally:
-        c1 = {}
-        for n, p in procs.items():
-            try:
-                c1[n] = cpu_seconds(p.pid)
-            except (FileNotFoundError, ProcessLookupError):
-                c1[n] = None
-        stop_all(procs)
-    s = json.loads(stats.read_text())
-    print(f'mode {mode}, {args.rate:g} Hz, {args.duration:g} s simulated, scenario '
+    r = run_loop(args.rate, args.duration, args.lockstep, args.scenario)
+    print(f'mode {r["mode"]}, {args.rate:g} Hz, {args.duration:g} s simulated, scenario '
           f'{args.scenario}; machine {os.cpu_count()} cores, Python {sys.version.split()[0]}')
-    print(f'  joint_states published: {s["joint_states_published"]}')
-    print(f'  commands received: {s["commands_received"]}, lost: {s["commands_lost"]}, '
-          f'ignored: {s["ignored_commands"]}, lockstep timeouts: {s["lockstep_timeouts"]}')
-    print(f'  JointState -> command latency: p50 {s["latency_p50_ms"]:.3f} ms, '
-          f'p99 {s["latency_p99_ms"]:.3f} ms, max {s["latency_max_ms"]:.3f} ms')
+    print(f'  joint_states published: {r["published"]}')
+    print(f'  commands received: {r["received"]}, lost: {r["lost"]}, '
+          f'ignored: {r["ignored"]}, lockstep timeouts: {r["lockstep_timeouts"]}')
+    print(f'  JointState -> command latency: p50 {r["p50_ms"]:.3f} ms, '
+          f'p99 {r["p99_ms"]:.3f} ms, max {r["max_ms"]:.3f} ms')
     if args.lockstep:
-        print(f'  real-time factor: {s["sim_time_s"] / s["loop_wall_s"]:.2f} (sim '
-              f'{s["sim_time_s"]:.2f} s in {s["loop_wall_s"]:.2f} s of loop; '
-              f'{wall:.2f} s with process start-up and discovery)')
-    for n in procs:
-        if c1.get(n) is not None:
-            print(f'  CPU {n}: {100 * (c1[n] - c0[n]) / (w1 - w0):.1f} % of one core')
-        elif n == 'plant_sim':
-            print(f'  CPU {n}: {100 * s["cpu_fraction"]:.1f} % of one core (its own count)')
+        print(f'  real-time factor: {r["rtf"]:.2f} (sim {args.duration:.2f} s in '
+              f'{r["loop_wall_s"]:.2f} s of loop; {r["wall_with_startup_s"]:.2f} s with process '
+              'start-up and discovery)')
+    for n, c in r['cpu'].items():
+        print(f'  CPU {n}: {c:.1f} % of one core')
 
 
 if __name__ == '__main__':

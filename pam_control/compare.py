@@ -100,6 +100,8 @@ CASES: tuple[Case, ...] = (
     Case('case1_sin + 5 ms measurement delay', 'case1_sin', ('sim.measurement_delay=0.005',)),
     Case('physical_sin + 5 ms measurement delay', 'physical_sin',
          ('sim.measurement_delay=0.005',), family='physical'),
+    Case('case1_sin, at 10 s: b0 x0.8', 'case1_sin',
+         ('sim.change_at=10.0', 'sim.change=plant.linear.b0=1.6')),
     Case('case1_sin, at 10 s: d2 x1.5, b0 x0.8', 'case1_sin',
          ('sim.change_at=10.0', 'sim.change=plant.linear.d2=0.975 plant.linear.b0=1.6')),
     Case('physical_sin, at 10 s: inertia J x2', 'physical_sin',
@@ -266,3 +268,36 @@ def numpy_step(state: dict[str, Any], cfg: Any, b0: float, x1: float, x2: float,
     v = alpha_bar / b0 if cfg.v_form == 'inverse_b0' else alpha_bar
     state['prev'] = (x1, x2, z2, v)
     return np.array([v, z1, z2, r1, r2, d1h, d2h, Dh], dtype=float)
+
+
+def solve_ivp_loop(sc: Scenario, duration: float) -> dict[str, np.ndarray]:
+    """The sampled loop of the simulator with ``scipy.integrate.solve_ivp`` (RK45, its default
+    tolerances) integrating the plant over each control period under a zero-order hold: the
+    naive way to write it, for the speed comparison. Same controller, plant and saturation.
+
+    Returns:
+        t, x1, x2 at the samples.
+    """
+    from scipy.integrate import solve_ivp       # a benchmark-only dependency
+
+    from pam_control.core.controller import AdaptiveBacksteppingController
+    from pam_control.core.model import make_plant, sat
+    from pam_control.core.reference import make_reference
+    plant = make_plant(sc.plant)
+    ref = make_reference(sc.reference)
+    ctrl = AdaptiveBacksteppingController(sc.controller, resolve_b0(sc))
+    Tc = 1.0 / sc.sim.control_rate
+    n = int(round(duration * sc.sim.control_rate))
+    x1, x2 = sc.plant.x0
+    u_prev: float | None = None
+    out = np.empty((n + 1, 3))
+    for k in range(n + 1):
+        t = k * Tc
+        out[k] = t, x1, x2
+        sig = ctrl.step(x1, x2, *ref(t), u_prev, Tc)
+        u = sat(sig.v_cmd, plant.u_M)
+        sol = solve_ivp(lambda tt, y, u=u: plant.deriv(tt, y[0], y[1], u), (t, t + Tc),
+                        (x1, x2))
+        x1, x2 = plant.constrain(float(sol.y[0, -1]), float(sol.y[1, -1]))
+        u_prev = u
+    return {'t': out[:, 0], 'x1': out[:, 1], 'x2': out[:, 2]}

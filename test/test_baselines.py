@@ -165,3 +165,11 @@ class _Serial:
             def result(self):
                 return self.v
         return F(fn(*args))
+
+
+def test_solve_ivp_loop_simulates_the_same_loop():
+    sc = load_scenario('case1_sin', ['sim.duration=0.5'])
+    a = simulate(sc)
+    b = compare.solve_ivp_loop(sc, 0.5)
+    assert len(b['t']) == len(a['t']) == 501
+    assert np.max(np.abs(a['x1'] - b['x1'])) < 1e-3      # RK45 at its default tolerances

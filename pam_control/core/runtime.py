@@ -39,10 +39,16 @@ class PlantSimSettings:
                                     low=0.001, high=60.0)
     safe_voltage: float = param(0.0, description='u applied when the watchdog engages',
                                 unit='V', low=-100.0, high=100.0)
-    startup_timeout: float = param(30.0, description='lockstep: longest wait for the '
-                                                     'controller and reference to be '
-                                                     'discovered before the first step',
+    startup_timeout: float = param(30.0, description='longest wait for peers before the first '
+                                                     'step (lockstep; wall mode with '
+                                                     'wall_wait_subscribers)',
                                    unit='s', low=0.0, high=600.0, read_only=True)
+    wall_wait_subscribers: int = param(0, description='wall mode: joint_states subscribers to '
+                                                      'wait for (at most startup_timeout) '
+                                                      'before the first sample, so a recorder '
+                                                      'gets it; 0 = start at once, as a valve '
+                                                      'driver does', low=0, high=100,
+                                       read_only=True)
     wait_for_subscribers: int = param(1, description='lockstep: joint_states subscribers to '
                                                      'wait for before the first step (the '
                                                      'controller, plus a recorder)',

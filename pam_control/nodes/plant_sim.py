@@ -153,6 +153,12 @@ class PlantSim(Node):
 
     def _run_wall(self) -> None:
         s = self.settings
+        if s.wall_wait_subscribers:
+            end = time.monotonic() + s.startup_timeout
+            while self._running and time.monotonic() < end and \
+                    self.pub_js.get_subscription_count() < s.wall_wait_subscribers:
+                time.sleep(0.02)
+            time.sleep(0.5)          # let the matching settle on the subscribers' side too
         h = 1.0 / s.physics_rate
         every = max(1, int(round(s.physics_rate / s.publish_rate)))
         k = 0

@@ -1,0 +1,307 @@
+"""One command for docs/benchmarks.md: how well, and how fast, the controller does its job.
+
+    python benchmarks/report.py            # full: Monte Carlo N = 100, DDS runs of 60 s (~12 min)
+    python benchmarks/report.py --quick    # N = 20, DDS runs of 20 s (~5 min)
+
+Prints the Markdown and writes it to docs/benchmarks.md (``--out`` to change). Sections:
+control quality of the paper's controller (sign and smooth), the controller without auxiliary
+system and a tuned PID with anti-windup on every scenario of pam_control.compare.CASES; the
+Monte Carlo robustness; the software speed, each figure side by side with what it is compared
+against; the targets of the issue, met or not. Everything comes from this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import time
+import timeit
+from concurrent.futures import ProcessPoolExecutor
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from pam_control import compare
+from pam_control.core.controller import AdaptiveBacksteppingController, ControllerConfig
+from pam_control.core.scenario import load_scenario
+from pam_control.core.simulator import simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_loop import run_loop  # noqa: E402
+from bench_recorder import run_recorder  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def machine() -> str:
+    """One paragraph on where the figures come from."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        mem = int(Path('/proc/meminfo').read_text().split()[1]) / 2**20
+        mem_s = f'{mem:.0f} GiB RAM'
+    except (OSError, ValueError, IndexError):
+        mem_s = 'RAM unknown'
+    try:
+        rclpy_v = metadata.version('ros-jazzy-rclpy')
+    except metadata.PackageNotFoundError:
+        rclpy_v = 'not installed'
+    return (f'{cpu}, {os.cpu_count()} cores, {mem_s}; {platform.system()} '
+            f'{platform.release()}; Python {platform.python_version()}; ros-jazzy-rclpy '
+            f'{rclpy_v} (PyPI wheels), EventsExecutor, Fast DDS')
+
+
+def _f(x: float | None, fmt: str = '.3g') -> str:
+    return '—' if x is None or x != x else format(x, fmt)
+
+
+# -- control quality ---------------------------------------------------------------------------
+def quality(ex: ProcessPoolExecutor) -> tuple[dict, dict, dict]:
+    pids, tuning = {}, {}
+    for fam, scen in compare.FAMILY_TUNING.items():
+        pids[fam], tuning[fam] = compare.tune_pid(scen, ex)
+    tasks = [compare.task_for(c, k, pids[c.family]) for c in compare.CASES
+             for k in compare.CONTROLLERS]
+    res = compare.run_all(tasks, ex)
+    rows = {}
+    i = 0
+    for c in compare.CASES:
+        for k in compare.CONTROLLERS:
+            rows[c.label, k] = res[i]
+            i += 1
+    return pids, tuning, rows
+
+
+def verdict(rows: dict, c: compare.Case) -> str:
+    """The paper's controller (sign) against each alternative on RMS error, in words."""
+    p = rows[c.label, 'paper_sign']
+    if not p['bounded']:
+        alive = [compare.LABELS[k] for k in compare.CONTROLLERS[1:]
+                 if rows[c.label, k]['bounded']]
+        return ('**paper (sign) diverges**' + (f'; bounded: {", ".join(alive)}' if alive
+                                               else '; so does every other controller'))
+    out = []
+    for k in ('pid', 'no_aux'):
+        o = rows[c.label, k]
+        if not o['bounded']:
+            out.append(f'{compare.LABELS[k]} diverges')
+        elif abs(o['rms_error'] / p['rms_error'] - 1.0) < 1e-3:
+            out.append(f'ties with {compare.LABELS[k]} (RMS within 0.1 %)')
+        elif o['rms_error'] < p['rms_error']:
+            ratio = p['rms_error'] / o['rms_error']
+            out.append(f'**loses to {compare.LABELS[k]}** (RMS {ratio:.3g}x as large)')
+        else:
+            ratio = o['rms_error'] / p['rms_error']
+            out.append(f'beats {compare.LABELS[k]} (whose RMS is {ratio:.3g}x as large)')
+    return '; '.join(out)
+
+
+def quality_md(rows: dict, pids: dict, tuning: dict) -> list[str]:
+    md = ['## Control quality', '',
+          'Each scenario, each controller, one run (`pam_control.compare`, sampled mode, 1 kHz, '
+          'RK4). RMS and max |e| over t >= 10 s (after the transient); settling: last entry '
+          'into |e| <= 0.05 rad; TV(u): total variation of the applied input, a measure of '
+          'chattering; saturated: share of samples with u != v. "diverges" = the run left '
+          '|x| < 50 or |v|, |r| < 1e6 (the time is given).', '',
+          '| scenario | controller | RMS e [rad] | max abs e [rad] | settling [s] | TV(u) [V] '
+          '| saturated | bounded |',
+          '|---|---|---|---|---|---|---|---|']
+    for c in compare.CASES:
+        for k in compare.CONTROLLERS:
+            m = rows[c.label, k]
+            b = 'yes' if m['bounded'] else f'**no** (t = {m["t_unbounded"]:.2f} s)'
+            md.append(f'| {c.label} | {compare.LABELS[k]} | {_f(m["rms_error"])} | '
+                      f'{_f(m["max_abs_error"])} | {_f(m["settling_time"], ".2f")} | '
+                      f'{_f(m["total_variation_u"])} | {100 * m["saturation_fraction"]:.1f} % '
+                      f'| {b} |')
+    md += ['', '**Verdict per scenario** (paper, sign(z2) against the others, on RMS error):', '']
+    for c in compare.CASES:
+        md.append(f'- {c.label}: {verdict(rows, c)}')
+    md += ['', '**The PID** (`compare.tune_pid`: b0-normalised grid then pattern search on the '
+           'nominal sin scenario of each plant, RMS objective, noise budget: the command noise '
+           f'from {compare.SIGMA_X1 * 1e3:g} mrad / {compare.SIGMA_X2 * 1e3:g} mrad/s of '
+           f'sensor noise stays within {compare.NOISE_BUDGET:.0%} of u_M; back-calculation '
+           'anti-windup with T_t = sqrt(T_i T_d), or T_i without D):', '',
+           '| plant | tuned on | kp [V/rad] | ki [V/(rad s)] | kd [V s/rad] | RMS there | runs |',
+           '|---|---|---|---|---|---|---|']
+    for fam, p in pids.items():
+        t = tuning[fam]
+        md.append(f'| {fam} | {t["scenario"]} | {p.kp:.4g} | {p.ki:.4g} | {p.kd:.4g} | '
+                  f'{t["rms_error"]:.3g} | {t["runs"]} |')
+    return md
+
+
+def monte_carlo_md(ex: ProcessPoolExecutor, pids: dict, n: int, seed: int) -> list[str]:
+    md = ['', '## Monte Carlo robustness', '',
+          f'N = {n} seeded draws (seed {seed}) per paper case: d1, d2 each x U(0.5, 1.5), the '
+          "plant's b0 x U(0.8, 1.2) (the controller keeps the nominal b0), u_M x U(0.7, 1.3), "
+          'x0 + U(+-0.5 rad, +-0.5 rad/s). Every controller sees the same draws. Runs go '
+          'through a `concurrent.futures` executor (here a process pool; a Dask or Ray '
+          'executor can be passed to `compare.monte_carlo` unchanged). RMS over the bounded '
+          'draws.', '',
+          '| case | controller | bounded | RMS median [rad] | RMS p90 | RMS max |',
+          '|---|---|---|---|---|---|']
+    for c in (c for c in compare.CASES if c.paper):
+        res = compare.monte_carlo(c, compare.CONTROLLERS, n, seed, pids, ex)
+        for k in compare.CONTROLLERS:
+            s = compare.summarise(res[k])
+            md.append(f'| {c.label} | {compare.LABELS[k]} | {100 * s["bounded_share"]:.0f} % '
+                      f'| {_f(s["rms_median"])} | {_f(s["rms_p90"])} | {_f(s["rms_max"])} |')
+    return md
+
+
+# -- software speed ----------------------------------------------------------------------------
+def step_speed() -> tuple[float, float]:
+    """(us per call of the controller's step, us per call of the numpy implementation)."""
+    cfg = ControllerConfig()
+    c = AdaptiveBacksteppingController(cfg, 2.0)
+    c.step(0.5, 0.1, 0.0, 1.0, 0.0, None, 1e-3)
+    f = c.step
+    t_py = min(timeit.repeat(lambda: f(0.5, 0.1, 0.01, 0.99, -0.01, 0.3, 1e-3), number=100_000,
+                             repeat=5)) / 100_000
+    st = {'th': np.array([0.0, 0.0, 0.2, 0.5, 0.0]), 'prev': None}
+    compare.numpy_step(st, cfg, 2.0, 0.5, 0.1, 0.0, 1.0, 0.0, None, 1e-3)
+    t_np = min(timeit.repeat(lambda: compare.numpy_step(st, cfg, 2.0, 0.5, 0.1, 0.01, 0.99,
+                                                        -0.01, 0.3, 1e-3),
+                             number=5_000, repeat=5)) / 5_000
+    return t_py * 1e6, t_np * 1e6
+
+
+def sim_speed() -> tuple[float, float, float]:
+    """(steps/s of the simulator, steps/s of per-sample solve_ivp, max |x1| difference)."""
+    sc = load_scenario('case1_sin')
+    best = min(_timed(lambda: simulate(sc)) for _ in range(3))
+    rk4 = 20_001 / best
+    t = _timed(lambda: compare.solve_ivp_loop(sc, 2.0))
+    ivp = 2_001 / t
+    a = simulate(load_scenario('case1_sin', ['sim.duration=2.0']))
+    b = compare.solve_ivp_loop(sc, 2.0)
+    return rk4, ivp, float(np.max(np.abs(a['x1'] - b['x1'])))
+
+
+def _timed(fn) -> float:  # noqa: ANN001
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def speed_md(dds_duration: float, skip_dds: bool) -> tuple[list[str], dict]:
+    t_py, t_np = step_speed()
+    rk4, ivp, dx = sim_speed()
+    fig = {'step_us': t_py, 'numpy_us': t_np, 'rk4_sps': rk4, 'ivp_sps': ivp}
+    md = ['', '## Software speed', '',
+          '| what | measured | compared with | ratio |', '|---|---|---|---|',
+          f'| one controller step | {t_py:.2f} us/call | numpy implementation of the same law '
+          f'(`compare.numpy_step`): {t_np:.1f} us/call | {t_np / t_py:.0f}x faster |',
+          f'| offline simulator, case1_sin 1 kHz, RK4 | {rk4:,.0f} steps/s | per-sample '
+          f'`solve_ivp` (RK45, default tolerances, ZOH): {ivp:,.0f} steps/s (max abs x1 '
+          f'difference over 2 s: {dx:.1e} rad) | {rk4 / ivp:.0f}x faster |']
+    if skip_dds:
+        md.append('| DDS loop | not run (--skip-dds) | | |')
+        return md, fig
+    loops = {}
+    for rate in (200.0, 500.0, 1000.0):
+        loops[rate] = r = run_loop(rate, dds_duration, False, 'physical_sin')
+        cpu = ', '.join(f'{n} {c:.0f} %' for n, c in r['cpu'].items())
+        md.append(f'| DDS loop, wall clock, {rate:g} Hz, {dds_duration:g} s, 3 processes | '
+                  f'{r["command_rate_hz"]:.1f} commands/s; latency p50 {r["p50_ms"]:.2f} ms, '
+                  f'p99 {r["p99_ms"]:.2f} ms; {r["lost"]} lost; {r["published"]} joint_states '
+                  f'| CPU of one core: {cpu} | |')
+    lock = run_loop(1000.0, min(dds_duration, 10.0), True, 'case1_sin')
+    md.append(f'| lockstep, 1 kHz control, case1_sin | real-time factor {lock["rtf"]:.2f} '
+              f'({lock["lockstep_timeouts"]} timeouts) | wall clock | {lock["rtf"]:.2f}x |')
+    rec = run_recorder(dds_duration)
+    md.append(f'| recorder, all loop topics at 1 kHz, MCAP | {rec["messages_per_s"]:,.0f} '
+              f'messages/s, {rec["cpu"]:.0f} % of one core, {rec["mb_per_min"]:.0f} MB/min '
+              f'| {rec["missing_joint_states"]} of {rec["published"]} joint_states not in the '
+              'bag | |')
+    fig.update(loops=loops, lock=lock, rec=rec)
+    return md, fig
+
+
+# -- targets -----------------------------------------------------------------------------------
+def targets_md(rows: dict, fig: dict) -> list[str]:
+    md = ['', '## Targets', '']
+    lines = []
+    for c in (c for c in compare.CASES if c.paper):
+        p, q = rows[c.label, 'paper_sign'], rows[c.label, 'pid']
+        if p['bounded'] and q['bounded']:
+            ok = p['rms_error'] < q['rms_error']
+            lines.append(f'{c.label}: {"met" if ok else "**NOT met**"} (paper '
+                         f'{p["rms_error"]:.3g}, PID {q["rms_error"]:.3g})')
+        else:
+            lines.append(f'{c.label}: not compared (paper bounded: {p["bounded"]}, PID '
+                         f'bounded: {q["bounded"]})')
+    md.append("- The paper's controller beats the tuned PID on RMS error in every paper case "
+              'where both stay bounded: ' + '; '.join(lines) + '.')
+    lines = []
+    for c in compare.CASES:
+        s, t = rows[c.label, 'paper_sign'], rows[c.label, 'paper_tanh']
+        if not (s['bounded'] and t['bounded']):
+            continue
+        tv = s['total_variation_u'] / max(t['total_variation_u'], 1e-300)
+        rms = t['rms_error'] / s['rms_error']
+        ok = tv >= 2.0 and abs(rms - 1.0) <= 0.1
+        lines.append(f'{c.label}: TV x{tv:.2g} at RMS x{rms:.3g} ({"met" if ok else "not met"})')
+    md.append('- The smooth variant cuts TV(u) >= 2x against sign(z2) at equal RMS (+-10 %): '
+              + '; '.join(lines) + '.')
+    md.append(f'- Controller step <= 2 us: {fig["step_us"]:.2f} us, '
+              f'{"met" if fig["step_us"] <= 2.0 else "**NOT met**"}.')
+    r = fig['rk4_sps'] / fig['ivp_sps']
+    md.append(f'- Offline simulation >= 40x faster than per-sample solve_ivp: {r:.0f}x, '
+              f'{"met" if r >= 40 else "**NOT met**"}.')
+    if 'loops' in fig:
+        lp = fig['loops'][1000.0]
+        ok = lp['p99_ms'] <= 2.0 and lp['lost'] == 0
+        md.append(f'- 1 kHz DDS loop with p99 <= 2 ms and no lost command: p99 '
+                  f'{lp["p99_ms"]:.2f} ms, {lp["lost"]} lost, {"met" if ok else "**NOT met**"}.')
+    return md
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--quick', action='store_true', help='N = 20 draws, DDS runs of 20 s')
+    ap.add_argument('--mc', type=int, default=None, help='Monte Carlo draws per case')
+    ap.add_argument('--seed', type=int, default=2026)
+    ap.add_argument('--dds-duration', type=float, default=None)
+    ap.add_argument('--skip-dds', action='store_true', help='no DDS figures (no ROS needed)')
+    ap.add_argument('--workers', type=int, default=os.cpu_count())
+    ap.add_argument('--out', default=str(ROOT / 'docs' / 'benchmarks.md'))
+    args = ap.parse_args()
+    n = args.mc if args.mc is not None else (20 if args.quick else 100)
+    dds = args.dds_duration if args.dds_duration is not None else (20.0 if args.quick else 60.0)
+    t0 = time.monotonic()
+    with ProcessPoolExecutor(max_workers=args.workers) as ex:
+        pids, tuning, rows = quality(ex)
+        mc = monte_carlo_md(ex, pids, n, args.seed)
+    speed, fig = speed_md(dds, args.skip_dds)    # after the pool: nothing else loads the CPU
+    cmd = 'python benchmarks/report.py' + (' --quick' if args.quick else '') + \
+        (f' --mc {args.mc}' if args.mc is not None else '') + \
+        (' --skip-dds' if args.skip_dds else '')
+    head = ['# Benchmarks: control quality and software speed', '',
+            f'Generated by `{cmd}` on {datetime.date.today().isoformat()} in '
+            f'{time.monotonic() - t0:.0f} s. Machine: {machine()}.', '',
+            'Every figure below comes from that one run; rerun the command to check them. The '
+            'DDS figures depend on the load of the machine (2 shared cores here).', '']
+    md = head + quality_md(rows, pids, tuning) + mc + speed + targets_md(rows, fig)
+    text = '\n'.join(md) + '\n'
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(text)
+    print(f'written to {out}', file=sys.stderr)
+
+
+if __name__ == '__main__':
+    main()
