@@ -6,7 +6,7 @@ Controllers (:data:`CONTROLLERS`):
 
 - ``paper_sign``: the paper's law with sign(z2) D_hat, as printed in (26);
 - ``paper_tanh``: the same with tanh(z2 / boundary_layer) D_hat (the smooth variant);
-- ``no_aux``: the paper's law without the auxiliary system, r1 = r2 = 0 (what (14) buys);
+- ``no_aux``: ``paper_sign`` without the auxiliary system, r1 = r2 = 0 (what (14) buys);
 - ``pid``: :class:`~pam_control.core.baselines.PIDController`, back-calculation anti-windup,
   tuned by :func:`tune_pid`.
 
@@ -52,7 +52,7 @@ LABELS: dict[str, str] = {'paper_sign': 'paper, sign(z2)', 'paper_tanh': 'paper,
 _OVERRIDES: dict[str, tuple[str, ...]] = {
     'paper_sign': ('controller.robust.d_term=sign',),
     'paper_tanh': ('controller.robust.d_term=tanh',),
-    'no_aux': ('controller.auxiliary=disabled',),
+    'no_aux': ('controller.auxiliary=disabled', 'controller.robust.d_term=sign'),
     'pid': (),
 }
 METRIC_KEYS: tuple[str, ...] = ('rms_error', 'max_abs_error', 'settling_time',

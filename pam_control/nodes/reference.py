@@ -4,8 +4,8 @@ Publishes ``reference`` as trajectory_msgs/JointTrajectory for ``pam_joint``: a 
 ``points`` samples, ``point_period`` apart, each with positions [y_r] (rad), velocities
 [y_r_dot] (rad/s), accelerations [y_r_ddot] (rad/s^2) and time_from_start = its time minus
 header.stamp (the first sample's time). A standard, stamped message made for exactly this: a
-trajectory with its derivatives. Sending 20 samples 100 times a second instead of one sample
-1000 times cuts the publishing cost (~0.2 ms of CPU per message here) tenfold, and the controller
+trajectory with its derivatives. Sending 12 samples 100 times a second instead of one sample
+1000 times cuts the publishing cost (0.1-0.2 ms of CPU per message here) tenfold; the controller
 still gets the exact y_r at each control step.
 
 Wall clock: ``rate`` messages per second, t counted from the node's start. With use_sim_time: a
