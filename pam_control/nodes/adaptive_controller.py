@@ -54,6 +54,7 @@ class AdaptiveController(Node):
             ControllerNodeSettings, self._set_names, 'node',
             {n: self.get_parameter(n).value for n in self._set_names})
         self.ctrl = AdaptiveBacksteppingController(self.cfg, self._b0())
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         validated_updates(self, self._names, 'controller', ControllerConfig, self._reconfigure)
         validated_updates(self, self._set_names, 'node', ControllerNodeSettings,
                           self._set_settings)
@@ -287,7 +288,10 @@ class AdaptiveController(Node):
         if self._last_stamp is not None and ns <= self._last_stamp:
             self._reject('out-of-order or repeated joint_states stamp')
             return None
-        age = self.get_clock().now().nanoseconds - ns
+        # ROS time is the system clock unless use_sim_time: then time.time_ns() is the same
+        # reading without building an rclpy Time (a few us on the hot path)
+        now = (self.get_clock().now().nanoseconds if self._sim_time else time.time_ns())
+        age = now - ns
         if age > self.settings.stale_timeout * 1e9:
             self._reject(f'stale joint_states ({age * 1e-9:.3f} s old)')
             return None
