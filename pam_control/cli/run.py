@@ -55,7 +55,8 @@ def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
     }
     # reference windows of 12 samples, one per control period, sent every 10 periods: each
     # step's exact y_r is there before the step (off the lockstep critical path)
-    rate = float((extra or {}).get('plant_sim', {}).get('node.control_rate', 1000.0))
+    rate = float((extra or {}).get('plant_sim', {}).get(
+        'node.control_rate', common.get('node.control_rate', 1000.0)))
     out['reference']['ros__parameters'].update({'node.point_period': 1.0 / rate,
                                                 'node.rate': rate / 10.0, 'node.points': 12})
     for node, params in (extra or {}).items():

@@ -74,6 +74,7 @@ class AdaptiveController(Node):
         self._sat_window: deque[bool] = deque(maxlen=1000)
         self._last_warn = 0.0
         self._last_sig: Any = None
+        self._off_grid_warned = False
 
         self.pub_cmd = self.create_publisher(Float64, 'valve_command', LOOP_QOS)
         self.pub_state = self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS)
@@ -185,11 +186,21 @@ class AdaptiveController(Node):
                 return
             ref = self._match(key)
             if ref is None:
-                if not (self._windows and self._windows[-1][0][0] > key + 1000):
+                if any(w[0][0] <= key <= w[0][-1] for w in self._windows):
+                    # covered, but no sample on this step: point_period does not divide the
+                    # control period; hold the sample before it (deterministic, not exact)
+                    if not self._off_grid_warned:
+                        self._off_grid_warned = True
+                        self.get_logger().warn(
+                            'reference samples do not fall on the control steps: set the '
+                            "reference's node.point_period to the control period for exact "
+                            'samples; holding the nearest earlier one')
+                elif self._windows and self._windows[-1][0][0] > key + 1000:
+                    # a newer window starts after this step: its sample was lost (a window sent
+                    # before discovery completed); hold the nearest one rather than stall
+                    self._reject('no reference sample for this step; held the nearest')
+                else:
                     return
-                # a newer window starts after this step: its sample was lost (a window sent
-                # before discovery completed); hold the nearest one rather than stall forever
-                self._reject('no reference sample for this step; held the nearest')
                 ref = self._held_reference(msg)
             self._pending.popleft()
             self._process(msg, ref, self._u)
