@@ -136,7 +136,7 @@ def test_plant_watchdog_engages_when_the_controller_is_killed(tmp_path):
     assert any(d[3] == 1 and 'watchdog' in d[4] for d in plant)
 
 
-def test_corrupted_joint_states_are_dropped_and_flagged(tmp_path):
+def test_corrupted_joint_states_and_references_are_dropped_and_flagged(tmp_path):
     params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 200.0}}
     col = dds.Collector(tmp_path)
     procs = [dds.start_node(n, params, tmp_path) for n in
@@ -156,7 +156,7 @@ def test_corrupted_joint_states_are_dropped_and_flagged(tmp_path):
     assert all(math.isfinite(c) for c in cmds)
     ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
     rejected = max(int(d[5]['rejected_inputs']) for d in ctrl)
-    assert rejected >= 100                      # 20 rounds of 5 bad messages
+    assert rejected >= 180                      # 20 rounds of 5 bad joint states, 4 bad windows
     assert any(d[3] == 1 for d in ctrl)         # WARN raised
     assert not any(d[3] == 2 for d in ctrl)     # never ERROR: the loop is fine
     # the loop kept commanding during and after the injection
