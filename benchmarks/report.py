@@ -26,11 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from pam_control import compare
-from pam_control.core.controller import AdaptiveBacksteppingController, ControllerConfig
+from pam_control.core.controller import ControllerConfig
 from pam_control.core.scenario import load_scenario
 from pam_control.core.simulator import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_core import bench_loop as bench_sim, bench_step  # noqa: E402
 from bench_loop import run_loop  # noqa: E402
 from bench_recorder import run_recorder  # noqa: E402
 
@@ -162,37 +163,26 @@ def monte_carlo_md(ex: ProcessPoolExecutor, pids: dict, n: int, seed: int) -> li
 
 # -- software speed ----------------------------------------------------------------------------
 def step_speed() -> tuple[float, float]:
-    """(us per call of the controller's step, us per call of the numpy implementation)."""
+    """(us per call of the controller's step, as bench_core measures it; us per call of the
+    numpy implementation of the same law, with the same inputs)."""
     cfg = ControllerConfig()
-    c = AdaptiveBacksteppingController(cfg, 2.0)
-    c.step(0.5, 0.1, 0.0, 1.0, 0.0, None, 1e-3)
-    f = c.step
-    t_py = min(timeit.repeat(lambda: f(0.5, 0.1, 0.01, 0.99, -0.01, 0.3, 1e-3), number=100_000,
-                             repeat=5)) / 100_000
     st = {'th': np.array([0.0, 0.0, 0.2, 0.5, 0.0]), 'prev': None}
     compare.numpy_step(st, cfg, 2.0, 0.5, 0.1, 0.0, 1.0, 0.0, None, 1e-3)
     t_np = min(timeit.repeat(lambda: compare.numpy_step(st, cfg, 2.0, 0.5, 0.1, 0.01, 0.99,
                                                         -0.01, 0.3, 1e-3),
                              number=5_000, repeat=5)) / 5_000
-    return t_py * 1e6, t_np * 1e6
+    return bench_step(), t_np * 1e6
 
 
 def sim_speed() -> tuple[float, float, float]:
     """(steps/s of the simulator, steps/s of per-sample solve_ivp, max |x1| difference)."""
+    rk4 = 20_001 / bench_sim('case1_sin', repeat=3)     # 20 s at 1 kHz, as bench_core
     sc = load_scenario('case1_sin')
-    best = min(_timed(lambda: simulate(sc)) for _ in range(3))
-    rk4 = 20_001 / best
-    t = _timed(lambda: compare.solve_ivp_loop(sc, 2.0))
-    ivp = 2_001 / t
-    a = simulate(load_scenario('case1_sin', ['sim.duration=2.0']))
-    b = compare.solve_ivp_loop(sc, 2.0)
-    return rk4, ivp, float(np.max(np.abs(a['x1'] - b['x1'])))
-
-
-def _timed(fn) -> float:  # noqa: ANN001
     t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+    b = compare.solve_ivp_loop(sc, 2.0)
+    ivp = 2_001 / (time.perf_counter() - t0)
+    a = simulate(load_scenario('case1_sin', ['sim.duration=2.0']))
+    return rk4, ivp, float(np.max(np.abs(a['x1'] - b['x1'])))
 
 
 def speed_md(dds_duration: float, skip_dds: bool) -> tuple[list[str], dict]:

@@ -240,7 +240,7 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     samples: dict[int, list[float]] = {}
     for m in states:
         if list(m.msg.joint_names) == names:
-            for s, p in _points(m.msg):
+            for s, p in trajectory_points(m.msg):
                 samples[s] = list(p.positions)
     stamps = np.array(sorted(samples), dtype=np.int64)
     rows = np.array([samples[int(s)] for s in stamps])
@@ -256,7 +256,7 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
             i = list(j.name).index('pam_joint')
             x1[k], x2[k] = j.position[i], j.velocity[i]
     data['x1'], data['x2'] = x1, x2
-    refs = {s: p for m in messages if m.topic == 'reference' for s, p in _points(m.msg)}
+    refs = {s: p for m in messages if m.topic == 'reference' for s, p in trajectory_points(m.msg)}
     yr = np.full(len(stamps), np.nan)
     yrd = np.full(len(stamps), np.nan)
     yrdd = np.full(len(stamps), np.nan)
@@ -276,7 +276,7 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     return data
 
 
-def _points(msg: Any) -> list[tuple[int, Any]]:
+def trajectory_points(msg: Any) -> list[tuple[int, Any]]:
     """A JointTrajectory's points with their absolute times [ns]: stamp + time_from_start."""
     t0 = stamp_ns(msg.header.stamp)
     return [(t0 + int(p.time_from_start.sec) * 1_000_000_000 + int(p.time_from_start.nanosec),

@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_control.bag_io import stamp_ns
+from pam_control.bag_io import stamp_ns, trajectory_points
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
                                          ControllerConfig)
 from pam_control.core.errors import NumericalError
@@ -123,10 +123,9 @@ class AdaptiveController(Node):
         if not msg.points:
             self._reject('reference without points')
             return
-        t0 = stamp_ns(msg.header.stamp)
         times: list[int] = []
         values: list[tuple[float, float, float]] = []
-        for p in msg.points:
+        for t, p in trajectory_points(msg):
             if not (len(p.positions) == len(p.velocities) == len(p.accelerations) == 1):
                 self._reject('reference point needs one position, velocity and acceleration')
                 return
@@ -134,8 +133,6 @@ class AdaptiveController(Node):
             if not all(math.isfinite(v) for v in ref):
                 self._reject('non-finite reference')
                 return
-            d = p.time_from_start
-            t = t0 + d.sec * 1_000_000_000 + d.nanosec
             if times and t <= times[-1]:
                 self._reject('reference points not in increasing time order')
                 return
