@@ -21,7 +21,7 @@ class BagError(ValueError):
     """A bag that cannot be read: missing, empty, foreign or damaged, said in words."""
 
 
-#: Message types of the loop's topics (rosbags names).
+#: Message types of the loop's topics (rosbags names), by the names the nodes use.
 LOOP_TYPES = {
     'joint_states': 'sensor_msgs/msg/JointState',
     'controller_state': 'trajectory_msgs/msg/JointTrajectory',
@@ -31,6 +31,26 @@ LOOP_TYPES = {
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     '/clock': 'rosgraph_msgs/msg/Clock',
 }
+
+
+def topic_matches(stored: str, wanted: str) -> bool:
+    """Whether a topic stored in a bag is the one asked for. Bags store names fully qualified,
+    as rosbag2 does (``/joint_states``, ``/arm/joint_states``); bags of earlier versions of this
+    package stored them relative (``joint_states``) and are still read. A relative name asked
+    for matches the name itself in any namespace (``joint_states`` matches ``/joint_states``
+    and ``/arm/joint_states``); an absolute one matches exactly (or its relative legacy form)."""
+    if wanted.startswith('/'):
+        return stored == wanted or stored == wanted[1:]
+    return stored == wanted or stored.endswith('/' + wanted)
+
+
+def role(stored: str) -> str:
+    """A stored topic's last name segment, which says what it is in the loop (joint_states)."""
+    return stored.rsplit('/', 1)[-1]
+
+
+def _wanted(stored: str, topics: Sequence[str] | None) -> bool:
+    return topics is None or any(topic_matches(stored, t) for t in topics)
 
 
 def _typestore() -> Any:
@@ -133,6 +153,10 @@ class BagInfo:
     custom_data: dict[str, str] = field(default_factory=dict)
     recovered: str | None = None      # set when metadata.yaml was missing
 
+    def count(self, topic: str) -> int:
+        """Messages of the stored topics that match ``topic`` (see :func:`topic_matches`)."""
+        return sum(n for t, n in self.counts.items() if topic_matches(t, topic))
+
 
 def _mcap_file(path: Path) -> Path | None:
     if path.is_file() and path.suffix == '.mcap':
@@ -169,7 +193,7 @@ def _read_rosbags(path: Path, topics: Sequence[str] | None) -> tuple[BagInfo, li
         custom = dict((meta.get('rosbag2_bagfile_information') or {}).get('custom_data') or {})
         with AnyReader([path], default_typestore=_typestore()) as reader:
             info = BagInfo(path, custom_data=custom)
-            conns = [c for c in reader.connections if topics is None or c.topic in topics]
+            conns = [c for c in reader.connections if _wanted(c.topic, topics)]
             for c in conns:
                 info.topics[c.topic] = c.msgtype
                 info.counts[c.topic] = 0
@@ -205,7 +229,7 @@ def _read_truncated_mcap(mcap_path: Path, topics: Sequence[str] | None
                     channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ''))
                 elif isinstance(rec, McapMessage):
                     topic, msgtype = channels[rec.channel_id]
-                    if topics is not None and topic not in topics:
+                    if not _wanted(topic, topics):
                         continue
                     info.topics.setdefault(topic, msgtype)
                     info.counts[topic] = info.counts.get(topic, 0) + 1
@@ -233,7 +257,7 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     Raises:
         BagError: the bag has no controller_state.
     """
-    states = [m for m in messages if m.topic == 'controller_state']
+    states = [m for m in messages if role(m.topic) == 'controller_state']
     if not states:
         raise BagError('the bag has no controller_state topic: nothing to report')
     names = list(states[0].msg.joint_names)
@@ -247,7 +271,8 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     data: dict[str, np.ndarray] = {'t': stamps * 1e-9}
     for j, n in enumerate(names):
         data[n] = rows[:, j]
-    js = {stamp_ns(m.msg.header.stamp): m.msg for m in messages if m.topic == 'joint_states'}
+    js = {stamp_ns(m.msg.header.stamp): m.msg for m in messages
+          if role(m.topic) == 'joint_states'}
     x1 = np.full(len(stamps), np.nan)
     x2 = np.full(len(stamps), np.nan)
     for k, s in enumerate(stamps):
@@ -256,7 +281,8 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
             i = list(j.name).index('pam_joint')
             x1[k], x2[k] = j.position[i], j.velocity[i]
     data['x1'], data['x2'] = x1, x2
-    refs = {s: p for m in messages if m.topic == 'reference' for s, p in trajectory_points(m.msg)}
+    refs = {s: p for m in messages if role(m.topic) == 'reference'
+            for s, p in trajectory_points(m.msg)}
     yr = np.full(len(stamps), np.nan)
     yrd = np.full(len(stamps), np.nan)
     yrdd = np.full(len(stamps), np.nan)
@@ -267,7 +293,7 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     if 'e' in data:
         yr = np.where(np.isnan(yr), x1 - data['e'], yr)
     data['y_r'], data['y_r_dot'], data['y_r_ddot'] = yr, yrd, yrdd
-    applied = [m.msg.data for m in messages if m.topic == 'valve_applied']
+    applied = [m.msg.data for m in messages if role(m.topic) == 'valve_applied']
     if 'u' in data:
         u = np.empty(len(stamps))
         u[:-1] = data['u'][1:]

@@ -1,8 +1,10 @@
 """Helpers of the DDS tests: isolated environment, node and collector processes, cleanup.
 
-Every test gets its own ROS_DOMAIN_ID (101-220, starting from the pid, away from the
-launcher's 1-100) and discovery on localhost only, so tests and parallel runs never cross-talk.
-Every process a test starts is stopped in ``finally`` (SIGINT, then SIGKILL).
+Every test gets its own ROS_DOMAIN_ID (from ``TEST_DOMAINS``: 61-101 and 215-232, the ids safe on
+Linux that pam-run never picks by itself, starting from the pid) and discovery on localhost only,
+so tests and parallel runs never cross-talk. Every process a test starts is stopped in
+``finally`` (SIGINT, then SIGKILL). When a test fails, :func:`explain` puts the children's own
+words (traceback, log tail) into the assertion message.
 """
 
 from __future__ import annotations
@@ -17,22 +19,54 @@ from pathlib import Path
 
 import yaml
 
-from pam_control.cli.run import child_env, stop_all
+from pam_control.cli.run import TEST_DOMAINS, child_env, stop_all
 
 HERE = Path(__file__).resolve().parent
-_domain = [101 + os.getpid() % 120]
+_domain = [os.getpid() % len(TEST_DOMAINS)]
 
 
 def new_domain() -> int:
-    """Move to the next ROS_DOMAIN_ID (101-220): each test talks on a domain of its own, so a
-    process an earlier test left behind cannot reach it."""
-    _domain[0] = 101 + (_domain[0] - 101 + 1) % 120
-    return _domain[0]
+    """Move to the next ROS_DOMAIN_ID of TEST_DOMAINS: each test talks on a domain of its own,
+    so a process an earlier test left behind cannot reach it."""
+    _domain[0] = (_domain[0] + 1) % len(TEST_DOMAINS)
+    return TEST_DOMAINS[_domain[0]]
+
+
+def domain() -> int:
+    """The current test's ROS_DOMAIN_ID."""
+    return TEST_DOMAINS[_domain[0]]
+
+
+def tail(text: str, lines: int = 40) -> str:
+    """The last ``lines`` lines of a child's output."""
+    return '\n'.join(text.splitlines()[-lines:])
+
+
+def explain(*sources: object, lines: int = 40) -> str:
+    """A failure message with what the children said: for each source (a log file or folder of
+    logs, a CompletedProcess, a string) its last ``lines`` lines, named."""
+    out = []
+    for src in sources:
+        if isinstance(src, subprocess.CompletedProcess):
+            out.append(f'--- exit {src.returncode}: {" ".join(map(str, src.args))[:200]}')
+            for name in ('stdout', 'stderr'):
+                text = getattr(src, name)
+                if text:
+                    text = text.decode(errors='replace') if isinstance(text, bytes) else text
+                    out.append(f'--- {name}:\n{tail(text, lines)}')
+        elif isinstance(src, Path):
+            files = sorted(src.rglob('*.log')) if src.is_dir() else [src]
+            for f in files:
+                if f.exists():
+                    out.append(f'--- {f.name}:\n{tail(f.read_text(errors="replace"), lines)}')
+        else:
+            out.append(str(src))
+    return '\n'.join(out)
 
 
 def env() -> dict[str, str]:
     """The isolated environment of the current test."""
-    e = child_env(_domain[0])
+    e = child_env(domain())
     e['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     return e
 
@@ -65,7 +99,13 @@ class Collector:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      env=env(), start_new_session=True)
         line = self.proc.stdout.readline().decode()
-        assert 'collector ready' in line, line
+        if 'collector ready' not in line:       # it died: show its traceback, not one line
+            try:
+                rest = self.proc.communicate(timeout=10)[0].decode(errors='replace')
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                rest = self.proc.communicate()[0].decode(errors='replace')
+            raise AssertionError(f'the collector did not start:\n{line}{tail(rest)}')
 
     def stop(self, timeout: float = 30.0) -> dict:
         """Stop it (if it has not exited) and return what it collected."""

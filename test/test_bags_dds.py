@@ -31,7 +31,7 @@ def lockstep_bag(tmp_path_factory):
                         '--duration', '12', '--record', '--set', 'node.lockstep_timeout=10.0',
                         '--out', str(tmp / 'run')],
                        env=dds.env(), capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == 0, dds.explain(r, tmp / 'run')
     return tmp / 'run'
 
 
@@ -39,16 +39,18 @@ def test_round_trip_counts_and_order(lockstep_bag):
     info, msgs = read_bag(lockstep_bag / 'bag')
     stats = json.loads((lockstep_bag / 'loop_stats.json').read_text())
     assert info.recovered is None
-    assert info.counts['joint_states'] == stats['joint_states_published'] == 12001
-    assert info.counts['valve_command'] == stats['commands_received'] == 12001
-    assert info.counts['controller_state'] == 1201          # 10 steps per message
+    # stored fully qualified, as rosbag2 stores them
+    assert sorted(info.topics) == sorted('/' + t.lstrip('/') for t in LOOP)
+    assert info.counts['/joint_states'] == stats['joint_states_published'] == 12001
+    assert info.counts['/valve_command'] == stats['commands_received'] == 12001
+    assert info.counts['/controller_state'] == 1201          # 10 steps per message
     assert len(loop_series(msgs)['t']) == 12001
-    assert info.counts['valve_applied'] == 12002          # one per step, plus the last period
+    assert info.counts['/valve_applied'] == 12002          # one per step, plus the last period
     for topic in LOOP:
-        t = [m.t_ns for m in msgs if m.topic == topic]
+        t = [m.t_ns for m in msgs if m.topic == '/' + topic.lstrip('/')]
         assert t == sorted(t), topic
     stamps = [m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
-              for m in msgs if m.topic == 'joint_states']
+              for m in msgs if m.topic == '/joint_states']
     assert stamps == [k * 1_000_000 for k in range(12001)]
     meta = (lockstep_bag / 'bag' / 'metadata.yaml').read_text()
     assert 'version: 9' in meta and 'storage_identifier: mcap' in meta
@@ -63,7 +65,7 @@ from mcap_ros2.decoder import DecoderFactory
 n, x = 0, []
 with open({str(mcap)!r}, "rb") as f:
     reader = make_reader(f, decoder_factories=[DecoderFactory()])
-    for _, ch, _, msg in reader.iter_decoded_messages(topics=["joint_states"]):
+    for _, ch, _, msg in reader.iter_decoded_messages(topics=["/joint_states"]):
         n += 1
         x.append(msg.position[0])
 print(n, repr(x[-1]))
@@ -80,7 +82,7 @@ def test_lockstep_bag_gives_the_offline_metrics(lockstep_bag, tmp_path):
     r = subprocess.run([sys.executable, '-m', 'pam_control.cli.report',
                         str(lockstep_bag / 'bag'), '--out', str(tmp_path / 'rep')],
                        capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, dds.explain(r, tmp_path)
     m = json.loads((tmp_path / 'rep' / 'metrics.json').read_text())
     off = simulate(load_scenario('case1_sin', ['sim.duration=12.0'])).metrics
     for key in ('rms_error', 'max_abs_error', 'saturation_fraction', 'total_variation_u',
@@ -101,7 +103,7 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
                             str(lockstep_bag / 'bag'), '--topics', 'valve_command',
                             '--rate', '0.5', '--start', '9.0', '--wait-subscribers', '1'],
                            env=dds.env(), capture_output=True, text=True, timeout=120)
-        assert r.returncode == 0, r.stderr
+        assert r.returncode == 0, dds.explain(r, tmp_path)
     finally:
         data = col.stop()
     t = np.array([c[0] for c in data['valve_command']])
@@ -128,7 +130,7 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
                             '--wait-subscribers', '1',
                             '--remap', 'valve_command:=recorded_valve_command'],
                            env=dds.env(), capture_output=True, text=True, timeout=200)
-        assert r.returncode == 0, r.stderr
+        assert r.returncode == 0, dds.explain(r, tmp_path)
         time.sleep(1.0)
     finally:
         data = col.stop()
@@ -151,16 +153,39 @@ def test_the_recorder_flushes_on_signals(tmp_path, sig):
         t_kill = time.monotonic()
         procs[0].send_signal(sig)
         rc = procs[0].wait(timeout=30)
+        took = time.monotonic() - t_kill         # while the loop still runs at 500 Hz
     finally:
         dds.stop(*procs)
     info, msgs = read_bag(tmp_path / 'bag')
-    n = info.counts.get('joint_states', 0)
+    n = info.count('joint_states')
     if sig == signal.SIGKILL:
         assert info.recovered is not None                  # said clearly
         # at most the last second lost: >= (recording time - 1 s) at 500 Hz, with margin for
         # discovery at the start
         assert n >= 500 * 2
     else:
-        assert rc == 0 and info.recovered is None
+        assert rc == 0 and info.recovered is None, dds.explain(tmp_path)
         assert n >= 500 * 3
+        # it drains for at most 0.5 s, then closes (1 s is the design figure; the margin is
+        # for a loaded 2-core machine, where the close itself may wait for a core)
+        assert took < 3.0, took
     assert t_kill > 0
+
+
+def test_the_recorder_stores_the_names_it_subscribed_to(tmp_path):
+    # a namespaced, remapped recorder stores what it really subscribed to, fully qualified
+    p = subprocess.Popen([sys.executable, '-m', 'pam_control.nodes.recorder', '--ros-args',
+                          '-r', '__ns:=/rig', '-r', 'valve_command:=/driver/command',
+                          '-p', f'output:={tmp_path / "bag"}'], env=dds.env(),
+                         stdout=(tmp_path / 'recorder.log').open('wb'),
+                         stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        assert dds.wait_for(lambda: 'recording' in (tmp_path / 'recorder.log').read_text(), 60)
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=30) == 0, dds.explain(tmp_path)
+    finally:
+        dds.stop(p)
+    info, _ = read_bag(tmp_path / 'bag')
+    assert sorted(info.topics) == ['/clock', '/diagnostics', '/driver/command',
+                                   '/rig/controller_state', '/rig/joint_states',
+                                   '/rig/reference', '/rig/valve_applied']

@@ -33,6 +33,12 @@ from pam_control.core.runtime import (ControllerNodeSettings, PlantSimSettings,
 from pam_control.core.scenario import load_scenario, parse_override
 
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
+#: ROS_DOMAIN_IDs that are safe on Linux: the DDS ports of the others reach into the kernel's
+#: ephemeral port range (ROS 2 docs, "The ROS_DOMAIN_ID"). pam-run picks from the first 60
+#: (1-60), the DDS tests from the rest (61-101, 215-232), so the two never meet.
+SAFE_DOMAIN_IDS = tuple(range(0, 102)) + tuple(range(215, 233))
+LAUNCHER_DOMAINS = SAFE_DOMAIN_IDS[1:61]
+TEST_DOMAINS = SAFE_DOMAIN_IDS[61:]
 
 
 def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
@@ -83,7 +89,7 @@ def child_env(domain_id: int | None = None) -> dict[str, str]:
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     elif 'ROS_DOMAIN_ID' not in env:
-        env['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+        env['ROS_DOMAIN_ID'] = str(LAUNCHER_DOMAINS[os.getpid() % len(LAUNCHER_DOMAINS)])
     env.setdefault('PYTHONUNBUFFERED', '1')
     return env
 

@@ -55,9 +55,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
-from pam_control.core.errors import NumericalError
+from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.params import param
 
 _INF = math.inf
@@ -132,12 +132,16 @@ class Initial:
 class ControllerConfig:
     """Everything the controller needs. It is never told u_M."""
 
-    b0: float | str = param('plant', description='known input gain b0 of (10); "plant" takes '
-                                                 "the plant's own (for the physical joint: (9) "
-                                                 'with ku, from (3)), "eq9" the physical joint\'s '
-                                                 'as (9) prints it (k0*ku)',
-                            unit='rad/(s^2 V)', low=0.0, low_open=True,
-                            choices=('plant', 'eq9'))
+    b0_source: str = param('plant', description='where the known input gain b0 of (10) comes '
+                                                'from: "plant" the plant\'s own (for the '
+                                                'physical joint: (9) with ku, from (3)), "eq9" '
+                                                "the physical joint's as (9) prints it "
+                                                '(k0*ku), "value" the number b0',
+                           choices=('plant', 'eq9', 'value'))
+    b0: float = param(1.0, description='known input gain b0 of (10) when b0_source is "value" '
+                                       '(the nodes show the b0 in use here whatever the '
+                                       'source; setting it selects "value")',
+                      unit='rad/(s^2 V)', low=0.0, low_open=True)
     v_form: str = param('inverse_b0', description='v = alpha_bar / b0 (inverse_b0, needed by '
                                                   'the proof of Section IV) or v = alpha_bar '
                                                   '(literal (25))',
@@ -153,6 +157,22 @@ class ControllerConfig:
     adaptation: Adaptation = param(Adaptation(), description='update laws (28)')
     robust: Robust = param(Robust(), description='uncertainty terms of (26)-(27)')
     initial: Initial = param(Initial(), description='initial estimates')
+
+    @staticmethod
+    def normalize(data: dict[str, Any], path: str) -> dict[str, Any]:
+        """The YAML shorthand ``b0: plant | eq9 | <number>`` (scenario files, --set): a word
+        goes to b0_source, a number alone selects b0_source "value"."""
+        b0 = data.get('b0')
+        if isinstance(b0, str):
+            if data.get('b0_source') == 'value':
+                raise ConfigError(f'{path}.b0', f'b0_source "value" needs a number, got {b0!r}')
+            # an explicit b0_source (a later override) wins over the word of a scenario file
+            data = {'b0_source': b0, **data}
+            del data['b0']
+        elif isinstance(b0, (int, float)) and not isinstance(b0, bool) \
+                and 'b0_source' not in data:
+            data = {**data, 'b0_source': 'value'}
+        return data
 
 
 class Signals(NamedTuple):

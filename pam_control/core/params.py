@@ -170,6 +170,9 @@ def build(cls: type[T], data: Any, path: str = '') -> T:
         return build(kinds[data['kind']], data, path)  # type: ignore[return-value]
     if not isinstance(data, Mapping):
         raise ConfigError(path, f'expected a mapping, got {data!r}')
+    normalize = getattr(cls, 'normalize', None)
+    if normalize is not None:         # a record's own shorthand (ControllerConfig's b0)
+        data = normalize(dict(data), path)
     prefix = f'{path}.' if path else ''
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     hints = _hints(cls)

@@ -85,8 +85,8 @@ class Scenario:
 
     def validate(self, path: str) -> None:
         """The eq9 b0 exists only for the physical plant."""
-        if self.controller.b0 == 'eq9' and self.plant.model != 'physical':
-            raise ConfigError('controller.b0', '"eq9" needs plant.model: physical')
+        if self.controller.b0_source == 'eq9' and self.plant.model != 'physical':
+            raise ConfigError('controller.b0_source', '"eq9" needs plant.model: physical')
 
 
 SCENARIO_DIR = 'scenarios'
@@ -211,17 +211,24 @@ def changed_plant(sc: Scenario) -> PlantConfig | None:
         raise ConfigError('sim.change', str(exc)) from exc
 
 
-def resolve_b0(sc: Scenario) -> float:
-    """The b0 the controller is told (controller.b0, resolved against the plant)."""
-    b0 = sc.controller.b0
-    if isinstance(b0, float):
-        return b0
+def resolve_b0(sc: Scenario, controller: ControllerConfig | None = None) -> float:
+    """The b0 the controller is told: ``controller.b0`` (``sc.controller`` unless given), or the
+    plant's by ``b0_source``.
+
+    Raises:
+        ConfigError: "eq9" on a linear plant, or a physical b0 that is not > 0.
+    """
+    c = sc.controller if controller is None else controller
+    if c.b0_source == 'value':
+        return c.b0
     if sc.plant.model == 'linear':
+        if c.b0_source == 'eq9':
+            raise ConfigError('controller.b0_source', '"eq9" needs plant.model: physical')
         assert sc.plant.linear is not None
         return sc.plant.linear.b0
     assert sc.plant.physical is not None
-    out = derived_coefficients(sc.plant.physical, 'eq3' if b0 == 'plant' else 'eq9').b0
+    out = derived_coefficients(sc.plant.physical, 'eq3' if c.b0_source == 'plant' else 'eq9').b0
     if not (out > 0.0 and math.isfinite(out)):
-        raise ConfigError('controller.b0', f'the physical parameters give b0 = {out}; '
-                                           'it must be > 0')
+        raise ConfigError('controller.b0_source', f'the physical parameters give b0 = {out}; '
+                                                  'it must be > 0')
     return out

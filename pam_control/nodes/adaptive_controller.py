@@ -17,6 +17,7 @@ bounds, or a numerical error) latches ERROR and commands ``safe_voltage``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from bisect import bisect_left, bisect_right
@@ -25,6 +26,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -34,9 +36,34 @@ from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingContr
                                          ControllerConfig)
 from pam_control.core.errors import NumericalError
 from pam_control.core.runtime import ControllerNodeSettings
-from pam_control.core.scenario import resolve_b0
-from pam_control.nodes.common import (JOINT, LOOP_QOS, declare_record, load_node_scenario,
-                                      rebuild, spin, validated_updates)
+from pam_control.core.scenario import load_scenario, resolve_b0
+from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
+                                      declare_record, known_parameter_names, load_node_scenario,
+                                      parameter_overrides, rebuild, spin, usage,
+                                      validated_updates, warn_unknown_parameters)
+
+_B0, _B0_SOURCE = 'controller.b0', 'controller.b0_source'
+
+
+def _b0_overrides(node: Node) -> None:
+    """Overrides in the YAML shorthand of scenario files: ``controller.b0: plant`` is a
+    b0_source; a number for controller.b0 with no b0_source selects "value"."""
+    ov = parameter_overrides(node)
+    b0 = ov.get(_B0)
+    if b0 is None:
+        return
+    word = b0.type_ == Parameter.Type.STRING
+    if word:
+        try:
+            float(b0.value)
+            word = False
+        except ValueError:
+            pass
+    if word:
+        del ov[_B0]
+        ov.setdefault(_B0_SOURCE, Parameter(_B0_SOURCE, value=b0.value))
+    elif _B0_SOURCE not in ov:
+        ov[_B0_SOURCE] = Parameter(_B0_SOURCE, value='value')
 
 
 class AdaptiveController(Node):
@@ -45,19 +72,29 @@ class AdaptiveController(Node):
     def __init__(self) -> None:
         super().__init__('adaptive_controller')
         sc = load_node_scenario(self)
-        self._b0_plant = resolve_b0(sc)
-        self._names = declare_record(self, sc.controller, 'controller')
+        self._sc = sc
+        _b0_overrides(self)
+        # controller.b0 shows the b0 in use, whatever its source
+        self._names = declare_record(self, dataclasses.replace(sc.controller, b0=resolve_b0(sc)),
+                                     'controller')
         values = {n: self.get_parameter(n).value for n in self._names}
-        self.cfg: ControllerConfig = rebuild(ControllerConfig, self._names, 'controller', values)
+        cfg: ControllerConfig = rebuild(ControllerConfig, self._names, 'controller', values)
+        self.cfg = dataclasses.replace(cfg, b0=resolve_b0(sc, cfg))
+        if self.cfg.b0 != cfg.b0:
+            self.set_parameters([Parameter(_B0, value=self.cfg.b0)])
         self._set_names = declare_record(self, ControllerNodeSettings(), 'node')
         self.settings: ControllerNodeSettings = rebuild(
             ControllerNodeSettings, self._set_names, 'node',
             {n: self.get_parameter(n).value for n in self._set_names})
-        self.ctrl = AdaptiveBacksteppingController(self.cfg, self._b0())
+        self.ctrl = AdaptiveBacksteppingController(self.cfg, self.cfg.b0)
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._syncing_b0 = False
+        accept_ros_typing(self, then=self._b0_selects_value)
+        warn_unknown_parameters(self, known_parameter_names(sc))
         validated_updates(self, self._names, 'controller', ControllerConfig, self._reconfigure)
         validated_updates(self, self._set_names, 'node', ControllerNodeSettings,
                           self._set_settings)
+        self.add_post_set_parameters_callback(self._show_b0)
 
         # reference windows, newest last: (sample times [ns], samples (y_r, y_r_dot, y_r_ddot))
         self._windows: deque[tuple[list[int], list[tuple[float, float, float]]]] = deque(
@@ -94,14 +131,29 @@ class AdaptiveController(Node):
                                f'{self.cfg.v_form}, D term {self.cfg.robust.d_term}, sync '
                                f'{self.settings.sync}')
 
-    def _b0(self) -> float:
-        b0 = self.cfg.b0
-        return b0 if isinstance(b0, float) else self._b0_plant
+    def _b0_selects_value(self, params: list[Parameter]) -> list[Parameter]:
+        """Setting controller.b0 alone selects it: b0_source becomes "value"."""
+        names = {p.name for p in params}
+        if (_B0 in names and _B0_SOURCE not in names and not self._syncing_b0
+                and self.cfg.b0_source != 'value'):
+            return [*params, Parameter(_B0_SOURCE, value='value')]
+        return params
+
+    def _show_b0(self, params: list[Parameter]) -> None:
+        """After b0_source changed to plant or eq9: controller.b0 shows the b0 now in use."""
+        if any(p.name == _B0_SOURCE for p in params) and self.cfg.b0_source != 'value' \
+                and self.get_parameter(_B0).value != self.cfg.b0:
+            self._syncing_b0 = True
+            try:
+                self.set_parameters([Parameter(_B0, value=self.cfg.b0)])
+            finally:
+                self._syncing_b0 = False
 
     def _reconfigure(self, cfg: ControllerConfig) -> None:
         """A validated runtime change: new gains, same state (r1, r2, estimates)."""
+        cfg = dataclasses.replace(cfg, b0=resolve_b0(self._sc, cfg))
         old = self.ctrl
-        new = AdaptiveBacksteppingController(cfg, self._b0())
+        new = AdaptiveBacksteppingController(cfg, cfg.b0)
         new.r1, new.r2 = old.r1, old.r2
         new.d1_hat, new.d2_hat, new.D_hat = old.d1_hat, old.d2_hat, old.D_hat
         new._prev = old._prev
@@ -353,9 +405,15 @@ class AdaptiveController(Node):
         self.pub_diag.publish(arr)
 
 
+def _help() -> str:
+    sc = load_scenario(DEFAULT_SCENARIO)
+    return usage('adaptive_controller', __doc__ or '',
+                 [(sc.controller, 'controller'), (ControllerNodeSettings(), 'node')])
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control adaptive_controller``."""
-    return spin(AdaptiveController, args)
+    return spin(AdaptiveController, args, _help)
 
 
 if __name__ == '__main__':

@@ -12,7 +12,6 @@ keeps its old record.
 from __future__ import annotations
 
 import importlib
-import math
 import os
 import signal
 import sys
@@ -23,7 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -62,19 +61,74 @@ def _flow_yaml(data: Any) -> str:
     return yaml.safe_dump(data, default_flow_style=True, width=10_000).strip()
 
 
+def _range_text(meta: dict[str, Any]) -> str:
+    low, high = meta.get('low'), meta.get('high')
+    parts = []
+    if low is not None:
+        parts.append(f'{">" if meta.get("low_open") else ">="} {low:g}')
+    if high is not None:
+        parts.append(f'{"<" if meta.get("high_open") else "<="} {high:g}')
+    return 'range: ' + ' and '.join(parts) if parts else ''
+
+
 def _descriptor(key: str, meta: dict[str, Any], value: Any) -> ParameterDescriptor:
+    """The descriptor ``ros2 param describe`` shows. Ranges go into additional_constraints, not
+    floating_point_range: the core checks them (open bounds included, which a
+    FloatingPointRange cannot express) and rejects with one ``key: reason``."""
     unit = f' [{meta["unit"]}]' if meta.get('unit') else ''
     d = ParameterDescriptor(name=key, description=meta.get('description', '') + unit,
                             read_only=bool(meta.get('read_only')))
-    if isinstance(value, float) and (meta.get('low') is not None or meta.get('high') is not None):
-        low = meta.get('low')
-        high = meta.get('high')
-        d.floating_point_range = [FloatingPointRange(
-            from_value=-math.inf if low is None else float(low),
-            to_value=math.inf if high is None else float(high), step=0.0)]
+    constraints = []
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        constraints.append(_range_text(meta))
+        if isinstance(value, float) and meta.get('allow_inf'):
+            constraints.append('inf allowed (off)')
     if meta.get('choices'):
-        d.additional_constraints = 'one of: ' + ', '.join(meta['choices'])
+        constraints.append('one of: ' + ', '.join(meta['choices']))
+    d.additional_constraints = '; '.join(c for c in constraints if c)
     return d
+
+
+def parameter_overrides(node: Node) -> dict[str, Parameter]:
+    """The values a params file or ``-p`` gave this node, before they are declared. rclpy keeps
+    them in ``Node._parameter_overrides`` and has no public accessor in Jazzy."""
+    return node._parameter_overrides
+
+
+_DOUBLE, _INT, _STR = Parameter.Type.DOUBLE, Parameter.Type.INTEGER, Parameter.Type.STRING
+
+
+def coerce(p: Parameter, want: Parameter.Type) -> Parameter:
+    """``p`` as a value of type ``want`` where ROS users expect it to be one: an integer for a
+    float (``-p controller.gains.c1:=2``, ``ros2 param set ... 2``), a number written as text
+    for a float (``ros2 param load`` turns ``.inf`` and ``1.0e-05`` of a dump into the strings
+    'inf' and '1e-05'), integers for a float array. Anything else is returned unchanged, and
+    rclpy rejects it for its type."""
+    t = p.type_
+    if want == _DOUBLE:
+        if t == _INT:
+            return Parameter(p.name, _DOUBLE, float(p.value))
+        if t == _STR:
+            try:
+                return Parameter(p.name, _DOUBLE, float(p.value.strip()))
+            except ValueError:
+                return p
+    elif want == Parameter.Type.DOUBLE_ARRAY and t == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+    return p
+
+
+def accept_ros_typing(node: Node,
+                      then: Callable[[list[Parameter]], list[Parameter]] | None = None) -> None:
+    """Coerce what :func:`coerce` accepts, at run time (a pre-set callback, before rclpy's type
+    check) as at start (:func:`declare_record` coerces the overrides). ``then`` is the node's
+    own pre-set rule, applied after: rclpy concatenates the lists of several pre-set callbacks,
+    so a node has this one only."""
+    def pre_set(params: list[Parameter]) -> list[Parameter]:
+        out = [coerce(p, node.get_parameter(p.name).type_) if node.has_parameter(p.name)
+               else p for p in params]
+        return then(out) if then is not None else out
+    node.add_pre_set_parameters_callback(pre_set)
 
 
 def declare_record(node: Node, record: Any, prefix: str) -> list[str]:
@@ -84,12 +138,53 @@ def declare_record(node: Node, record: Any, prefix: str) -> list[str]:
         node.declare_parameter(f'{prefix}.kind', record.KIND, ParameterDescriptor(
             description='kind of record; change it through the scenario', read_only=True))
         names.append(f'{prefix}.kind')
+    overrides = parameter_overrides(node)
     for leaf in walk(record, prefix):
         value = _ros_value(leaf.value, leaf.typ)
         if value is None:          # an absent optional section (e.g. plant.physical)
             continue
+        if leaf.key in overrides:
+            overrides[leaf.key] = coerce(overrides[leaf.key],
+                                         Parameter.Type.from_parameter_value(value))
         node.declare_parameter(leaf.key, value, _descriptor(leaf.key, dict(leaf.meta), value))
         names.append(leaf.key)
+    return names
+
+
+#: Parameters every rclpy node has, or that launch tools pass; never reported as unknown.
+_ROS_OWN = ('use_sim_time', 'start_type_description_service', 'qos_overrides.')
+
+
+def warn_unknown_parameters(node: Node, known: set[str]) -> None:
+    """WARN for every override (params file, ``-p``) that no pam_control node declares, naming
+    the closest valid name: a typo never silently falls back to a default. ``known`` is every
+    parameter name of every pam_control node for this scenario (a ``/**`` section feeds all of
+    them, so a name another node declares is not a typo); a name under one of this node's own
+    prefixes, or under no known prefix, is reported."""
+    import difflib
+    declared = set(node.list_parameters([], 0).names)
+    mine = {n.split('.')[0] for n in declared}
+    prefixes = {n.split('.')[0] for n in known}
+    for name in parameter_overrides(node):
+        if name in known or name in declared or name.startswith(_ROS_OWN):
+            continue
+        top = name.split('.')[0]
+        if top in mine or top not in prefixes:
+            close = difflib.get_close_matches(name, sorted(known | declared), n=1, cutoff=0.6)
+            hint = f'; did you mean {close[0]}?' if close else ''
+            node.get_logger().warn(f'{name}: unknown parameter, ignored{hint}')
+
+
+def known_parameter_names(sc: Scenario) -> set[str]:
+    """Every parameter a pam_control node declares for scenario ``sc``."""
+    from pam_control.core.runtime import (ControllerNodeSettings, PlantSimSettings,
+                                          ReferenceNodeSettings)
+    names = {'scenario', 'reference.kind', 'output', 'topics', 'storage', 'flush_period',
+             'custom_data'}
+    for record, prefix in ((sc.plant, 'plant'), (sc.controller, 'controller'),
+                           (sc.reference, 'reference'), (PlantSimSettings(), 'node'),
+                           (ControllerNodeSettings(), 'node'), (ReferenceNodeSettings(), 'node')):
+        names.update(leaf.key for leaf in walk(record, prefix))
     return names
 
 
@@ -134,7 +229,9 @@ def validated_updates(node: Node, names: list[str], prefix: str, cls: Any,
                       apply: Callable[[Any], None]) -> None:
     """Register a set-parameters callback that validates a change through the core builder.
 
-    ``apply`` receives the new record only when the whole new set is valid.
+    ``apply`` receives the new record only when the whole new set is valid; it may still
+    refuse it by raising ConfigError before it changes anything (a check that needs more than
+    the record).
     """
     def on_set(params: list[Parameter]) -> SetParametersResult:
         mine = [p for p in params if p.name in names]
@@ -144,10 +241,9 @@ def validated_updates(node: Node, names: list[str], prefix: str, cls: Any,
         for p in mine:
             values[p.name] = p.value
         try:
-            record = rebuild(cls, names, prefix, values)
+            apply(rebuild(cls, names, prefix, values))
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        apply(record)
         return SetParametersResult(successful=True)
     node.add_on_set_parameters_callback(on_set)
 
@@ -169,7 +265,32 @@ def s_to_stamp(t: float, msg_stamp: Any) -> None:
     msg_stamp.sec, msg_stamp.nanosec = divmod(ns, 1_000_000_000)
 
 
-def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+def usage(name: str, doc: str, records: list[tuple[Any, str]]) -> str:
+    """The ``--help`` text of a node executable: its docstring (topics) and its parameters from
+    the core records (name, default, unit, description), as ``ros2 param describe`` gives them
+    once it runs."""
+    lines = [f'usage: ros2 run pam_control {name} [--help] [--ros-args --params-file FILE '
+             '-p NAME:=VALUE -r FROM:=TO ...]', '', doc.strip(), '', 'Parameters (defaults of '
+             f'the scenario {DEFAULT_SCENARIO}; ros2 param describe /{name} NAME for ranges):']
+    for record, prefix in records:
+        for leaf in walk(record, prefix):
+            if leaf.value is None:
+                continue
+            unit = f' [{leaf.meta["unit"]}]' if leaf.meta.get('unit') else ''
+            value = _ros_value(leaf.value, leaf.typ)
+            lines.append(f'  {leaf.key} = {value!r}{unit}: {leaf.meta.get("description", "")}')
+    return '\n'.join(lines)
+
+
+def wants_help(args: list[str] | None) -> bool:
+    """-h or --help before any --ros-args."""
+    argv = sys.argv[1:] if args is None else args
+    argv = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    return '-h' in argv or '--help' in argv
+
+
+def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
+         help_text: Callable[[], str] | None = None) -> int:
     """main() of every node: init, spin with the events executor, shut down cleanly.
 
     SIGINT and SIGTERM are handled here, not by rclpy: they set a flag that the spin loop checks
@@ -177,9 +298,14 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
     down. Letting rclpy's handler shut the context down under a running EventsExecutor can
     leave the process spinning at 100 % CPU, deaf to further signals (seen with Jazzy's wheels).
 
+    ``help_text`` answers ``--help`` (printed, exit 0, no ROS started).
+
     Returns:
-        0 after a normal end or a signal, 2 on a configuration error.
+        0 after a normal end, a signal or --help, 2 on a configuration error.
     """
+    if help_text is not None and wants_help(args):
+        print(help_text())
+        return 0
     stop = install_stop_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
@@ -199,17 +325,20 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
                 break
         if prof is not None:
             prof()
-        # a node that must not lose what is queued (the recorder) drains until 0.3 s of quiet
+        # a node that must not lose what is queued (the recorder) drains what has arrived:
+        # until 0.1 s of quiet, at most 0.5 s (a loop still running at 1 kHz is never quiet,
+        # and a recorder must close its bag promptly on SIGINT)
         idle = getattr(node, 'idle_for', None)
-        end = time.monotonic() + 5.0
+        end = time.monotonic() + 0.5
         while idle is not None and rclpy.ok(context=node.context) and time.monotonic() < end \
-                and idle() < 0.3:
+                and idle() < 0.1:
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ParameterException, BagError) as exc:
         # a bad params file: one clear line, no traceback, exit 2
-        print(f'configuration error: {exc}', file=sys.stderr, flush=True)
+        text = _key_reason(exc) if isinstance(exc, ParameterException) else str(exc)
+        print(f'configuration error: {text}', file=sys.stderr, flush=True)
         code = 2
     finally:
         if node is not None:
@@ -219,6 +348,20 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None) -> int
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _key_reason(exc: ParameterException) -> str:
+    """rclpy's "<message>: <name>" as "<name>: <reason>", the form of every other error here."""
+    import re
+    m = re.fullmatch(r"Trying to set parameter '(.+?)' to '(.*)' of type '(\w+)', expecting "
+                     r"type '(?:Type\.)?(\w+)': .*", str(exc), re.S)
+    if m:
+        name, value, got, want = m.groups()
+        want = want.lower()
+        return f'{name}: expected {"an" if want[0] in "aeiou" else "a"} {want}, got {value!r} ' \
+               f'({got.lower()})'
+    msg, _, name = str(exc).rpartition(': ')
+    return f'{name}: {msg}' if msg else str(exc)
 
 
 def _profiler(node: Node) -> Callable[[], None] | None:

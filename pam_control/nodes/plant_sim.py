@@ -30,8 +30,11 @@ from std_msgs.msg import Float64
 from pam_control.core.integrators import rk4_step2
 from pam_control.core.model import PlantConfig, make_plant, sat
 from pam_control.core.runtime import PlantSimSettings
-from pam_control.nodes.common import (JOINT, LOOP_QOS, declare_record, load_node_scenario,
-                                      rebuild, s_to_stamp, spin, validated_updates)
+from pam_control.core.scenario import load_scenario
+from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
+                                      declare_record, known_parameter_names, load_node_scenario,
+                                      rebuild, s_to_stamp, spin, usage, validated_updates,
+                                      warn_unknown_parameters)
 
 
 class PlantSim(Node):
@@ -46,6 +49,8 @@ class PlantSim(Node):
         self._set_names = declare_record(self, PlantSimSettings(), 'node')
         self.settings: PlantSimSettings = rebuild(PlantSimSettings, self._set_names, 'node', {
             n: self.get_parameter(n).value for n in self._set_names})
+        accept_ros_typing(self)
+        warn_unknown_parameters(self, known_parameter_names(sc))
         validated_updates(self, self._set_names, 'node', PlantSimSettings, self._set_settings)
         self.plant = make_plant(self.plant_cfg)
         self.x1, self.x2 = self.plant_cfg.x0
@@ -56,6 +61,7 @@ class PlantSim(Node):
         self._n_cmd = 0
         self._last_cmd_wall = time.monotonic()
         self._safe = False
+        self._waiting_logged = False
         self._bad_cmd = 0
         self._lockstep_timeouts = 0
         self._published = 0
@@ -235,6 +241,12 @@ class PlantSim(Node):
             self.pub_applied.publish(Float64(data=self.u))
 
     def _engage_safe(self, because_stale: bool) -> None:
+        if self._v is None:      # never had a command: waiting is not a watchdog event
+            if not self._waiting_logged:
+                self._waiting_logged = True
+                self.get_logger().info('waiting for the first command; applying the safe '
+                                       f'voltage {self.settings.safe_voltage} V until then')
+            return
         if because_stale and not self._safe:
             self._safe = True
             self.get_logger().warn(f'watchdog: no command for '
@@ -253,7 +265,9 @@ class PlantSim(Node):
         rate = (self._published - n0) / max(now - t0, 1e-9)
         self._diag_prev = (now, self._published)
         st = DiagnosticStatus(name='plant_sim: valve and joint', hardware_id='pam_joint_sim')
-        if self._safe:
+        if self._v is None:
+            st.level, st.message = DiagnosticStatus.OK, 'waiting for the first command'
+        elif self._safe:
             st.level, st.message = DiagnosticStatus.WARN, 'watchdog engaged: safe voltage applied'
         elif self._bad_cmd:
             st.level, st.message = DiagnosticStatus.WARN, 'non-finite commands were ignored'
@@ -298,9 +312,14 @@ class PlantSim(Node):
                 json.dump(self.stats(), fh, indent=2)
 
 
+def _help() -> str:
+    sc = load_scenario(DEFAULT_SCENARIO)
+    return usage('plant_sim', __doc__ or '', [(sc.plant, 'plant'), (PlantSimSettings(), 'node')])
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control plant_sim``."""
-    return spin(PlantSim, args)
+    return spin(PlantSim, args, _help)
 
 
 if __name__ == '__main__':

@@ -22,8 +22,20 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from pam_control.bag_io import LOOP_TYPES, BagError, BagWriter, QosSpec
+from pam_control.bag_io import LOOP_TYPES, BagError, BagWriter, QosSpec, role
 from pam_control.nodes.common import LOOP_QOS, msg_class, spin
+
+
+#: (name, default, description, descriptor extras): declared by the node, listed by --help.
+PARAMETERS: tuple[tuple[str, Any, str, dict[str, str]], ...] = (
+    ('output', '', 'bag directory to create (never overwritten); required', {}),
+    ('topics', list(LOOP_TYPES), 'topics to record, resolved through the node (namespace, '
+                                 'remapping) and stored fully qualified', {}),
+    ('storage', 'mcap', 'mcap (default, as Jazzy ros2 bag) or sqlite3',
+     {'additional_constraints': 'one of: mcap, sqlite3'}),
+    ('flush_period', 1.0, 'seconds between flushes (what a SIGKILL may lose) [s]', {}),
+    ('custom_data', '{}', 'JSON object of strings stored in metadata.yaml (custom_data)', {}),
+)
 
 
 class Recorder(Node):
@@ -31,19 +43,10 @@ class Recorder(Node):
 
     def __init__(self) -> None:
         super().__init__('recorder')
-        ro = dict(read_only=True)
-        output = self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag directory to create (never overwritten); required', **ro)).value
-        topics = self.declare_parameter('topics', list(LOOP_TYPES), ParameterDescriptor(
-            description='topics to record (default: every loop topic)', **ro)).value
-        storage = self.declare_parameter('storage', 'mcap', ParameterDescriptor(
-            description='mcap (default, as Jazzy ros2 bag) or sqlite3',
-            additional_constraints='one of: mcap, sqlite3', **ro)).value
-        period = self.declare_parameter('flush_period', 1.0, ParameterDescriptor(
-            description='seconds between flushes (what a SIGKILL may lose) [s]', **ro)).value
-        custom = self.declare_parameter('custom_data', '{}', ParameterDescriptor(
-            description='JSON object of strings stored in metadata.yaml (custom_data)',
-            **ro)).value
+        values = [self.declare_parameter(name, default, ParameterDescriptor(
+            description=text, read_only=True, **extra)).value
+            for name, default, text, extra in PARAMETERS]
+        output, topics, storage, period, custom = values
         if not output:
             raise BagError('parameter output (the bag directory) is required')
         try:
@@ -54,25 +57,28 @@ class Recorder(Node):
         self._closed = False
         self._last = time.monotonic()
         for topic in topics:
-            msgtype = LOOP_TYPES.get(topic) or self._discover(topic)
+            name = self.resolve_topic_name(topic)     # namespace and remapping applied
+            msgtype = LOOP_TYPES.get(topic) or LOOP_TYPES.get(role(name)) \
+                or self._discover(name)
             if msgtype is None:
-                self.get_logger().warn(f'{topic}: type unknown (no publisher yet); skipped')
+                self.get_logger().warn(f'{name}: type unknown (no publisher yet); skipped')
                 continue
-            qos = self._offered_qos(topic)
-            self.writer.add_topic(topic, msgtype, qos)
+            qos = self._offered_qos(name)
             sub_qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE
                                  if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL
                                  if qos.transient_local else DurabilityPolicy.VOLATILE)
-            self.create_subscription(msg_class(msgtype), topic, self._writer_for(topic),
-                                     sub_qos, raw=True)
+            # stored as rosbag2 stores it: the fully qualified name subscribed to
+            self.writer.add_topic(name, msgtype, qos)
+            self.create_subscription(msg_class(msgtype), name, self._writer_for(name), sub_qos,
+                                     raw=True)
         self.create_timer(period, self.writer.flush)
         self.get_logger().info(f'recording {", ".join(self.writer.counts)} to {output} '
                                f'({storage})')
 
     def _discover(self, topic: str) -> str | None:
         for name, types in self.get_topic_names_and_types():
-            if name.lstrip('/') == topic.lstrip('/') and types:
+            if name == topic and types:
                 return types[0]
         return None
 
@@ -116,7 +122,10 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control recorder --ros-args -p output:=DIR``."""
-    return spin(Recorder, args)
+    return spin(Recorder, args, lambda: '\n'.join(
+        ['usage: ros2 run pam_control recorder [--help] --ros-args -p output:=DIR [...]', '',
+         (__doc__ or '').strip(), '', 'Parameters (all read-only):']
+        + [f'  {name} = {default!r}: {text}' for name, default, text, _ in PARAMETERS]))
 
 
 if __name__ == '__main__':

@@ -24,8 +24,11 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.bag_io import stamp_ns
 from pam_control.core.reference import ReferenceConfig, make_reference
 from pam_control.core.runtime import ReferenceNodeSettings
-from pam_control.nodes.common import (JOINT, LOOP_QOS, declare_record, load_node_scenario,
-                                      rebuild, spin, stamp_to_s, validated_updates)
+from pam_control.core.scenario import load_scenario
+from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
+                                      declare_record, known_parameter_names, load_node_scenario,
+                                      rebuild, spin, stamp_to_s, usage, validated_updates,
+                                      warn_unknown_parameters)
 
 
 class Reference(Node):
@@ -42,6 +45,8 @@ class Reference(Node):
         snames = declare_record(self, ReferenceNodeSettings(), 'node')
         self.settings = rebuild(ReferenceNodeSettings, snames, 'node',
                                 {n: self.get_parameter(n).value for n in snames})
+        accept_ros_typing(self)
+        warn_unknown_parameters(self, known_parameter_names(sc))
         self.pub = self.create_publisher(JointTrajectory, 'reference', LOOP_QOS)
         st = self.settings
         if st.points * st.point_period < 1.0 / st.rate:
@@ -85,9 +90,15 @@ class Reference(Node):
         self._publish((now.nanoseconds - self._t0) * 1e-9, now.to_msg())
 
 
+def _help() -> str:
+    sc = load_scenario(DEFAULT_SCENARIO)
+    return usage('reference', __doc__ or '',
+                 [(sc.reference, 'reference'), (ReferenceNodeSettings(), 'node')])
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control reference``."""
-    return spin(Reference, args)
+    return spin(Reference, args, _help)
 
 
 if __name__ == '__main__':

@@ -25,7 +25,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from pam_control.bag_io import BagError
+from pam_control.bag_io import BagError, topic_matches
 from pam_control.nodes.common import install_stop_handlers, msg_class
 
 
@@ -37,9 +37,10 @@ def read_raw(bag: Path, topics: list[str] | None) -> tuple[list[tuple[str, str, 
         raise BagError(f'{bag}: not a closed rosbag2 bag (no metadata.yaml)')
     try:
         with AnyReader([bag]) as reader:
-            conns = [c for c in reader.connections if not topics or c.topic in topics]
+            conns = [c for c in reader.connections
+                     if not topics or any(topic_matches(c.topic, t) for t in topics)]
             if topics:
-                missing = set(topics) - {c.topic for c in conns}
+                missing = {t for t in topics if not any(topic_matches(c.topic, t) for c in conns)}
                 if missing:
                     raise BagError(f'{bag}: no topic {", ".join(sorted(missing))}')
             qos = {c.topic: (c.ext.offered_qos_profiles[0] if getattr(c.ext,
@@ -107,8 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     pubs = {}
     for topic, msgtype, _, _ in msgs:
         if topic not in pubs:
-            pubs[topic] = node.create_publisher(msg_class(msgtype), remap.get(topic, topic),
-                                                _qos(qos.get(topic)))
+            to = next((b for a, b in remap.items() if topic_matches(topic, a)), topic)
+            pubs[topic] = node.create_publisher(msg_class(msgtype), to, _qos(qos.get(topic)))
     clock_pub = node.create_publisher(Clock, '/clock', 10) if args.clock else None
     end = time.monotonic() + 30.0
     while args.wait_subscribers and time.monotonic() < end and not stop.is_set() and any(

@@ -40,7 +40,7 @@ plant:
   u_M: 5.0         # V: |u| beyond u0 would ask a valve for a voltage outside 0-10 V
   x0: [0.0, 0.0]
 controller:
-  b0: plant        # (9) with ku; set "eq9" to see what the paper's printed (9) does
+  b0: plant        # b0_source: (9) with ku; "eq9" for what the paper's printed (9) does
   v_limit: 10.0    # V, hardware bound of the valve driver's input
   # c1 = c2 = 20: the local stiffness falls from -311 to -122 1/s^2 over the range (slack
   # muscle, theta^2 gain), so the -d1_hat x1 cancellation can be off by ~190 1/s^2;
