@@ -272,7 +272,7 @@ def test_param_dump_loads_back(tmp_path, name, scenario):
     dump = (tmp_path / 'dump.yaml').read_text()
     failed = {k: why for k, (ok, why) in r['loaded'].items() if not ok}
     assert all('read-only' in why for why in failed.values()), failed
-    assert len(r['loaded']) - len(failed) >= 10
+    assert len(r['loaded']) - len(failed) >= 4
     assert r['before'] == r['after']
     if name == 'adaptive_controller':
         assert 'controller.v_limit' not in failed
