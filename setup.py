@@ -20,7 +20,8 @@ setup(
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy', 'pyyaml', 'matplotlib', 'rosbags>=0.10'],
     extras_require={
-        'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support', 'scipy'],
+        'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support', 'scipy',
+                 'colcon-common-extensions'],
         'bench': ['scipy'],
     },
     zip_safe=False,

@@ -1,28 +1,57 @@
 """Launch plant_sim, adaptive_controller and reference (ROS 2 installs with launch_ros).
 
     ros2 launch pam_control pam_loop.launch.py scenario:=case1_sin mode:=lockstep
+    ros2 launch pam_control pam_loop.launch.py --show-args
 
 ``params_file`` defaults to config/<scenario>.yaml; in lockstep mode the controller and the
-reference run on /clock (use_sim_time) and the controller synchronises per step.
+reference run on /clock (use_sim_time) and the controller synchronises per step. An unknown
+scenario fails the launch at once with one line. When any node of the loop exits, the launch
+logs which one (and its exit code) and shuts the others down: a loop with a node missing is not
+a loop.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import (DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction,
+                            RegisterEventHandler)
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from pam_control.core.scenario import scenario_names
+
+
+def _check_scenario(scenario):
+    """A scenario name, or a path to a scenario YAML file; anything else stops the launch."""
+    if scenario in scenario_names() or (scenario.endswith(('.yaml', '.yml'))
+                                        and os.path.isfile(scenario)):
+        return
+    raise RuntimeError(f'scenario {scenario!r} is not one of {", ".join(scenario_names())} '
+                       'nor a scenario YAML file')
+
+
+def _on_exit(event, context):
+    """A node of the loop ended: say which, and end the launch."""
+    why = f'{event.action.node_name} exited with code {event.returncode}'
+    return [LogInfo(msg=f'pam_loop: {why}; shutting the loop down'),
+            EmitEvent(event=Shutdown(reason=why))]
 
 
 def _nodes(context):
     scenario = LaunchConfiguration('scenario').perform(context)
+    _check_scenario(scenario)
     mode = LaunchConfiguration('mode').perform(context)
-    params_file = LaunchConfiguration('params_file').perform(context) or os.path.join(
-        get_package_share_directory('pam_control'), 'config', f'{scenario}.yaml')
+    params_file = LaunchConfiguration('params_file').perform(context)
+    if not params_file:
+        shipped = os.path.join(get_package_share_directory('pam_control'), 'config',
+                               f'{scenario}.yaml')
+        params_file = shipped if os.path.isfile(shipped) else None
     lock = mode == 'lockstep'
-    common = [params_file, {'scenario': scenario}]
-    return [
+    common = ([params_file] if params_file else []) + [{'scenario': scenario}]
+    nodes = [
         Node(package='pam_control', executable='plant_sim', name='plant_sim', output='screen',
              parameters=common + [{'node.mode': mode}]),
         Node(package='pam_control', executable='adaptive_controller',
@@ -32,12 +61,24 @@ def _nodes(context):
         Node(package='pam_control', executable='reference', name='reference', output='screen',
              parameters=common + [{'use_sim_time': lock}]),
     ]
+    return nodes + [RegisterEventHandler(OnProcessExit(target_action=n, on_exit=_on_exit))
+                    for n in nodes]
 
 
 def generate_launch_description():
     return LaunchDescription([
-        DeclareLaunchArgument('scenario', default_value='case1_sin'),
-        DeclareLaunchArgument('mode', default_value='wall', choices=['wall', 'lockstep']),
-        DeclareLaunchArgument('params_file', default_value=''),
+        DeclareLaunchArgument(
+            'scenario', default_value='case1_sin',
+            description='scenario whose values are the defaults of every parameter: one of '
+                        f'{", ".join(scenario_names())}, or a path to a scenario YAML file'),
+        DeclareLaunchArgument(
+            'mode', default_value='wall', choices=['wall', 'lockstep'],
+            description='wall: the plant runs against the wall clock at node.publish_rate; '
+                        'lockstep: the plant publishes /clock and advances one control period '
+                        'per command (deterministic, equals pam-sim)'),
+        DeclareLaunchArgument(
+            'params_file', default_value='',
+            description='ROS 2 params file for the three nodes; empty: the shipped '
+                        'config/<scenario>.yaml when there is one'),
         OpaqueFunction(function=_nodes),
     ])

@@ -28,7 +28,8 @@ def _err(overrides, spec='case1_sin'):
     (['controller.initial.theta_hat0=1.0'], 'controller.initial.theta_hat0', 'no law'),
     (['plant.x0=[1.0]'], 'plant.x0', 'list of 2'),
     (['reference.kind=square'], 'reference.kind', 'not one of'),
-    (['controller.b0=eq9'], 'controller.b0', 'physical'),
+    (['controller.b0=eq9'], 'controller.b0_source', 'physical'),
+    (['controller.b0_source=value', 'controller.b0=plant'], 'controller.b0', 'needs a number'),
 ])
 def test_bad_values_name_the_key(override, key, words):
     e = _err(override)
@@ -73,3 +74,18 @@ def test_unreadable_and_malformed_files(tmp_path):
         load_scenario(str(bad))
     with pytest.raises(ConfigError, match='unknown scenario'):
         load_scenario('case9')
+
+
+@pytest.mark.parametrize('scenario,override,source,b0', [
+    ('case1_sin', [], 'plant', 2.0),                           # the linear plant's own
+    ('case1_sin', ['controller.b0=3.0'], 'value', 3.0),        # a number alone selects it
+    ('case1_sin', ['controller.b0=3'], 'value', 3.0),
+    ('physical_sin', ['controller.b0=eq9'], 'eq9', 5.09193),  # the word is a b0_source
+    ('physical_sin', ['controller.b0_source=eq9'], 'eq9', 5.09193),   # explicit source wins
+    ('physical_sin', ['controller.b0_source=value', 'controller.b0=50.0'], 'value', 50.0),
+])
+def test_b0_source_and_number(scenario, override, source, b0):
+    from pam_control.core.scenario import resolve_b0
+    sc = load_scenario(scenario, override)
+    assert sc.controller.b0_source == source
+    assert resolve_b0(sc) == pytest.approx(b0, rel=1e-5)

@@ -14,6 +14,7 @@ import json
 import sys
 from pathlib import Path
 
+from pam_control.cli import interruptible
 from pam_control.bag_io import BagError, describe, loop_series, read_bag
 from pam_control.cli.sim import write_outputs
 from pam_control.core.errors import ConfigError
@@ -22,6 +23,7 @@ from pam_control.core.scenario import load_scenario
 from pam_control.core.simulator import resolved_parameters
 
 
+@interruptible('pam-report')
 def main(argv: list[str] | None = None) -> int:
     """Entry point of pam-report."""
     ap = argparse.ArgumentParser(prog='pam-report', description=__doc__,

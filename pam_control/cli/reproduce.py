@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from pam_control.cli import interruptible
 from pam_control.cli.sim import write_outputs
 from pam_control.core.scenario import load_scenario, scenario_names
 from pam_control.core.simulator import simulate
@@ -33,6 +34,7 @@ def table(rows: list[tuple[str, dict[str, Any]]]) -> str:
     return '\n'.join(out) + '\n'
 
 
+@interruptible('pam-reproduce')
 def main(argv: list[str] | None = None) -> int:
     """Entry point of pam-reproduce."""
     ap = argparse.ArgumentParser(prog='pam-reproduce', description=__doc__,

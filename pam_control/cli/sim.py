@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.cli import interruptible
 from pam_control.core.errors import ConfigError
 from pam_control.core.scenario import load_scenario, scenario_names
 from pam_control.core.simulator import simulate
@@ -43,6 +44,7 @@ def write_outputs(data: dict[str, np.ndarray], metrics: dict[str, Any], out: Pat
     return files
 
 
+@interruptible('pam-sim')
 def main(argv: list[str] | None = None) -> int:
     """Entry point of pam-sim."""
     ap = argparse.ArgumentParser(prog='pam-sim', description=__doc__,

@@ -1,0 +1,99 @@
+"""launch/pam_loop.launch.py without a launch install (no wheel of launch/launch_ros exists).
+
+``launch`` and ``launch_ros`` are replaced by recording stand-ins, so what is checked is the
+file's own logic: the arguments it declares (with descriptions and the scenario list), the
+scenario check, the three nodes with their parameters, and one exit handler per node that
+logs which node ended and emits Shutdown. How launch itself runs them is not checked here.
+"""
+
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from pam_control.core.scenario import scenario_names
+
+FILE = Path(__file__).resolve().parents[1] / 'launch' / 'pam_loop.launch.py'
+
+
+class Recorded:
+    """Any launch object: remembers how it was made."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+class Config:
+    def __init__(self, name):
+        self.name = name
+
+    def perform(self, context):
+        return context[self.name]
+
+
+@pytest.fixture
+def launch_file(monkeypatch, tmp_path):
+    mods = {}
+    for name in ('launch', 'launch.actions', 'launch.event_handlers', 'launch.events',
+                 'launch.substitutions', 'launch_ros', 'launch_ros.actions',
+                 'ament_index_python', 'ament_index_python.packages'):
+        mods[name] = types.ModuleType(name)
+        monkeypatch.setitem(sys.modules, name, mods[name])
+    for cls in ('LaunchDescription',):
+        setattr(mods['launch'], cls, type(cls, (Recorded,), {}))
+    for cls in ('DeclareLaunchArgument', 'EmitEvent', 'LogInfo', 'OpaqueFunction',
+                'RegisterEventHandler'):
+        setattr(mods['launch.actions'], cls, type(cls, (Recorded,), {}))
+    mods['launch.event_handlers'].OnProcessExit = type('OnProcessExit', (Recorded,), {})
+    mods['launch.events'].Shutdown = type('Shutdown', (Recorded,), {})
+    mods['launch.substitutions'].LaunchConfiguration = Config
+    mods['launch_ros.actions'].Node = type('Node', (Recorded,), {})
+    share = tmp_path / 'share'
+    (share / 'config').mkdir(parents=True)
+    (share / 'config' / 'case1_sin.yaml').write_text('{}')
+    mods['ament_index_python.packages'].get_package_share_directory = lambda pkg: str(share)
+    spec = importlib.util.spec_from_file_location('pam_loop_launch', FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module, share
+
+
+def test_arguments_are_described(launch_file):
+    module, _ = launch_file
+    desc = module.generate_launch_description()
+    args = {a.args[0]: a.kwargs for a in desc.args[0] if type(a).__name__ ==
+            'DeclareLaunchArgument'}
+    assert set(args) == {'scenario', 'mode', 'params_file'}
+    assert all(a.get('description') for a in args.values())
+    assert all(name in args['scenario']['description'] for name in scenario_names())
+    assert args['mode']['choices'] == ['wall', 'lockstep']
+
+
+def test_nodes_and_exit_handlers(launch_file):
+    module, share = launch_file
+    actions = module._nodes({'scenario': 'case1_sin', 'mode': 'lockstep', 'params_file': ''})
+    nodes = [a for a in actions if type(a).__name__ == 'Node']
+    handlers = [a for a in actions if type(a).__name__ == 'RegisterEventHandler']
+    assert [n.kwargs['executable'] for n in nodes] == ['plant_sim', 'adaptive_controller',
+                                                        'reference']
+    for n in nodes:
+        assert n.kwargs['parameters'][0] == str(share / 'config' / 'case1_sin.yaml')
+    assert {'node.sync': 'lockstep', 'use_sim_time': True} in nodes[1].kwargs['parameters']
+    assert [h.args[0].kwargs['target_action'] for h in handlers] == nodes
+    # a node that exits: one line naming it and its code, then Shutdown
+    event = types.SimpleNamespace(action=types.SimpleNamespace(node_name='plant_sim'),
+                                  returncode=1)
+    log, emit = handlers[0].args[0].kwargs['on_exit'](event, None)
+    assert 'plant_sim exited with code 1' in log.kwargs['msg']
+    assert type(emit.kwargs['event']).__name__ == 'Shutdown'
+
+
+def test_unknown_scenario_stops_the_launch(launch_file):
+    module, _ = launch_file
+    with pytest.raises(RuntimeError, match="scenario 'nope' is not one of case1_exp"):
+        module._nodes({'scenario': 'nope', 'mode': 'wall', 'params_file': ''})
+    # a scenario without a shipped params file runs on its defaults
+    actions = module._nodes({'scenario': 'physical_sin', 'mode': 'wall', 'params_file': ''})
+    assert actions[0].kwargs['parameters'][0] == {'scenario': 'physical_sin'}
