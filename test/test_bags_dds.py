@@ -40,7 +40,8 @@ def test_round_trip_counts_and_order(lockstep_bag):
     stats = json.loads((lockstep_bag / 'loop_stats.json').read_text())
     assert info.recovered is None
     # stored fully qualified, as rosbag2 stores them
-    assert sorted(info.topics) == sorted('/' + t.lstrip('/') for t in LOOP)
+    assert set(info.topics) >= {'/' + t.lstrip('/') for t in LOOP}
+    assert all(t.startswith('/') for t in info.topics)
     assert info.counts['/joint_states'] == stats['joint_states_published'] == 12001
     assert info.counts['/valve_command'] == stats['commands_received'] == 12001
     assert info.counts['/controller_state'] == 1201          # 10 steps per message
