@@ -42,6 +42,7 @@ setup(
             'replay = pam_control.nodes.replay:main',
             'pam-run = pam_control.cli.run:main',
             'pam-report = pam_control.cli.report:main',
+            'loop = pam_control.nodes.loop:main',
         ],
     },
 )

@@ -39,7 +39,7 @@ def run_loop(rate: float = 1000.0, duration: float = 60.0, lockstep: bool = Fals
                            'node.control_rate': rate, 'node.stats_file': str(stats)}}
     params = tmp / 'params.yaml'
     params.write_text(yaml.safe_dump(node_params(scenario, mode, duration, [], extra)))
-    env = child_env(150 + os.getpid() % 50)
+    env = child_env()
     procs = {}
     c0: dict = {}
     c1: dict = {}

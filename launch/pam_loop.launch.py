@@ -1,6 +1,7 @@
 """Launch plant_sim, adaptive_controller and reference (ROS 2 installs with launch_ros).
 
     ros2 launch pam_control pam_loop.launch.py scenario:=case1_sin mode:=lockstep
+    ros2 launch pam_control pam_loop.launch.py mode:=lockstep composed:=true
     ros2 launch pam_control pam_loop.launch.py --show-args
 
 ``params_file`` defaults to config/<scenario>.yaml; in lockstep mode the controller and the
@@ -34,8 +35,9 @@ def _check_scenario(scenario):
 
 
 def _on_exit(event, context):
-    """A node of the loop ended: say which, and end the launch."""
-    why = f'{event.action.node_name} exited with code {event.returncode}'
+    """A node of the loop ended: say which (its process name, e.g. plant_sim-1), and end the
+    launch."""
+    why = f'{event.process_name} exited with code {event.returncode}'
     return [LogInfo(msg=f'pam_loop: {why}; shutting the loop down'),
             EmitEvent(event=Shutdown(reason=why))]
 
@@ -51,6 +53,13 @@ def _nodes(context):
         params_file = shipped if os.path.isfile(shipped) else None
     lock = mode == 'lockstep'
     common = ([params_file] if params_file else []) + [{'scenario': scenario}]
+    if LaunchConfiguration('composed').perform(context) == 'true':
+        # one process, one executor: the loop executable sets the controller's sync and every
+        # node's use_sim_time from the plant's node.mode
+        nodes = [Node(package='pam_control', executable='loop', output='screen',
+                      parameters=common + [{'node.mode': mode}])]
+        return nodes + [RegisterEventHandler(OnProcessExit(target_action=nodes[0],
+                                                           on_exit=_on_exit))]
     nodes = [
         Node(package='pam_control', executable='plant_sim', name='plant_sim', output='screen',
              parameters=common + [{'node.mode': mode}]),
@@ -76,6 +85,11 @@ def generate_launch_description():
             description='wall: the plant runs against the wall clock at node.publish_rate; '
                         'lockstep: the plant publishes /clock and advances one control period '
                         'per command (deterministic, equals pam-sim)'),
+        DeclareLaunchArgument(
+            'composed', default_value='false', choices=['true', 'false'],
+            description='true: the three nodes in one process on one executor (the loop '
+                        'executable; same nodes, topics and parameters, faster lockstep); '
+                        'false: one process per node'),
         DeclareLaunchArgument(
             'params_file', default_value='',
             description='ROS 2 params file for the three nodes; empty: the shipped '

@@ -37,8 +37,8 @@ pytestmark = [pytest.mark.install, pytest.mark.dds]
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
-EXECUTABLES = {'adaptive_controller', 'pam-report', 'pam-reproduce', 'pam-run', 'pam-sim',
-               'plant_sim', 'recorder', 'reference', 'replay'}
+EXECUTABLES = {'adaptive_controller', 'loop', 'pam-report', 'pam-reproduce', 'pam-run',
+               'pam-sim', 'plant_sim', 'recorder', 'reference', 'replay'}
 
 
 def sh(cmd: list[str], *, env: dict[str, str], cwd: Path, timeout: float = 600.0

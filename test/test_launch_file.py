@@ -65,7 +65,7 @@ def test_arguments_are_described(launch_file):
     desc = module.generate_launch_description()
     args = {a.args[0]: a.kwargs for a in desc.args[0] if type(a).__name__ ==
             'DeclareLaunchArgument'}
-    assert set(args) == {'scenario', 'mode', 'params_file'}
+    assert set(args) == {'scenario', 'mode', 'params_file', 'composed'}
     assert all(a.get('description') for a in args.values())
     assert all(name in args['scenario']['description'] for name in scenario_names())
     assert args['mode']['choices'] == ['wall', 'lockstep']
@@ -73,7 +73,8 @@ def test_arguments_are_described(launch_file):
 
 def test_nodes_and_exit_handlers(launch_file):
     module, share = launch_file
-    actions = module._nodes({'scenario': 'case1_sin', 'mode': 'lockstep', 'params_file': ''})
+    actions = module._nodes({'scenario': 'case1_sin', 'mode': 'lockstep', 'params_file': '',
+                             'composed': 'false'})
     nodes = [a for a in actions if type(a).__name__ == 'Node']
     handlers = [a for a in actions if type(a).__name__ == 'RegisterEventHandler']
     assert [n.kwargs['executable'] for n in nodes] == ['plant_sim', 'adaptive_controller',
@@ -83,17 +84,27 @@ def test_nodes_and_exit_handlers(launch_file):
     assert {'node.sync': 'lockstep', 'use_sim_time': True} in nodes[1].kwargs['parameters']
     assert [h.args[0].kwargs['target_action'] for h in handlers] == nodes
     # a node that exits: one line naming it and its code, then Shutdown
-    event = types.SimpleNamespace(action=types.SimpleNamespace(node_name='plant_sim'),
-                                  returncode=1)
+    event = types.SimpleNamespace(process_name='plant_sim-1', returncode=1)
     log, emit = handlers[0].args[0].kwargs['on_exit'](event, None)
-    assert 'plant_sim exited with code 1' in log.kwargs['msg']
+    assert 'plant_sim-1 exited with code 1' in log.kwargs['msg']
     assert type(emit.kwargs['event']).__name__ == 'Shutdown'
 
 
 def test_unknown_scenario_stops_the_launch(launch_file):
     module, _ = launch_file
     with pytest.raises(RuntimeError, match="scenario 'nope' is not one of case1_exp"):
-        module._nodes({'scenario': 'nope', 'mode': 'wall', 'params_file': ''})
+        module._nodes({'scenario': 'nope', 'mode': 'wall', 'params_file': '', 'composed': 'false'})
     # a scenario without a shipped params file runs on its defaults
-    actions = module._nodes({'scenario': 'physical_sin', 'mode': 'wall', 'params_file': ''})
+    actions = module._nodes({'scenario': 'physical_sin', 'mode': 'wall', 'params_file': '',
+                             'composed': 'false'})
     assert actions[0].kwargs['parameters'][0] == {'scenario': 'physical_sin'}
+
+
+def test_composed_is_one_loop_process(launch_file):
+    module, _ = launch_file
+    actions = module._nodes({'scenario': 'case1_sin', 'mode': 'lockstep', 'params_file': '',
+                             'composed': 'true'})
+    (node,) = [a for a in actions if type(a).__name__ == 'Node']
+    assert node.kwargs['executable'] == 'loop' and 'name' not in node.kwargs
+    assert {'node.mode': 'lockstep'} in node.kwargs['parameters']
+    assert len(actions) == 2

@@ -37,7 +37,8 @@ def series(collected, topic, name):
     return np.array([r[1] for r in recs]), np.array([r[3][i] for r in recs])
 
 
-def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path):
+@pytest.mark.parametrize('composed', [False, True], ids=['separate', 'composed'])
+def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, composed):
     # case1_sin for 12 s in lockstep. The loop itself must complete every step (the plant's own
     # count: 12001 samples, 12001 commands, no time-out), and every sample the collector
     # received must equal the offline run (same RK4, same ZOH, same controller code) at its
@@ -47,7 +48,8 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path):
     col = dds.Collector(tmp_path, topics=['joint_states', 'controller_state'])
     try:
         r = pam_run(tmp_path, 'case1_sin', '--duration', '12',
-                    '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0')
+                    '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0',
+                    *(['--composed'] if composed else []))
         assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
     finally:
         data = col.stop()
@@ -278,3 +280,54 @@ def test_param_dump_loads_back(tmp_path, name, scenario):
         assert 'controller.v_limit' not in failed
         assert scenario != 'case1_sin' or 'v_limit: .inf' in dump
         assert 'node.dt_min' not in failed and 'controller.b0' not in failed
+
+
+def loop_process(tmp, *ros_args, code=''):
+    """The composed executable ``loop`` (optionally after ``code``, run first in its process)."""
+    script = f'{code}\nimport sys\nfrom pam_control.nodes.loop import main\n' \
+             'sys.exit(main(sys.argv[1:]))'
+    log = tmp / 'loop.log'
+    proc = subprocess.Popen([sys.executable, '-c', script, '--ros-args', *ros_args],
+                            env=dds.env(), stdout=log.open('wb'), stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    return proc, log
+
+
+def test_composed_loop_stops_on_sigint(tmp_path):
+    # wall mode, no end: SIGINT stops all three nodes of the one process, exit 0, no traceback,
+    # and the plant's statistics are written (its close() ran)
+    proc, log = loop_process(tmp_path, '-p', 'scenario:=physical_sin',
+                             '-p', f'node.stats_file:={tmp_path / "stats.json"}')
+    try:
+        assert dds.wait_for(lambda: 'adaptive_controller: b0' in log.read_text(), 60), \
+            dds.explain(log)
+        time.sleep(3.0)
+        assert proc.poll() is None, dds.explain(log)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0, dds.explain(log)
+    finally:
+        dds.stop(proc)
+    stats = json.loads((tmp_path / 'stats.json').read_text())
+    assert stats['commands_received'] > 500, stats
+    assert 'Traceback' not in log.read_text()
+
+
+def test_composed_loop_ends_when_a_callback_raises(tmp_path):
+    # a fault inside a node of the composed process: the process says so, closes every node
+    # (the plant still writes its statistics) and ends with exit 1, instead of spinning on
+    code = ('from pam_control.nodes import adaptive_controller as ac\n'
+            'step = ac.AdaptiveController._process\n'
+            'def faulty(self, *a):\n'
+            '    if self._n_steps >= 500:\n'
+            '        raise RuntimeError("injected fault")\n'
+            '    return step(self, *a)\n'
+            'ac.AdaptiveController._process = faulty\n')
+    proc, log = loop_process(tmp_path, '-p', 'node.mode:=lockstep', '-p', 'node.duration:=20.0',
+                             '-p', f'node.stats_file:={tmp_path / "stats.json"}', code=code)
+    try:
+        assert proc.wait(timeout=120) == 1, dds.explain(log)
+    finally:
+        dds.stop(proc)
+    text = log.read_text()
+    assert 'injected fault' in text and 'error, stopping every node' in text, text
+    assert json.loads((tmp_path / 'stats.json').read_text())['joint_states_published'] >= 500

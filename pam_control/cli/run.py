@@ -104,9 +104,11 @@ def _die_with_parent() -> None:
 
 
 def start_node(name: str, params_file: Path, log: Path, env: dict[str, str],
-               remaps: list[str] | None = None) -> subprocess.Popen[bytes]:
-    """Start one node as its own process, output to ``log``."""
-    cmd = [sys.executable, '-m', f'pam_control.nodes.{name}', '--ros-args',
+               remaps: list[str] | None = None, args: list[str] | None = None
+               ) -> subprocess.Popen[bytes]:
+    """Start one node executable (or ``loop``, the composed one) as its own process, output to
+    ``log``."""
+    cmd = [sys.executable, '-m', f'pam_control.nodes.{name}', *(args or []), '--ros-args',
            '--params-file', str(params_file)]
     for r in remaps or []:
         cmd += ['-r', r]
@@ -140,11 +142,14 @@ class _Stop(Exception):
 
 def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[str],
         timeout: float | None = None, extra: dict[str, dict[str, Any]] | None = None,
-        domain_id: int | None = None, record: bool = False, storage: str = 'mcap') -> int:
+        domain_id: int | None = None, record: bool = False, storage: str = 'mcap',
+        composed: bool = False) -> int:
     """Run the loop; return 0 when the plant finished its duration, non-zero otherwise.
 
-    With ``record`` a recorder process writes every loop topic to ``out/bag`` (the plant waits
-    for it in lockstep), and is stopped last, so the bag holds the whole run.
+    With ``record`` a recorder writes every loop topic to ``out/bag`` (the plant waits for it
+    in lockstep), and is stopped last, so the bag holds the whole run. With ``composed`` the
+    nodes (recorder included) are one process, ``loop`` (log: ``out/loop.log``), on one
+    executor; otherwise each is its own process.
     """
     load_scenario(scenario, [o for o in overrides if o.split('=', 1)[0].split('.')[0] in
                              ('plant', 'controller', 'reference')])   # fail before starting
@@ -172,25 +177,31 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
     try:
-        # controller and reference first, so the plant's first sample finds them listening
-        names = (('recorder',) if record else ()) + ('adaptive_controller', 'reference',
-                                                     'plant_sim')
-        for name in names:
-            procs[name] = start_node(name, params_file, out / f'{name}.log', env)
+        if composed:        # one process; it ends itself with the plant's duration
+            procs['plant_sim'] = start_node('loop', params_file, out / 'loop.log', env,
+                                            args=['--record'] if record else [])
+            record = False
+        else:
+            # controller and reference first, so the plant's first sample finds them listening
+            names = (('recorder',) if record else ()) + ('adaptive_controller', 'reference',
+                                                         'plant_sim')
+            for name in names:
+                procs[name] = start_node(name, params_file, out / f'{name}.log', env)
+        log_of = {n: out / ('loop.log' if composed else f'{n}.log') for n in procs}
         limit = time.monotonic() + (timeout if timeout is not None
                                     else 60.0 + 3.0 * duration)
         while True:
             rc = procs['plant_sim'].poll()
             if rc is not None:
                 if rc != 0:
-                    print(f'pam-run: plant_sim exited with {rc}; see {out}/plant_sim.log',
-                          file=sys.stderr)
+                    print(f'pam-run: {"loop" if composed else "plant_sim"} exited with {rc}; '
+                          f'see {log_of["plant_sim"]}', file=sys.stderr)
                     code = 1
                 break
             dead = [n for n, p in procs.items() if p.poll() is not None]
             if dead:
                 print(f'pam-run: {dead[0]} died (exit {procs[dead[0]].returncode}); stopping; '
-                      f'see {out}/{dead[0]}.log', file=sys.stderr)
+                      f'see {log_of[dead[0]]}', file=sys.stderr)
                 code = 1
                 break
             if time.monotonic() > limit:
@@ -229,12 +240,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     ap.add_argument('--report', action='store_true',
                     help='with --record: render figures and metrics from the bag to OUT/report')
+    ap.add_argument('--composed', action='store_true',
+                    help='every node in one process (the loop executable), on one executor')
     args = ap.parse_args(argv)
     if args.duration <= 0:
         ap.error('--duration must be > 0')
     try:
         code = run(args.scenario, args.out, args.duration, args.mode, args.overrides,
-                   record=args.record or args.report, storage=args.storage)
+                   record=args.record or args.report, storage=args.storage,
+                   composed=args.composed)
     except ConfigError as exc:
         print(f'pam-run: configuration error: {exc}', file=sys.stderr)
         return 2

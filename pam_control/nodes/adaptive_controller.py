@@ -18,6 +18,7 @@ bounds, or a numerical error) latches ERROR and commands ``safe_voltage``.
 from __future__ import annotations
 
 import dataclasses
+from array import array
 import math
 import time
 from bisect import bisect_left, bisect_right
@@ -69,8 +70,8 @@ def _b0_overrides(node: Node) -> None:
 class AdaptiveController(Node):
     """Thin wrapper: read the message, call the core, fill the message."""
 
-    def __init__(self) -> None:
-        super().__init__('adaptive_controller')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('adaptive_controller', **kwargs)     # kwargs: rclpy Node's
         sc = load_node_scenario(self)
         self._sc = sc
         _b0_overrides(self)
@@ -88,6 +89,7 @@ class AdaptiveController(Node):
             {n: self.get_parameter(n).value for n in self._set_names})
         self.ctrl = AdaptiveBacksteppingController(self.cfg, self.cfg.b0)
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._lockstep = self.settings.sync == 'lockstep'        # read-only: fixed
         self._syncing_b0 = False
         accept_ros_typing(self, then=self._b0_selects_value)
         warn_unknown_parameters(self, known_parameter_names(sc))
@@ -114,6 +116,7 @@ class AdaptiveController(Node):
         self._off_grid_warned = False
 
         self.pub_cmd = self.create_publisher(Float64, 'valve_command', LOOP_QOS)
+        self._cmd_msg = Float64()
         self.pub_state = self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, 'joint_states', self._on_joint_state, LOOP_QOS)
@@ -294,7 +297,9 @@ class AdaptiveController(Node):
             self.pub_cmd.publish(Float64(data=self.settings.safe_voltage))
             self.flush_state()
             return
-        self.pub_cmd.publish(Float64(data=sig.v_cmd))
+        cmd = self._cmd_msg
+        cmd.data = sig.v_cmd                # one message, filled in place (publish copies)
+        self.pub_cmd.publish(cmd)
         if u is not None and self._last_sig is not None:
             self._sat_window.append(abs(u - self._last_sig.v_cmd) > 1e-9 * max(1.0, abs(u)))
         self._last_sig = sig
@@ -303,7 +308,7 @@ class AdaptiveController(Node):
             self._batch_ns = ns
         d = ns - self._batch_ns
         p = self._state_msg.points[self._n_batch]
-        p.positions = list(sig)
+        p.positions = array('d', sig)      # the setter checks a list item by item
         p.time_from_start.sec, p.time_from_start.nanosec = divmod(d, 1_000_000_000)
         self._n_batch += 1
         if self._n_batch >= len(self._state_msg.points):
@@ -348,6 +353,9 @@ class AdaptiveController(Node):
         if self._last_stamp is not None and ns <= self._last_stamp:
             self._reject('out-of-order or repeated joint_states stamp')
             return None
+        if self._lockstep:
+            # sim time moves only when the loop moves: a lockstep sample cannot be stale
+            return x1, x2, ns
         # ROS time is the system clock unless use_sim_time: then time.time_ns() is the same
         # reading without building an rclpy Time (a few us on the hot path)
         now = (self.get_clock().now().nanoseconds if self._sim_time else time.time_ns())

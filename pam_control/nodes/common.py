@@ -291,47 +291,65 @@ def wants_help(args: list[str] | None) -> bool:
 
 def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
          help_text: Callable[[], str] | None = None) -> int:
-    """main() of every node: init, spin with the events executor, shut down cleanly.
+    """main() of every node executable: :func:`spin_nodes` with one node."""
+    return spin_nodes([node_factory], args, help_text)
 
-    SIGINT and SIGTERM are handled here, not by rclpy: they set a flag that the spin loop checks
-    every 0.1 s, then the node's ``close()`` (if any) runs, the node is destroyed and rclpy shut
-    down. Letting rclpy's handler shut the context down under a running EventsExecutor can
-    leave the process spinning at 100 % CPU, deaf to further signals (seen with Jazzy's wheels).
 
-    ``help_text`` answers ``--help`` (printed, exit 0, no ROS started).
+def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
+               help_text: Callable[[], str] | None = None,
+               composed: Callable[[list[Node]], None] | None = None) -> int:
+    """Init, make the nodes, spin them all on one events executor, shut down cleanly.
+
+    One node is a node executable; several are a composed process (``loop``): the same node
+    classes, the same graph, one executor, one thread (ros2/examples' manual composition).
+
+    SIGINT and SIGTERM are handled here, not by rclpy: they set the stop event that the spin
+    loop checks, as does a node that is done (``node.stop_event.set()``, the plant at the end of
+    its duration). Then each node's ``close()`` (if any) runs in the order given, the nodes are
+    destroyed and rclpy shut down. Letting rclpy's handler shut the context down under a running
+    EventsExecutor can leave the process spinning at 100 % CPU, deaf to further signals (seen
+    with Jazzy's wheels); so can EventsExecutor.spin(), hence spin_once in a loop.
+
+    ``help_text`` answers ``--help`` (printed, exit 0, no ROS started). ``composed`` is called
+    with the nodes once they all exist, before spinning.
 
     Returns:
-        0 after a normal end, a signal or --help, 2 on a configuration error.
+        0 after a normal end, a signal or --help, 2 on a configuration error, 1 when a
+        callback raised (logged with its traceback; the other nodes are closed all the same).
     """
     if help_text is not None and wants_help(args):
         print(help_text())
         return 0
     stop = install_stop_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    nodes: list[Node] = []
     code = 0
     try:
-        node = node_factory()
+        for factory in factories:
+            node = factory()
+            node.stop_event = stop
+            nodes.append(node)
+        if composed is not None:
+            composed(nodes)
         executor = make_executor()
-        executor.add_node(node)
-        # Not executor.spin(): Jazzy's EventsExecutor.spin() never returns once the context is
-        # shut down from another thread; spin_once in a loop does.
-        prof = _profiler(node)
-        ctx, ok, spin_once, i = node.context, rclpy.ok, executor.spin_once, 0
-        while not stop.is_set():
-            spin_once(timeout_sec=0.1)
-            i += 1      # a shut-down context raises out of spin_once; check it now and then
-            if not i & 63 and not ok(context=ctx):
-                break
+        for node in nodes:
+            executor.add_node(node)
+        prof = _profiler(nodes[0])
+        ctx = nodes[0].context
+        # spin_until_future_complete runs event after event in C++ until the stop future is
+        # done (a callback set it) or 0.1 s pass (then a signal handler can run); not
+        # executor.spin(), which never returns once the context is shut down (Jazzy)
+        while not stop.is_set() and rclpy.ok(context=ctx):
+            executor.spin_until_future_complete(stop.future, timeout_sec=0.1)
         if prof is not None:
             prof()
         # a node that must not lose what is queued (the recorder) drains what has arrived:
         # until 0.1 s of quiet, at most 0.5 s (a loop still running at 1 kHz is never quiet,
         # and a recorder must close its bag promptly on SIGINT)
-        idle = getattr(node, 'idle_for', None)
+        idles = [n.idle_for for n in nodes if hasattr(n, 'idle_for')]
         end = time.monotonic() + 0.5
-        while idle is not None and rclpy.ok(context=node.context) and time.monotonic() < end \
-                and idle() < 0.1:
+        while idles and rclpy.ok(context=ctx) and time.monotonic() < end \
+                and min(idle() for idle in idles) < 0.1:
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -340,11 +358,19 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
         text = _key_reason(exc) if isinstance(exc, ParameterException) else str(exc)
         print(f'configuration error: {text}', file=sys.stderr, flush=True)
         code = 2
+    except Exception:       # noqa: BLE001 - a callback raised: say it, close everything
+        import traceback
+        print(f'error, stopping every node:\n{traceback.format_exc()}', file=sys.stderr,
+              flush=True)
+        code = 1
     finally:
-        if node is not None:
+        for node in nodes:
             close = getattr(node, 'close', None)
             if close is not None:
-                close()
+                try:
+                    close()
+                except Exception as exc:  # noqa: BLE001 - the next node must close too
+                    print(f'{node.get_name()}: close failed: {exc}', file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
     return code
@@ -379,9 +405,24 @@ def _profiler(node: Node) -> Callable[[], None] | None:
     return done
 
 
-def install_stop_handlers() -> threading.Event:
+class StopEvent(threading.Event):
+    """A threading.Event that also completes a Future, so that a spinning executor returns
+    at once when a node (the plant at the end of its duration) sets it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        from rclpy.task import Future
+        self.future = Future()
+
+    def set(self) -> None:
+        super().set()
+        if not self.future.done():
+            self.future.set_result(True)
+
+
+def install_stop_handlers() -> StopEvent:
     """SIGINT and SIGTERM set the returned event instead of raising or killing."""
-    stop = threading.Event()
+    stop = StopEvent()
 
     def handler(signum: int, frame: Any) -> None:
         stop.set()

@@ -7,9 +7,11 @@ lockstep mode, ``/clock``.
 
 - wall mode: a thread integrates at ``physics_rate`` against absolute deadlines (rclpy timers
   skip late ticks) and publishes at ``publish_rate``.
-- lockstep mode: publishes /clock(t_k), valve_applied (u of the last period), joint_states(t_k),
-  then waits (at most ``lockstep_timeout``) for the command of step k and integrates one control
-  period. Deterministic; the same RK4 and the same ZOH as the offline simulator.
+- lockstep mode: publishes /clock(t_k), valve_applied (u of the last period), joint_states(t_k);
+  the arrival of the command of step k (in its callback: no thread, nothing handed over) applies
+  it, integrates one control period and publishes step k + 1; a command that does not come
+  within ``lockstep_timeout`` gives the safe voltage for that period. Deterministic; the same RK4
+  and the same ZOH as the offline simulator.
 - watchdog: no command for ``watchdog_timeout`` (or a lockstep wait that times out) applies
   ``safe_voltage`` (0 V: P1 = P2 = P0) and reports it; joint_states keep coming.
 """
@@ -20,6 +22,7 @@ import json
 import math
 import threading
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -40,8 +43,8 @@ from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_
 class PlantSim(Node):
     """The plant and valve as a node."""
 
-    def __init__(self) -> None:
-        super().__init__('plant_sim')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('plant_sim', **kwargs)     # kwargs: rclpy Node's
         sc = load_node_scenario(self)
         self._plant_names = declare_record(self, sc.plant, 'plant')
         self.plant_cfg: PlantConfig = rebuild(PlantConfig, self._plant_names, 'plant', {
@@ -56,7 +59,7 @@ class PlantSim(Node):
         self.x1, self.x2 = self.plant_cfg.x0
         self.t = 0.0
         self.u = 0.0                       # applied (after saturation / watchdog)
-        self._lock = threading.Condition()
+        self._lock = threading.Lock()       # wall mode: the physics thread reads _v
         self._v: float | None = None       # last valid command
         self._n_cmd = 0
         self._last_cmd_wall = time.monotonic()
@@ -82,9 +85,26 @@ class PlantSim(Node):
         self._diag_prev = (time.monotonic(), 0)
         self.create_timer(1.0, self._diagnostics)
         self._js = JointState()
+        self._applied_msg = Float64()
         self._js.name = [JOINT]
-        self._thread = threading.Thread(target=self._loop, name='plant_loop', daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        self._k = 0                       # lockstep: the step whose command is awaited
+        self._awaiting = False
+        self._step_sent = 0.0             # lockstep: when step k was published (monotonic)
+        self._clock_msg = Clock()
+        if self.settings.mode == 'lockstep':
+            # no thread: the arrival of the command of step k integrates the period and
+            # publishes step k + 1, in the subscription's callback (one process or several,
+            # nothing is handed over between threads); a timer starts the loop once the peers
+            # are matched and applies the safe voltage when a command is late
+            self._peers_deadline = time.monotonic() + self.settings.startup_timeout
+            self._peers_since: float | None = None
+            self._start_timer = self.create_timer(0.02, self._lockstep_start)
+            self.create_timer(min(0.05, self.settings.lockstep_timeout / 4),
+                              self._lockstep_watchdog)
+        else:
+            self._thread = threading.Thread(target=self._loop, name='plant_loop', daemon=True)
+            self._thread.start()
         self.get_logger().info(
             f'plant_sim: {self.plant_cfg.model} plant, u_M = {self.plant_cfg.u_M} V, mode '
             f'{self.settings.mode}, scenario {sc.name}')
@@ -96,19 +116,18 @@ class PlantSim(Node):
     def _on_command(self, msg: Float64) -> None:
         v = msg.data
         with self._lock:
-            if not math.isfinite(v):
-                self._bad_cmd += 1       # never applied; the watchdog covers a silent line
-                self._n_cmd += 1
-                self._lock.notify_all()
-                return
-            self._v = v
             self._n_cmd += 1
-            now = time.monotonic()
-            self._last_cmd_wall = now
-            if self._first_cmd_sample is None:
-                self._first_cmd_sample = self._published
-            self._latency.append(now - self._published_mono)
-            self._lock.notify_all()
+            if math.isfinite(v):
+                self._v = v
+                now = time.monotonic()
+                self._last_cmd_wall = now
+                if self._first_cmd_sample is None:
+                    self._first_cmd_sample = self._published
+                self._latency.append(now - self._published_mono)
+            else:
+                self._bad_cmd += 1       # never applied; the watchdog covers a silent line
+        if self._awaiting and self._n_cmd > self._k:
+            self._lockstep_advance(timed_out=False)
 
     # -- outputs -----------------------------------------------------------------------------
     def _publish(self, stamp_s: float | None) -> None:
@@ -121,7 +140,8 @@ class PlantSim(Node):
         js.position = [x1]
         js.velocity = [x2]
         js.effort = [self.plant.effort(self.t, x1, x2, u)]
-        self.pub_applied.publish(Float64(data=u))
+        self._applied_msg.data = u          # one message, filled in place (publish copies)
+        self.pub_applied.publish(self._applied_msg)
         self._published_mono = time.monotonic()
         if self._published == 0:
             self._first_mono = self._published_mono
@@ -142,20 +162,15 @@ class PlantSim(Node):
 
     # -- loops -------------------------------------------------------------------------------
     def _loop(self) -> None:
+        """Wall mode's thread."""
         try:
-            if self.settings.mode == 'lockstep':
-                self._wait_for_peers()
-                self._run_lockstep()
-            else:
-                self._run_wall()
+            self._run_wall()
         except Exception:            # publishing races a shutdown: quiet if that is what it was
             if self.context.ok() and self._running:
                 raise
             return
         if self._running:       # the duration is over: end the process (pam-run waits for it)
-            self.get_logger().info(f'plant_sim: simulated {self.t:.3f} s; shutting down')
-            self._running = False
-            self.context.try_shutdown()
+            self._finish()
 
     def _run_wall(self) -> None:
         s = self.settings
@@ -193,52 +208,77 @@ class PlantSim(Node):
             elif delay < -0.1:           # more than 100 ms behind: do not try to catch up
                 deadline = time.monotonic()
 
-    def _wait_for_peers(self) -> None:
-        """Lockstep: a sample published before discovery has matched is lost, and the loop
-        would start in the watchdog's safe state. Wait (bounded) for a command publisher and for
-        subscribers of joint_states and /clock."""
+    # -- lockstep, driven by events ---------------------------------------------------------
+    def _lockstep_start(self) -> None:
+        """Timer until the loop starts: a sample published before discovery has matched is
+        lost, and the loop would start in the watchdog's safe state. Wait (bounded) for a
+        command publisher and for subscribers of joint_states and /clock, then 0.5 s more for
+        the matching to settle on the other side and between the other nodes."""
         s = self.settings
-        end = time.monotonic() + s.startup_timeout
-        while self._running and time.monotonic() < end:
-            if (self._sub_cmd.get_publisher_count() > 0
-                    and self.pub_js.get_subscription_count() >= s.wait_for_subscribers
-                    and self.pub_clock.get_subscription_count() > 0):
-                # let the matching settle on the other side and between the other nodes (the
-                # recorder and the controller, which the plant cannot see)
-                time.sleep(0.5)
-                return
-            time.sleep(0.02)
-        self.get_logger().warn('lockstep: peers not matched after '
-                               f'{self.settings.startup_timeout} s; starting anyway')
+        now = time.monotonic()
+        ready = (self._sub_cmd.get_publisher_count() > 0
+                 and self.pub_js.get_subscription_count() >= s.wait_for_subscribers
+                 and self.pub_clock.get_subscription_count() > 0)
+        if ready and self._peers_since is None:
+            self._peers_since = now
+        late = now > self._peers_deadline
+        if late:
+            self.get_logger().warn(f'lockstep: peers not matched after {s.startup_timeout} s; '
+                                   'starting anyway')
+        if late or (self._peers_since is not None and now - self._peers_since >= 0.5):
+            self._start_timer.cancel()
+            self._lockstep_publish()
 
-    def _run_lockstep(self) -> None:
+    def _lockstep_publish(self) -> None:
+        """Publish /clock, valve_applied and joint_states of step k, then await its command."""
+        self.t = self._k / self.settings.control_rate
+        s_to_stamp(self.t, self._clock_msg.clock)
+        self.pub_clock.publish(self._clock_msg)
+        self._step_sent = time.monotonic()
+        self._awaiting = True
+        self._publish(self.t)
+        if self._n_cmd > self._k:       # its command is already here (it can be, in-process)
+            self._lockstep_advance(timed_out=False)
+
+    def _lockstep_advance(self, timed_out: bool) -> None:
+        """Apply the command of step k (or the safe voltage), integrate one control period with
+        the offline simulator's RK4 and zero-order hold, and go on to step k + 1."""
         s = self.settings
-        Tc = 1.0 / s.control_rate
-        h = Tc / s.substeps
-        k = 0
-        clock = Clock()
-        while self._running and (s.duration <= 0.0 or k * Tc <= s.duration + 1e-12):
-            self.t = k * Tc
-            s_to_stamp(self.t, clock.clock)
-            self.pub_clock.publish(clock)
-            self._publish(self.t)
-            with self._lock:
-                got = self._lock.wait_for(lambda k=k: self._n_cmd > k or not self._running,
-                                          timeout=self.settings.lockstep_timeout)
-                if not self._running:
-                    return
-                if got and self._v is not None and self._n_cmd > k:
-                    self._release_safe()
-                    self.u = sat(self._v, self.plant.u_M)
-                else:
-                    self._lockstep_timeouts += 1
-                    self._engage_safe(True)
-                    self.u = self.settings.safe_voltage
-                    self._n_cmd = max(self._n_cmd, k + 1)   # a late command is not re-used
-            self._integrate(h, s.substeps)
-            k += 1
-        if self._running:       # the applied input of the last period, for recorders
-            self.pub_applied.publish(Float64(data=self.u))
+        self._awaiting = False
+        if not timed_out and self._v is not None:
+            self._release_safe()
+            self.u = sat(self._v, self.plant.u_M)
+        else:
+            self._lockstep_timeouts += timed_out
+            self._engage_safe(True)
+            self.u = s.safe_voltage
+            self._n_cmd = max(self._n_cmd, self._k + 1)   # a late command is not re-used
+        self._integrate(1.0 / s.control_rate / s.substeps, s.substeps)
+        self._k += 1
+        if not self._running:
+            return
+        if s.duration > 0.0 and self._k / s.control_rate > s.duration + 1e-12:
+            self.pub_applied.publish(Float64(data=self.u))   # the last period's, for recorders
+            self._finish()
+            return
+        self._lockstep_publish()
+
+    def _lockstep_watchdog(self) -> None:
+        """A command that does not come within lockstep_timeout: the safe voltage, next step."""
+        if self._awaiting and self._running and \
+                time.monotonic() - self._step_sent > self.settings.lockstep_timeout:
+            self._lockstep_advance(timed_out=True)
+
+    def _finish(self) -> None:
+        """The duration is over: end the process (pam-run waits for it) through the stop
+        event of the spin loop, so the other nodes of a composed process close cleanly."""
+        self.get_logger().info(f'plant_sim: simulated {self.t:.3f} s; shutting down')
+        self._running = False
+        stop = getattr(self, 'stop_event', None)
+        if stop is not None:
+            stop.set()
+        else:
+            self.context.try_shutdown()
 
     def _engage_safe(self, because_stale: bool) -> None:
         if self._v is None:      # never had a command: waiting is not a watchdog event
@@ -304,9 +344,8 @@ class PlantSim(Node):
     def close(self) -> None:
         """Stop the loop thread before the node is destroyed; write the stats file."""
         self._running = False
-        with self._lock:
-            self._lock.notify_all()
-        self._thread.join(timeout=2.0)
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
         if self.settings.stats_file:
             with open(self.settings.stats_file, 'w') as fh:
                 json.dump(self.stats(), fh, indent=2)

@@ -41,8 +41,8 @@ PARAMETERS: tuple[tuple[str, Any, str, dict[str, str]], ...] = (
 class Recorder(Node):
     """Raw subscriptions to a bag writer."""
 
-    def __init__(self) -> None:
-        super().__init__('recorder')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder', **kwargs)     # kwargs: rclpy Node's
         values = [self.declare_parameter(name, default, ParameterDescriptor(
             description=text, read_only=True, **extra)).value
             for name, default, text, extra in PARAMETERS]

@@ -16,8 +16,11 @@ reference off the lockstep critical path.
 
 from __future__ import annotations
 
+from typing import Any
+
 from builtin_interfaces.msg import Duration
 from rclpy.node import Node
+from rclpy.time_source import TimeSource
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -34,8 +37,8 @@ from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_
 class Reference(Node):
     """The reference generator as a node."""
 
-    def __init__(self) -> None:
-        super().__init__('reference')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('reference', **kwargs)     # kwargs: rclpy Node's
         sc = load_node_scenario(self)
         self._names = declare_record(self, sc.reference, 'reference')
         cfg = rebuild(ReferenceConfig, self._names, 'reference',
@@ -61,7 +64,16 @@ class Reference(Node):
             p.time_from_start = Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
         self._period_ns = int(round(1e9 / st.rate))
         self._next_ns: int | None = None
+        #: the sim-time source of this node's clock (and, in a composed process, of the other
+        #: nodes' clocks too): fed by the one /clock subscription below
+        self.time_source: TimeSource | None = None
         if self.get_parameter('use_sim_time').value:
+            # one /clock subscription (reliable: every tick) drives both the windows and the
+            # node's sim clock, instead of rclpy's own second one for use_sim_time
+            self._time_source.detach_node()      # rclpy keeps a node's TimeSource here
+            self.time_source = TimeSource()      # no node: no subscription of its own
+            self.time_source.ros_time_is_active = True
+            self.time_source.attach_clock(self.get_clock())
             self.create_subscription(Clock, '/clock', self._on_clock, LOOP_QOS)
         else:
             self._t0 = self.get_clock().now().nanoseconds
@@ -80,6 +92,7 @@ class Reference(Node):
         self.pub.publish(self._msg)
 
     def _on_clock(self, msg: Clock) -> None:
+        self.time_source.clock_callback(msg)
         ns = stamp_ns(msg.clock)
         if self._next_ns is None or ns >= self._next_ns - 1000:     # 1 us: stamps are rounded
             self._next_ns = ns + self._period_ns
