@@ -1,7 +1,12 @@
-"""Speed of the DDS loop: plant_sim, adaptive_controller and reference as separate processes.
+"""Speed of the DDS loop: plant_sim, adaptive_controller and reference as separate processes,
+or composed in one (``--composed``: the loop executable).
 
     python benchmarks/bench_loop.py --rate 1000 --duration 60      # wall-clock mode
     python benchmarks/bench_loop.py --lockstep --duration 10        # lockstep real-time factor
+    python benchmarks/bench_loop.py --lockstep --composed --duration 20 --scenario case1_sin
+
+Before and after, it records the machine's load and the CPU other processes used meanwhile
+(quiet.LoadWatch), prints both, and warns loudly when others used more than 10 % of a core.
 
 Wall mode prints: joint_states published, commands received and lost, JointState-to-command
 latency p50/p99 (measured in plant_sim: publish of a sample -> receipt of the command), and the
@@ -20,6 +25,8 @@ from pathlib import Path
 
 import yaml
 
+from quiet import LoadWatch
+
 from pam_control.cli.run import child_env, node_params, start_node, stop_all
 
 
@@ -30,8 +37,18 @@ def cpu_seconds(pid: int) -> float:
 
 
 def run_loop(rate: float = 1000.0, duration: float = 60.0, lockstep: bool = False,
-             scenario: str = 'physical_sin') -> dict:
-    """Run one loop of separate processes; its figures as a dict."""
+             scenario: str = 'physical_sin', composed: bool = False) -> dict:
+    """Run one loop (separate processes, or one composed process); its figures as a dict,
+    with the machine's load during the run (``machine``)."""
+    with LoadWatch() as watch:
+        r = _run_loop(rate, duration, lockstep, scenario, composed)
+    r['machine'] = watch.result
+    r['machine_line'] = watch.line()
+    return r
+
+
+def _run_loop(rate: float, duration: float, lockstep: bool, scenario: str,
+              composed: bool) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix='pam_bench_'))
     stats = tmp / 'stats.json'
     mode = 'lockstep' if lockstep else 'wall'
@@ -44,13 +61,17 @@ def run_loop(rate: float = 1000.0, duration: float = 60.0, lockstep: bool = Fals
     c0: dict = {}
     c1: dict = {}
     try:
-        for name in ('adaptive_controller', 'reference', 'plant_sim'):
-            procs[name] = start_node(name, params, tmp / f'{name}.log', env)
+        if composed:       # one process; its CPU is the loop's, under plant_sim's key
+            procs['loop'] = start_node('loop', params, tmp / 'loop.log', env)
+        else:
+            for name in ('adaptive_controller', 'reference', 'plant_sim'):
+                procs[name] = start_node(name, params, tmp / f'{name}.log', env)
+        main = procs['loop' if composed else 'plant_sim']
         t_start = time.monotonic()
         time.sleep(min(5.0, 0.2 * duration))
         c0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
         w0 = time.monotonic()
-        procs['plant_sim'].wait(timeout=120 + 3 * duration)
+        main.wait(timeout=120 + 3 * duration)
         w1 = time.monotonic()
         wall = w1 - t_start
     finally:
@@ -65,9 +86,10 @@ def run_loop(rate: float = 1000.0, duration: float = 60.0, lockstep: bool = Fals
     for n in procs:
         if c1.get(n) is not None:
             cpu[n] = 100 * (c1[n] - c0[n]) / (w1 - w0)
-        elif n == 'plant_sim':
+        elif n in ('plant_sim', 'loop'):
             cpu[n] = 100 * s['cpu_fraction']        # its own count (the process has ended)
-    return {'mode': mode, 'rate': rate, 'duration': duration, 'scenario': scenario,
+    return {'mode': mode, 'composed': composed, 'rate': rate, 'duration': duration,
+            'scenario': scenario,
             'published': s['joint_states_published'], 'received': s['commands_received'],
             'lost': s['commands_lost'], 'ignored': s['ignored_commands'],
             'lockstep_timeouts': s['lockstep_timeouts'], 'p50_ms': s['latency_p50_ms'],
@@ -85,10 +107,13 @@ def main() -> None:
     ap.add_argument('--duration', type=float, default=60.0)
     ap.add_argument('--lockstep', action='store_true')
     ap.add_argument('--scenario', default='physical_sin')
+    ap.add_argument('--composed', action='store_true', help='the loop executable: one process')
     args = ap.parse_args()
-    r = run_loop(args.rate, args.duration, args.lockstep, args.scenario)
-    print(f'mode {r["mode"]}, {args.rate:g} Hz, {args.duration:g} s simulated, scenario '
-          f'{args.scenario}; machine {os.cpu_count()} cores, Python {sys.version.split()[0]}')
+    r = run_loop(args.rate, args.duration, args.lockstep, args.scenario, args.composed)
+    print(f'mode {r["mode"]}{" composed" if args.composed else ", separate processes"}, '
+          f'{args.rate:g} Hz, {args.duration:g} s simulated, scenario {args.scenario}; machine '
+          f'{os.cpu_count()} cores, Python {sys.version.split()[0]}')
+    print(f'  {r["machine_line"]}')
     print(f'  joint_states published: {r["published"]}')
     print(f'  commands received: {r["received"]}, lost: {r["lost"]}, '
           f'ignored: {r["ignored"]}, lockstep timeouts: {r["lockstep_timeouts"]}')
@@ -100,6 +125,7 @@ def main() -> None:
               'start-up and discovery)')
     for n, c in r['cpu'].items():
         print(f'  CPU {n}: {c:.1f} % of one core')
+    print(f'  CPU total: {sum(r["cpu"].values()):.1f} % of one core')
 
 
 if __name__ == '__main__':

@@ -59,7 +59,7 @@ def run_recorder(duration: float = 60.0, storage: str = 'mcap') -> dict:
     return {'duration': duration, 'storage': storage, 'counts': dict(info.counts),
             'published': s['joint_states_published'], 'commands': s['commands_received'],
             'missing_joint_states': s['joint_states_published']
-            - info.counts.get('joint_states', 0),
+            - info.count('joint_states'),
             'messages_per_s': sum(info.counts.values()) / duration,
             'cpu': 100 * (c1 - c0) / (w1 - w0), 'mb': size / 1e6,
             'mb_per_min': size / 1e6 / (duration / 60)}

@@ -199,6 +199,11 @@ def speed_md(dds_duration: float, skip_dds: bool) -> tuple[list[str], dict]:
     if skip_dds:
         md.append('| DDS loop | not run (--skip-dds) | | |')
         return md, fig
+    def flag(r: dict) -> str:
+        m = r['machine']
+        return (f' **(under load: others used {100 * m["others_cpu_cores"]:.0f} % of a core)**'
+                if m['under_load'] else '')
+
     loops = {}
     for rate in (200.0, 500.0, 1000.0):
         loops[rate] = r = run_loop(rate, dds_duration, False, 'physical_sin')
@@ -206,16 +211,32 @@ def speed_md(dds_duration: float, skip_dds: bool) -> tuple[list[str], dict]:
         md.append(f'| DDS loop, wall clock, {rate:g} Hz, {dds_duration:g} s, 3 processes | '
                   f'{r["command_rate_hz"]:.1f} commands/s; latency p50 {r["p50_ms"]:.2f} ms, '
                   f'p99 {r["p99_ms"]:.2f} ms; {r["lost"]} lost; {r["published"]} joint_states '
-                  f'| CPU of one core: {cpu} | |')
-    lock = run_loop(1000.0, min(dds_duration, 10.0), True, 'case1_sin')
-    md.append(f'| lockstep, 1 kHz control, case1_sin | real-time factor {lock["rtf"]:.2f} '
-              f'({lock["lockstep_timeouts"]} timeouts) | wall clock | {lock["rtf"]:.2f}x |')
+                  f'| CPU of one core: {cpu}{flag(r)} | |')
+    comp = run_loop(1000.0, dds_duration, False, 'physical_sin', composed=True)
+    total_sep, total_comp = sum(loops[1000.0]['cpu'].values()), sum(comp['cpu'].values())
+    md.append(f'| DDS loop, wall clock, 1 kHz, {dds_duration:g} s, composed (one process) | '
+              f'{comp["command_rate_hz"]:.1f} commands/s; latency p50 {comp["p50_ms"]:.2f} ms, '
+              f'p99 {comp["p99_ms"]:.2f} ms; {comp["lost"]} lost; {comp["published"]} '
+              f'joint_states | total CPU {total_comp:.0f} % of one core against {total_sep:.0f} '
+              f'% for the 3 processes{flag(comp)} | {total_sep / total_comp:.2f}x less |')
+    lock = {}
+    for label, composed, scenario in (('separate', False, 'case1_sin'),
+                                      ('composed', True, 'case1_sin'),
+                                      ('composed', True, 'physical_sin')):
+        runs = [run_loop(1000.0, min(dds_duration, 20.0), True, scenario, composed)
+                for _ in range(3)]
+        rtf = sorted(r['rtf'] for r in runs)
+        lock[label, scenario] = {'rtf': rtf, 'runs': runs}
+        md.append(f'| lockstep, 1 kHz control, {scenario}, {label} | real-time factor median '
+                  f'{rtf[1]:.2f} (3 runs: {", ".join(f"{x:.2f}" for x in rtf)}; '
+                  f'{sum(r["lockstep_timeouts"] for r in runs)} timeouts) | wall clock'
+                  f'{"".join(flag(r) for r in runs[:1])} | {rtf[1]:.2f}x |')
     rec = run_recorder(dds_duration)
     md.append(f'| recorder, all loop topics at 1 kHz, MCAP | {rec["messages_per_s"]:,.0f} '
               f'messages/s, {rec["cpu"]:.0f} % of one core, {rec["mb_per_min"]:.0f} MB/min '
               f'| {rec["missing_joint_states"]} of {rec["published"]} joint_states not in the '
               'bag | |')
-    fig.update(loops=loops, lock=lock, rec=rec)
+    fig.update(loops=loops, comp=comp, lock=lock, rec=rec)
     return md, fig
 
 
@@ -252,9 +273,26 @@ def targets_md(rows: dict, fig: dict) -> list[str]:
               f'{"met" if r >= 40 else "**NOT met**"}.')
     if 'loops' in fig:
         lp = fig['loops'][1000.0]
-        ok = lp['p99_ms'] <= 2.0 and lp['lost'] == 0
-        md.append(f'- 1 kHz DDS loop with p99 <= 2 ms and no lost command: p99 '
-                  f'{lp["p99_ms"]:.2f} ms, {lp["lost"]} lost, {"met" if ok else "**NOT met**"}.')
+        ctrl = lp['cpu'].get('adaptive_controller', float('nan'))
+        ok = (lp['published'] >= 59940 * lp['duration'] / 60.0 and lp['lost'] == 0
+              and lp['p50_ms'] <= 0.5 and lp['p99_ms'] <= 2.0 and ctrl <= 35.0)
+        md.append(f'- Wall clock, 1 kHz, 3 processes: >= 59 940 joint states per 60 s, 0 lost, '
+                  f'p50 <= 0.5 ms, p99 <= 2 ms, controller <= 35 % of a core: '
+                  f'{lp["published"]} joint states, {lp["lost"]} lost, p50 '
+                  f'{lp["p50_ms"]:.2f} ms, p99 {lp["p99_ms"]:.2f} ms, controller {ctrl:.0f} %: '
+                  f'{"met" if ok else "**NOT met**"}.')
+        c = fig['comp']
+        ok = c['lost'] == 0 and sum(c['cpu'].values()) < sum(lp['cpu'].values())
+        md.append(f'- Wall clock, 1 kHz, composed: the same rate, 0 lost, less total CPU than '
+                  f'the 3 processes: {c["command_rate_hz"]:.1f} commands/s, {c["lost"]} lost, '
+                  f'{sum(c["cpu"].values()):.0f} % against {sum(lp["cpu"].values()):.0f} %: '
+                  f'{"met" if ok else "**NOT met**"}.')
+        for (label, scenario), want in ((('composed', 'case1_sin'), 10.0),
+                                        (('composed', 'physical_sin'), 10.0),
+                                        (('separate', 'case1_sin'), 3.0)):
+            rtf = fig['lock'][label, scenario]['rtf'][1]
+            md.append(f'- Lockstep at 1 kHz, {label}, {scenario}: real-time factor >= '
+                      f'{want:g}: median {rtf:.2f}, {"met" if rtf >= want else "**NOT met**"}.')
     return md
 
 

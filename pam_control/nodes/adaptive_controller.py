@@ -26,8 +26,11 @@ from collections import deque
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time
+from rclpy.time_source import TimeSource
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -90,6 +93,16 @@ class AdaptiveController(Node):
         self.ctrl = AdaptiveBacksteppingController(self.cfg, self.cfg.b0)
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._lockstep = self.settings.sync == 'lockstep'        # read-only: fixed
+        #: lockstep on sim time: the node's sim clock is set from each joint state's stamp
+        #: (the plant publishes /clock(t_k) with that very time just before), so the node
+        #: needs no /clock subscription of its own: one delivery less at every step
+        self.drives_own_clock = self._lockstep and self._sim_time
+        if self.drives_own_clock:
+            self._time_source.detach_node()      # rclpy keeps a node's TimeSource here
+            self._sim_clock_source = TimeSource()     # no node: no subscription
+            self._sim_clock_source.ros_time_is_active = True
+            self._sim_clock_source.attach_clock(self.get_clock())
+            self._set_sim_time = self.get_clock().set_ros_time_override
         self._syncing_b0 = False
         accept_ros_typing(self, then=self._b0_selects_value)
         warn_unknown_parameters(self, known_parameter_names(sc))
@@ -267,6 +280,8 @@ class AdaptiveController(Node):
             self._reject('no reference yet')
             return
         x1, x2, ns = x
+        if self.drives_own_clock:
+            self._set_sim_time(Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME))
         if self._last_stamp is None:
             dt = 0.0
         else:

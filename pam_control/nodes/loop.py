@@ -75,15 +75,17 @@ def main(args: list[str] | None = None) -> int:
 def share_sim_clock(nodes: list[Node]) -> None:
     """Lockstep: one /clock subscription for the whole process instead of one per node. The
     reference's (reliable, every tick) already drives its own sim clock through its
-    ``time_source``; the sim clocks of the other nodes are attached to it, and their own
-    TimeSource lets go of its subscription. Every node still has use_sim_time true and reads
+    ``time_source``; the sim clocks of the other nodes are attached to it (but the lockstep
+    controller's, which follows the joint states' stamps), and their own TimeSource lets go of
+    its subscription. Every node still has use_sim_time true and reads
     the same sim time; each /clock delivery saved is a deserialisation and a callback at every
     step."""
     ref = next((n for n in nodes if isinstance(n, Reference)), None)
     if ref is None or ref.time_source is None:
         return
     for node in nodes:
-        if node is not ref and node.get_parameter('use_sim_time').value:
+        if node is not ref and node.get_parameter('use_sim_time').value \
+                and not getattr(node, 'drives_own_clock', False):
             node._time_source.detach_node()       # rclpy keeps a node's TimeSource here
             ref.time_source.attach_clock(node.get_clock())
 
