@@ -1,0 +1,83 @@
+"""The recoverable (null-controllable) region of the linear model (48) under |u| <= u_M.
+
+    x1' = x2,  x2' = d1 x1 + d2 x2 + b0 u + eta,   |u| <= u_M,  |eta| <= eta_max (= D + delta)
+
+Theorem 1 claims every initial state is brought back; with an unstable plant and a bounded input
+that cannot be. Which states can be, by any controller, follows from the eigenvalues of
+A = [[0, 1], [d1, d2]], the roots of lambda^2 - d2 lambda - d1 = 0:
+
+- no eigenvalue with a positive real part (the physical joint: d1, d2 < 0): the whole plane;
+- one real unstable eigenvalue lambda_u > 0, the other <= 0 (Case 1 and Case 2 of Section V,
+  d1 > 0): the row vector w = [d1 / lambda_u, 1] is a left eigenvector (w A = lambda_u w) with
+  w B = b0 and w [0, 1]^T = 1, so the unstable mode xi = w x obeys
+  xi' = lambda_u xi + b0 u + eta, whatever the stable mode does. Its magnitude can be made to
+  shrink, whatever the disturbance, exactly when lambda_u |xi| < b0 u_M - eta_max: the region
+  is the open strip |w x| < (b0 u_M - eta_max) / lambda_u between two parallel lines (empty
+  when eta_max >= b0 u_M). Outside it, even u = -u_M sign(xi) leaves |xi| growing;
+- two eigenvalues with positive real parts: the region is bounded; not computed here
+  (``Region.kind == 'unsupported'``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+
+class Region(NamedTuple):
+    """The recoverable region of (48); see the module docstring.
+
+    ``kind``: 'plane' (every state), 'strip' (|w1 x1 + w2 x2| < bound), 'empty' (the disturbance
+    bound is at least b0 u_M: nothing is recoverable for sure), 'unsupported' (two unstable
+    modes). ``lambda_u``: the unstable eigenvalue (0 for 'plane').
+    """
+
+    kind: str
+    w1: float = 0.0
+    w2: float = 0.0
+    bound: float = math.inf
+    lambda_u: float = 0.0
+
+
+def region(d1: float, d2: float, b0: float, u_M: float, eta_max: float = 0.0) -> Region:
+    """The recoverable region of (48) with |u| <= u_M and |eta| <= eta_max.
+
+    Args:
+        d1, d2: the coefficients of (48) [1/s^2, 1/s].
+        b0: the input gain (> 0) [rad/(s^2 V)].
+        u_M: the saturation bound (12) (> 0) [V].
+        eta_max: a bound on |eta| of (11), D + delta (>= 0) [rad/s^2].
+
+    Raises:
+        ValueError: b0 or u_M not > 0, eta_max < 0, or a non-finite argument.
+    """
+    args = (d1, d2, b0, u_M, eta_max)
+    if not all(math.isfinite(a) for a in args) or b0 <= 0.0 or u_M <= 0.0 or eta_max < 0.0:
+        raise ValueError(f'region needs finite d1, d2, b0 > 0, u_M > 0, eta_max >= 0; got {args}')
+    disc = d2 * d2 + 4.0 * d1
+    if disc < 0.0:                            # complex pair, real part d2 / 2
+        return Region('plane') if d2 <= 0.0 else Region('unsupported')
+    root = math.sqrt(disc)
+    lam_u, lam_s = 0.5 * (d2 + root), 0.5 * (d2 - root)
+    if lam_u <= 0.0:
+        return Region('plane')
+    if lam_s > 0.0:
+        return Region('unsupported', lambda_u=lam_u)
+    bound = (b0 * u_M - eta_max) / lam_u
+    if bound <= 0.0:
+        return Region('empty', d1 / lam_u, 1.0, 0.0, lam_u)
+    return Region('strip', d1 / lam_u, 1.0, bound, lam_u)
+
+
+def margin(r: Region, x1: float, x2: float) -> float:
+    """How far inside the region a state is: 1 on the strip's centre line, 0 on its boundary,
+    negative outside (-1: as far outside as the centre is inside); 1 everywhere for 'plane';
+    -inf for 'empty'; nan for 'unsupported' (not known).
+    """
+    if r.kind == 'plane':
+        return 1.0
+    if r.kind == 'empty':
+        return -math.inf
+    if r.kind == 'unsupported':
+        return math.nan
+    return 1.0 - abs(r.w1 * x1 + r.w2 * x2) / r.bound
