@@ -184,6 +184,7 @@ def test_wheel(venv, tmp_path):
         for name in NODES:
             text = sh([str(b / name), '--help'], env=env, cwd=work).stdout
             assert 'Parameters' in text and 'usage: ros2 run pam_control' in text, text
+        assert 'one process' in sh([str(b / 'loop'), '--help'], env=env, cwd=work).stdout
         procs = {n: start([str(b / n)] + (['--ros-args', '-p', 'output:=bag2']
                                           if n == 'recorder' else []),
                           env, work, work / f'{n}.log') for n in NODES}
@@ -243,10 +244,12 @@ def test_colcon_workspace(venv, tmp_path, symlink):
         'pam-report': [str(bindir / 'pam-report'), str(out / 'loop' / 'bag'), '--out', 'rep'],
     })
     procs = {n: start(c, senv, runs, runs / f'{n}.log') for n, c in cmds.items()}
-    # pam-run starts its own three nodes: on a domain of their own
+    # pam-run and loop start their own three nodes: each on a domain of its own
     procs['pam-run'] = start([str(bindir / 'pam-run'), 'case1_sin', '--duration', '60',
                               '--out', 'run'], senv | {'ROS_DOMAIN_ID': str(dds.new_domain())},
                              runs, runs / 'pam-run.log')
+    procs['loop'] = start([str(bindir / 'loop')], senv | {'ROS_DOMAIN_ID': str(dds.new_domain())},
+                          runs, runs / 'loop.log')
     sigint_all(procs, runs, after=8.0)
     assert (runs / 'run' / 'plant_sim.log').exists()
     if symlink:
