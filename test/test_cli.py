@@ -39,3 +39,33 @@ def test_pam_sim_config_error(tmp_path):
     assert r.returncode == 2
     assert 'controller.gains.c2' in r.stderr and 'Traceback' not in r.stderr
     assert not (tmp_path / 'x').exists()
+
+
+def test_ctrl_c_inside_a_finalizer_is_not_swallowed():
+    # a SIGINT that lands in a weakref callback (matplotlib has many) would be reported as
+    # "Exception ignored" and lost; the batch commands deliver it again: exit 130, one line
+    code = """
+import sys, time, weakref
+from pam_control.cli import interruptible
+
+@interruptible('t')
+def main():
+    class A:
+        pass
+    def callback(ref):
+        raise KeyboardInterrupt          # what a Ctrl-C inside a finalizer looks like
+    a = A()
+    r = weakref.ref(a, callback)
+    del a
+    for _ in range(2000):
+        time.sleep(0.001)
+    print('not interrupted')
+    return 0
+
+sys.exit(main())
+"""
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 130, r
+    assert 'not interrupted' not in r.stdout and 'Exception ignored' not in r.stderr, r
+    assert r.stderr.strip() == 't: interrupted', r.stderr

@@ -2,19 +2,24 @@
 
 from __future__ import annotations
 
+import _thread
 import functools
 import signal
 import sys
+import time
 from collections.abc import Callable
 
 
 def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
     """Ctrl-C (SIGINT) ends a batch command with one line and exit code 130, not a traceback.
-    Once the work is done, a late SIGINT no longer interrupts the exit (the outputs are
-    written: exit 0)."""
+    A Ctrl-C that lands inside a finalizer (a weakref callback of matplotlib, say) is not
+    swallowed with an "Exception ignored" report: it is delivered again to the main flow. Once
+    the work is done, a late SIGINT no longer interrupts the exit (the outputs are written:
+    exit 0)."""
     def wrap(main: Callable[..., int]) -> Callable[..., int]:
         @functools.wraps(main)
         def run(*args: object, **kwargs: object) -> int:
+            sys.unraisablehook = _redeliver_interrupt
             try:
                 code = main(*args, **kwargs)
             except KeyboardInterrupt:
@@ -24,3 +29,18 @@ def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int
             return code
         return run
     return wrap
+
+
+def _redeliver_interrupt(unraisable: object) -> None:
+    if getattr(unraisable, 'exc_type', None) is KeyboardInterrupt:
+        # from another thread, a moment later, so that it is raised in the main flow once this
+        # finalizer has returned (raised from here, it would be swallowed again); a bare
+        # thread, because threading waits for its thread to start, here, in the finalizer
+        _thread.start_new_thread(_interrupt_soon, ())
+        return
+    sys.__unraisablehook__(unraisable)   # type: ignore[arg-type]
+
+
+def _interrupt_soon() -> None:
+    time.sleep(0.005)
+    _thread.interrupt_main()

@@ -171,8 +171,11 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     env = child_env(domain_id)
     procs: dict[str, subprocess.Popen[bytes]] = {}
 
+    stopped: list[str] = []
+
     def on_signal(signum: int, frame: Any) -> None:
-        raise _Stop(signal.Signals(signum).name)
+        # a flag, not an exception: raised inside a finalizer, an exception would be swallowed
+        stopped.append(signal.Signals(signum).name)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
@@ -191,6 +194,8 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         limit = time.monotonic() + (timeout if timeout is not None
                                     else 60.0 + 3.0 * duration)
         while True:
+            if stopped:
+                raise _Stop(stopped[0])
             rc = procs['plant_sim'].poll()
             if rc is not None:
                 if rc != 0:
