@@ -190,3 +190,21 @@ def test_the_recorder_stores_the_names_it_subscribed_to(tmp_path):
     assert sorted(info.topics) == ['/clock', '/diagnostics', '/driver/command',
                                    '/rig/controller_state', '/rig/joint_states',
                                    '/rig/reference', '/rig/valve_applied']
+
+
+def test_composed_recording_holds_every_step(tmp_path):
+    # the recorder inside the composed process: every sample and every step in the bag (the
+    # controller's last partial batch too: the loop's nodes close before the recorder drains),
+    # equal to the offline run
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.run', 'case1_sin',
+                        '--duration', '6', '--composed', '--record',
+                        '--set', 'node.lockstep_timeout=10.0', '--out', str(tmp_path / 'run')],
+                       env=dds.env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
+    info, msgs = read_bag(tmp_path / 'run' / 'bag')
+    assert info.counts['/joint_states'] == info.counts['/valve_command'] == 6001
+    series = loop_series(msgs)
+    assert len(series['t']) == 6001
+    off = simulate(load_scenario('case1_sin', ['sim.duration=6.0']))
+    np.testing.assert_allclose(series['x1'], off['x1'], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(series['v'], off['v'], rtol=0, atol=1e-9)

@@ -323,6 +323,7 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
     stop = install_stop_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
+    executor = None
     code = 0
     try:
         for factory in factories:
@@ -343,14 +344,6 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
             executor.spin_until_future_complete(stop.future, timeout_sec=0.1)
         if prof is not None:
             prof()
-        # a node that must not lose what is queued (the recorder) drains what has arrived:
-        # until 0.1 s of quiet, at most 0.5 s (a loop still running at 1 kHz is never quiet,
-        # and a recorder must close its bag promptly on SIGINT)
-        idles = [n.idle_for for n in nodes if hasattr(n, 'idle_for')]
-        end = time.monotonic() + 0.5
-        while idles and rclpy.ok(context=ctx) and time.monotonic() < end \
-                and min(idle() for idle in idles) < 0.1:
-            executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ParameterException, BagError) as exc:
@@ -364,16 +357,36 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
               flush=True)
         code = 1
     finally:
+        # the loop's nodes close first, in order (the plant stops stepping, the controller
+        # publishes its last partial batch); then a node that must not lose what is queued
+        # (the recorder, with idle_for) drains what has arrived, until 0.1 s of quiet, at most
+        # 0.5 s (a loop still running at 1 kHz is never quiet, and a recorder must close its
+        # bag promptly on SIGINT), and closes last
+        keepers = [n for n in nodes if hasattr(n, 'idle_for')]
+        for node in [n for n in nodes if n not in keepers]:
+            _close(node)
+        end = time.monotonic() + 0.5
+        while keepers and executor is not None and rclpy.ok(context=nodes[0].context) \
+                and time.monotonic() < end and min(n.idle_for() for n in keepers) < 0.1:
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except Exception:       # noqa: BLE001 - a shut-down context: nothing more comes
+                break
+        for node in keepers:
+            _close(node)
         for node in nodes:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                try:
-                    close()
-                except Exception as exc:  # noqa: BLE001 - the next node must close too
-                    print(f'{node.get_name()}: close failed: {exc}', file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _close(node: Node) -> None:
+    close = getattr(node, 'close', None)
+    if close is not None:
+        try:
+            close()
+        except Exception as exc:  # noqa: BLE001 - the next node must close too
+            print(f'{node.get_name()}: close failed: {exc}', file=sys.stderr)
 
 
 def _key_reason(exc: ParameterException) -> str:
