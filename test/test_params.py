@@ -89,3 +89,12 @@ def test_b0_source_and_number(scenario, override, source, b0):
     sc = load_scenario(scenario, override)
     assert sc.controller.b0_source == source
     assert resolve_b0(sc) == pytest.approx(b0, rel=1e-5)
+
+
+def test_the_theta_hat_1_variant():
+    from pam_control.core.scenario import variant_overrides
+    sc = load_scenario('case1_sin', variant_overrides(['theta_hat_1']))
+    assert sc.controller.initial.d1_hat == sc.controller.initial.d2_hat == 1.0
+    assert load_scenario('case1_sin').controller.initial.d1_hat == 0.2     # the default stays
+    with pytest.raises(ConfigError, match='variant'):
+        variant_overrides(['theta_hat_2'])

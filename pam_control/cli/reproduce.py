@@ -13,7 +13,8 @@ from typing import Any
 
 from pam_control.cli import interruptible
 from pam_control.cli.sim import write_outputs
-from pam_control.core.scenario import load_scenario, scenario_names
+from pam_control.core.scenario import (VARIANTS, load_scenario, scenario_names,
+                                       variant_overrides)
 from pam_control.core.simulator import simulate
 
 
@@ -42,12 +43,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--out', type=Path, required=True, help='output directory')
     ap.add_argument('--set', dest='overrides', action='append', default=[],
                     metavar='KEY=VALUE', help='override applied to every scenario')
+    ap.add_argument('--variant', action='append', default=[], choices=sorted(VARIANTS),
+                    help='a named reading of the paper, applied before --set: ' + '; '.join(
+                        f'{k}: {v[0]}' for k, v in VARIANTS.items()))
     ap.add_argument('--no-plots', action='store_true')
     ap.add_argument('scenarios', nargs='*', help='default: every shipped scenario')
     args = ap.parse_args(argv)
     rows = []
     for name in args.scenarios or scenario_names():
-        res = simulate(load_scenario(name, args.overrides))
+        res = simulate(load_scenario(name, variant_overrides(args.variant) + args.overrides))
         write_outputs(res.data, res.metrics, args.out / name, plots=not args.no_plots, title=name)
         rows.append((name, res.metrics))
     text = table(rows)

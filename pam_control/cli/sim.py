@@ -17,7 +17,8 @@ import numpy as np
 
 from pam_control.cli import interruptible
 from pam_control.core.errors import ConfigError
-from pam_control.core.scenario import load_scenario, scenario_names
+from pam_control.core.scenario import (VARIANTS, load_scenario, scenario_names,
+                                       variant_overrides)
 from pam_control.core.simulator import simulate
 
 
@@ -52,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('scenario', nargs='?', help='scenario name or YAML file')
     ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                     help='override a parameter, e.g. controller.gains.c1=2.0 (repeatable)')
+    ap.add_argument('--variant', action='append', default=[], choices=sorted(VARIANTS),
+                    help='a named reading of the paper, applied before --set: ' + '; '.join(
+                        f'{k}: {v[0]}' for k, v in VARIANTS.items()))
     ap.add_argument('--out', type=Path, help='output directory')
     ap.add_argument('--format', choices=('csv', 'npz'), default='csv')
     ap.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
@@ -64,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenario is None or args.out is None:
         ap.error('a scenario and --out are required (or --list)')
     try:
-        sc = load_scenario(args.scenario, args.overrides)
+        sc = load_scenario(args.scenario, variant_overrides(args.variant) + args.overrides)
     except ConfigError as exc:
         print(f'pam-sim: configuration error: {exc}', file=sys.stderr)
         return 2

@@ -168,6 +168,29 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key.strip(), value
 
 
+#: Named readings of what Section V leaves open, as overrides on top of any scenario.
+VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
+    'theta_hat_1': ('Section V\'s "theta_hat(0) = 1" read as the initial estimates of d1 and '
+                    'd2 (theta = [d1, d2]): d1_hat(0) = d2_hat(0) = 1 instead of the leakage '
+                    'centres d10, d20',
+                    ('controller.initial.d1_hat=1.0', 'controller.initial.d2_hat=1.0')),
+}
+
+
+def variant_overrides(names: list[str] | tuple[str, ...]) -> list[str]:
+    """The overrides of the named variants, in order.
+
+    Raises:
+        ConfigError: an unknown variant name.
+    """
+    out: list[str] = []
+    for name in names:
+        if name not in VARIANTS:
+            raise ConfigError('variant', f'{name!r} is not one of {", ".join(VARIANTS)}')
+        out += VARIANTS[name][1]
+    return out
+
+
 def load_scenario(spec: str | dict[str, Any], overrides: list[str] | tuple[str, ...] = ()
                   ) -> Scenario:
     """Load and validate a scenario.
