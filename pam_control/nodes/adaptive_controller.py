@@ -30,7 +30,6 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
-from rclpy.time_source import TimeSource
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -98,10 +97,9 @@ class AdaptiveController(Node):
         #: needs no /clock subscription of its own: one delivery less at every step
         self.drives_own_clock = self._lockstep and self._sim_time
         if self.drives_own_clock:
-            self._time_source.detach_node()      # rclpy keeps a node's TimeSource here
-            self._sim_clock_source = TimeSource()     # no node: no subscription
-            self._sim_clock_source.ros_time_is_active = True
-            self._sim_clock_source.attach_clock(self.get_clock())
+            # rclpy keeps a node's TimeSource in _time_source: detached, it drops its /clock
+            # subscription and leaves the clock on sim time
+            self._time_source.detach_node()
             self._set_sim_time = self.get_clock().set_ros_time_override
         self._syncing_b0 = False
         accept_ros_typing(self, then=self._b0_selects_value)

@@ -179,8 +179,8 @@ def known_parameter_names(sc: Scenario) -> set[str]:
     """Every parameter a pam_control node declares for scenario ``sc``."""
     from pam_control.core.runtime import (ControllerNodeSettings, PlantSimSettings,
                                           ReferenceNodeSettings)
-    names = {'scenario', 'reference.kind', 'output', 'topics', 'storage', 'flush_period',
-             'custom_data'}
+    from pam_control.nodes.recorder import PARAMETERS as RECORDER
+    names = {'scenario', 'reference.kind'} | {name for name, *_ in RECORDER}
     for record, prefix in ((sc.plant, 'plant'), (sc.controller, 'controller'),
                            (sc.reference, 'reference'), (PlantSimSettings(), 'node'),
                            (ControllerNodeSettings(), 'node'), (ReferenceNodeSettings(), 'node')):
@@ -282,11 +282,18 @@ def usage(name: str, doc: str, records: list[tuple[Any, str]]) -> str:
     return '\n'.join(lines)
 
 
+def split_ros_args(args: list[str] | None) -> tuple[list[str], list[str]]:
+    """A command line (``sys.argv[1:]`` when None) as (the executable's own arguments,
+    ``--ros-args`` and what follows it, or [])."""
+    argv = sys.argv[1:] if args is None else list(args)
+    i = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    return argv[:i], argv[i:]
+
+
 def wants_help(args: list[str] | None) -> bool:
     """-h or --help before any --ros-args."""
-    argv = sys.argv[1:] if args is None else args
-    argv = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
-    return '-h' in argv or '--help' in argv
+    own, _ = split_ros_args(args)
+    return '-h' in own or '--help' in own
 
 
 def spin(node_factory: Callable[[], Node], args: list[str] | None = None,

@@ -24,14 +24,13 @@ every node is closed in order (plant, controller, reference, recorder last) eith
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pam_control.nodes.adaptive_controller import AdaptiveController
-from pam_control.nodes.common import spin_nodes
+from pam_control.nodes.common import spin_nodes, split_ros_args
 from pam_control.nodes.plant_sim import PlantSim
 from pam_control.nodes.recorder import Recorder
 from pam_control.nodes.reference import Reference
@@ -39,9 +38,7 @@ from pam_control.nodes.reference import Reference
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control loop [--record [DIR]] --ros-args ...``."""
-    argv = sys.argv[1:] if args is None else list(args)
-    ros = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
-    own = argv[:len(argv) - len(ros)]
+    own, ros = split_ros_args(args)
     ap = argparse.ArgumentParser(prog='loop', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--record', nargs='?', const='', default=None, metavar='DIR',
@@ -74,12 +71,11 @@ def main(args: list[str] | None = None) -> int:
 
 def share_sim_clock(nodes: list[Node]) -> None:
     """Lockstep: one /clock subscription for the whole process instead of one per node. The
-    reference's (reliable, every tick) already drives its own sim clock through its
-    ``time_source``; the sim clocks of the other nodes are attached to it (but the lockstep
-    controller's, which follows the joint states' stamps), and their own TimeSource lets go of
-    its subscription. Every node still has use_sim_time true and reads
-    the same sim time; each /clock delivery saved is a deserialisation and a callback at every
-    step."""
+    reference's (reliable, every tick) drives its own sim clock through its ``time_source``;
+    the sim clocks of the other nodes are attached to it (but the lockstep controller's, which
+    follows the joint states' stamps), and their own TimeSource lets go of its subscription.
+    Every node still has use_sim_time true and reads the same sim time; each /clock delivery
+    saved is a deserialisation and a callback at every step."""
     ref = next((n for n in nodes if isinstance(n, Reference)), None)
     if ref is None or ref.time_source is None:
         return

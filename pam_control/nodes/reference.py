@@ -65,15 +65,12 @@ class Reference(Node):
         self._period_ns = int(round(1e9 / st.rate))
         self._next_ns: int | None = None
         #: the sim-time source of this node's clock (and, in a composed process, of the other
-        #: nodes' clocks too): fed by the one /clock subscription below
+        #: nodes' clocks too): rclpy's own TimeSource of the node (kept here), fed by the one
+        #: /clock subscription below instead of a second one of its own
         self.time_source: TimeSource | None = None
         if self.get_parameter('use_sim_time').value:
-            # one /clock subscription (reliable: every tick) drives both the windows and the
-            # node's sim clock, instead of rclpy's own second one for use_sim_time
-            self._time_source.detach_node()      # rclpy keeps a node's TimeSource here
-            self.time_source = TimeSource()      # no node: no subscription of its own
-            self.time_source.ros_time_is_active = True
-            self.time_source.attach_clock(self.get_clock())
+            self.time_source = self._time_source
+            self.time_source.detach_node()        # drops its subscription, keeps its clocks
             self.create_subscription(Clock, '/clock', self._on_clock, LOOP_QOS)
         else:
             self._t0 = self.get_clock().now().nanoseconds

@@ -26,7 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from pam_control.bag_io import BagError, topic_matches
-from pam_control.nodes.common import install_stop_handlers, msg_class
+from pam_control.nodes.common import install_stop_handlers, msg_class, split_ros_args
 
 
 def read_raw(bag: Path, topics: list[str] | None) -> tuple[list[tuple[str, str, int, bytes]],
@@ -68,9 +68,7 @@ def _qos(profile: Any) -> QoSProfile:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control replay BAG ...``."""
-    argv = sys.argv[1:] if argv is None else argv
-    ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
-    argv = argv[:argv.index('--ros-args')] if ros_args else argv
+    argv, ros_args = split_ros_args(argv)
     ap = argparse.ArgumentParser(prog='replay', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('bag', type=Path)
