@@ -32,8 +32,10 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+import sys
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -41,16 +43,22 @@ import numpy as np
 
 from pam_control.core.baselines import PIDConfig, PIDController
 from pam_control.core.errors import ConfigError
+from pam_control.core.model import disturbance_bound
 from pam_control.core.params import build
+from pam_control.core.recoverable import margin, region
+from pam_control.core.reference import make_reference
 from pam_control.core.scenario import Scenario, load_scenario, resolve_b0
 from pam_control.core.simulator import simulate
 
-CONTROLLERS: tuple[str, ...] = ('paper_sign', 'paper_tanh', 'no_aux', 'pid')
-LABELS: dict[str, str] = {'paper_sign': 'paper, sign(z2)', 'paper_tanh': 'paper, tanh (smooth)',
+CONTROLLERS: tuple[str, ...] = ('paper_sign', 'paper_remedy', 'paper_tanh', 'no_aux', 'pid')
+LABELS: dict[str, str] = {'paper_sign': 'paper, sign(z2)',
+                          'paper_remedy': 'paper + remedy (safety filter)',
+                          'paper_tanh': 'paper, tanh (smooth)',
                           'no_aux': 'no auxiliary (r1 = r2 = 0)',
                           'pid': 'PID + back-calculation'}
 _OVERRIDES: dict[str, tuple[str, ...]] = {
     'paper_sign': ('controller.robust.d_term=sign',),
+    'paper_remedy': ('controller.robust.d_term=sign', 'controller.saturation.remedy=filter'),
     'paper_tanh': ('controller.robust.d_term=tanh',),
     'no_aux': ('controller.auxiliary=disabled', 'controller.robust.d_term=sign'),
     'pid': (),
@@ -132,15 +140,56 @@ def task_for(case: Case, kind: str, pid: PIDConfig | None,
     return (case.scenario, ov, asdict(pid) if kind == 'pid' and pid is not None else None)
 
 
+def show_progress(progress: bool | None = None) -> bool:
+    """Whether to draw progress bars: ``progress`` if given, else only on a terminal and never
+    in CI (the ``CI`` environment variable)."""
+    if progress is not None:
+        return progress
+    return sys.stderr.isatty() and not os.environ.get('CI')
+
+
 def run_all(tasks: Iterable[Task], executor: Executor | None = None,
-            workers: int | None = None) -> list[dict[str, Any]]:
-    """Run tasks through ``executor`` (default: a process pool of ``workers``), in order."""
+            workers: int | None = None, progress: bool | None = None,
+            desc: str = 'runs') -> list[dict[str, Any]]:
+    """Run tasks through ``executor`` (default: a process pool of ``workers``), results in
+    task order; a tqdm progress bar per :func:`show_progress`."""
     tasks = list(tasks)
     if executor is None:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as ex:
-            return run_all(tasks, ex)
+            return run_all(tasks, ex, progress=progress, desc=desc)
     futures = [executor.submit(run_task, t) for t in tasks]
+    if show_progress(progress) and futures:
+        from tqdm import tqdm
+        with tqdm(total=len(futures), desc=desc, unit='run', leave=False) as bar:
+            for _ in as_completed(futures):
+                bar.update()
     return [f.result() for f in futures]
+
+
+@contextmanager
+def executor(scheduler: str | None = None, workers: int | None = None) -> Iterator[Executor]:
+    """The executor of a sweep: a ``dask.distributed`` cluster at ``scheduler`` (an address,
+    e.g. tcp://host:8786), else a ``LocalCluster`` of ``workers`` processes when ``workers`` is
+    given, else a process pool on every core. Dask's executor is a ``concurrent.futures``
+    one, so every function here runs on it unchanged."""
+    if scheduler is None and workers is None:
+        with ProcessPoolExecutor(max_workers=os.cpu_count()) as ex:
+            yield ex
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:
+        raise ConfigError('scheduler', 'a Dask cluster needs dask.distributed: pip install '
+                                       '"pam_control[dask]"') from exc
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            yield client.get_executor()
+        return
+    if workers < 1:
+        raise ConfigError('workers', f'needs at least 1 worker, got {workers}')
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        yield client.get_executor()
 
 
 def _score(m: dict[str, Any]) -> float:
@@ -195,16 +244,28 @@ def _search(scenario: str, grid: list[tuple[float, float, float]], b0: float,
     return grid[i], scores[i], len(grid)
 
 
+#: The Monte Carlo's draws: factors of d1, d2, the plant's b0 and u_M, then offsets of x0
+#: [rad, rad/s], each uniform in [low, high] (:func:`draw_factors`).
+DRAW_COLUMNS: tuple[str, ...] = ('d1', 'd2', 'b0', 'u_M', 'x0_1', 'x0_2')
+DRAW_LOW: tuple[float, ...] = (0.5, 0.5, 0.8, 0.7, -0.5, -0.5)
+DRAW_HIGH: tuple[float, ...] = (1.5, 1.5, 1.2, 1.3, 0.5, 0.5)
+
+
+def draw_factors(n: int, seed: int) -> np.ndarray:
+    """The n x 6 seeded draws (:data:`DRAW_COLUMNS`), one generator, row by row."""
+    rng = np.random.default_rng(seed)
+    return np.array([rng.uniform(DRAW_LOW, DRAW_HIGH) for _ in range(n)]).reshape(n, 6)
+
+
 def draws(sc: Scenario, n: int, seed: int) -> list[tuple[str, ...]]:
-    """n seeded parameter draws for a linear-plant scenario, as overrides (module docstring)."""
+    """n seeded parameter draws for a linear-plant scenario, as overrides (module docstring).
+    The controller keeps its nominal b0 (and whatever else it was told: saturation.*)."""
     if sc.plant.model != 'linear' or sc.plant.linear is None:
         raise ConfigError('plant.model', 'the Monte Carlo draws perturb the linear model (48)')
-    lin, rng = sc.plant.linear, np.random.default_rng(seed)
+    lin = sc.plant.linear
     b0_nominal = resolve_b0(sc)
     out = []
-    for _ in range(n):
-        f = [float(x) for x in rng.uniform([0.5, 0.5, 0.8, 0.7, -0.5, -0.5],
-                                           [1.5, 1.5, 1.2, 1.3, 0.5, 0.5])]
+    for f in draw_factors(n, seed).tolist():
         out.append((f'plant.linear.d1={lin.d1 * f[0]!r}', f'plant.linear.d2={lin.d2 * f[1]!r}',
                     f'plant.linear.b0={lin.b0 * f[2]!r}', f'plant.u_M={sc.plant.u_M * f[3]!r}',
                     f'plant.x0=[{sc.plant.x0[0] + f[4]!r}, {sc.plant.x0[1] + f[5]!r}]',
@@ -212,22 +273,82 @@ def draws(sc: Scenario, n: int, seed: int) -> list[tuple[str, ...]]:
     return out
 
 
+def feasibility(sc: Scenario) -> dict[str, Any]:
+    """What any controller could do on this scenario's true plant, (48) with |u| <= u_M.
+
+    - the initial state: inside the recoverable region shrunk by the disturbance bound
+      (``x0_margin`` > 0, :func:`pam_control.core.recoverable.margin`);
+    - the reference: ``reference_need`` = max over the run's control samples of
+      |y_r_ddot - d1 y_r - d2 y_r_dot| + the disturbance bound, at most ``authority`` = b0 u_M
+      (the input that holds the plant on y_r against the worst disturbance stays admissible).
+
+    ``verdict``: 'feasible' (both hold), 'infeasible' (one fails: ``why``), 'unknown' (a region
+    this module does not compute, or an unbounded disturbance).
+    """
+    if sc.plant.model != 'linear' or sc.plant.linear is None:
+        raise ConfigError('plant.model', 'feasibility is computed for the linear model (48)')
+    lin, u_M = sc.plant.linear, sc.plant.u_M
+    eta = disturbance_bound(sc.plant.disturbance)
+    authority = lin.b0 * u_M
+    ref = make_reference(sc.reference)
+    n = int(round(sc.sim.duration * sc.sim.control_rate))
+    need = 0.0
+    for k in range(n + 1):
+        y, yd, ydd = ref(k / sc.sim.control_rate)
+        need = max(need, abs(ydd - lin.d1 * y - lin.d2 * yd))
+    need += eta
+    out: dict[str, Any] = {'reference_need': need, 'authority': authority, 'eta_max': eta}
+    if not math.isfinite(eta):
+        return {**out, 'region': 'unknown', 'x0_margin': None, 'verdict': 'unknown',
+                'why': 'unbounded disturbance (noise)'}
+    r = region(lin.d1, lin.d2, lin.b0, u_M, eta)
+    m = margin(r, *sc.plant.x0)
+    out.update(region=r.kind, x0_margin=m if math.isfinite(m) else None)
+    if r.kind == 'unsupported':
+        return {**out, 'verdict': 'unknown', 'why': 'two unstable modes: region not computed'}
+    why = [w for w, bad in (('x0 outside the recoverable region', not m > 0.0),
+                            ('reference needs more than b0 u_M', need > authority)) if bad]
+    return {**out, 'verdict': 'infeasible' if why else 'feasible', 'why': '; '.join(why)}
+
+
+def monte_carlo_feasibility(case: Case, n: int, seed: int) -> list[dict[str, Any]]:
+    """:func:`feasibility` of each of the n draws of :func:`monte_carlo`, with its factors."""
+    base = load_scenario(case.scenario, list(case.overrides))
+    return [{**feasibility(load_scenario(case.scenario, list(case.overrides) + list(d))),
+             **dict(zip(DRAW_COLUMNS, f))}
+            for d, f in zip(draws(base, n, seed), draw_factors(n, seed).tolist())]
+
+
 def monte_carlo(case: Case, kinds: Sequence[str], n: int, seed: int,
                 pids: dict[str, PIDConfig], executor: Executor | None = None,
-                workers: int | None = None) -> dict[str, list[dict[str, Any]]]:
+                workers: int | None = None, progress: bool | None = None
+                ) -> dict[str, list[dict[str, Any]]]:
     """Every controller of ``kinds`` on the same n draws of ``case``; metrics per draw."""
     ds = draws(load_scenario(case.scenario, list(case.overrides)), n, seed)
     tasks = [task_for(case, k, pids.get(case.family), d) for k in kinds for d in ds]
-    res = run_all(tasks, executor, workers)
+    res = run_all(tasks, executor, workers, progress=progress,
+                  desc=f'Monte Carlo {case.label}')
     return {k: res[i * n:(i + 1) * n] for i, k in enumerate(kinds)}
 
 
-def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Share bounded and the RMS error distribution over the bounded draws."""
+def summarise(runs: list[dict[str, Any]], feas: list[dict[str, Any]] | None = None
+              ) -> dict[str, Any]:
+    """Share bounded and the RMS error distribution over the bounded draws; with ``feas``
+    (:func:`monte_carlo_feasibility`, same draws), the share bounded among the feasible draws
+    and among the infeasible ones, each with its count."""
     rms = np.array([m['rms_error'] for m in runs if m['bounded'] and m['rms_error'] is not None])
     q = (lambda p: float(np.percentile(rms, p))) if rms.size else (lambda p: math.nan)
-    return {'n': len(runs), 'bounded_share': sum(m['bounded'] for m in runs) / max(len(runs), 1),
-            'rms_median': q(50), 'rms_p90': q(90), 'rms_max': q(100)}
+    out: dict[str, Any] = {
+        'n': len(runs), 'bounded_share': sum(m['bounded'] for m in runs) / max(len(runs), 1),
+        'rms_median': q(50), 'rms_p90': q(90), 'rms_max': q(100)}
+    if feas is not None:
+        if len(feas) != len(runs):
+            raise ValueError(f'{len(feas)} feasibility records for {len(runs)} runs')
+        for verdict in ('feasible', 'infeasible', 'unknown'):
+            sel = [m['bounded'] for m, f in zip(runs, feas) if f['verdict'] == verdict]
+            out[f'{verdict}_n'] = len(sel)
+            out[f'bounded_share_{verdict}'] = sum(sel) / len(sel) if sel else math.nan
+    return out
 
 
 def numpy_step(state: dict[str, Any], cfg: Any, b0: float, x1: float, x2: float, y_r: float,

@@ -331,3 +331,51 @@ def test_composed_loop_ends_when_a_callback_raises(tmp_path):
     text = log.read_text()
     assert 'injected fault' in text and 'error, stopping every node' in text, text
     assert json.loads((tmp_path / 'stats.json').read_text())['joint_states_published'] >= 500
+
+
+@pytest.mark.parametrize('action', ['report', 'safe_voltage', 'remedy'])
+def test_recoverable_margin_on_diagnostics(tmp_path, action):
+    # case1_exp in lockstep: offline, the paper's law leaves the recoverable region at
+    # t = 1.157 s and |x| < 50 only at 7.1 s. The controller must say so when it happens: ERROR
+    # on /diagnostics for the right reason, then the configured action; with the remedy the
+    # state never leaves, and nothing says ERROR.
+    extra = {'report': [],
+             'safe_voltage': ['--set', 'node.unrecoverable_action=safe_voltage'],
+             'remedy': ['--set', 'controller.saturation.remedy=filter']}[action]
+    col = dds.Collector(tmp_path, topics=['valve_command', 'diagnostics', 'controller_state'])
+    try:
+        r = pam_run(tmp_path, 'case1_exp', '--duration', '4', '--composed',
+                    '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0',
+                    *extra)
+        assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
+    finally:
+        data = col.stop()
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    assert len(ctrl) >= 2, ctrl
+    assert all(d[5]['recoverable_region'] == 'strip' for d in ctrl)
+    margins = [float(d[5]['recoverable_margin_min']) for d in ctrl]
+    assert all(math.isfinite(m) for m in margins)
+    tc, margin = series(data, 'controller_state', 'margin')
+    assert np.all(np.isfinite(margin))
+    log = (tmp_path / 'run' / 'loop.log').read_text()      # composed: one process, one log
+    if action == 'remedy':
+        assert not any(d[3] == 2 for d in ctrl), ctrl
+        assert margin.min() > 0.0
+        assert sum(int(d[5]['remedy_active_steps']) for d in ctrl) > 100
+        assert 'recoverable region' not in log
+        return
+    # left the region between 1.1 and 1.3 s of sim time (offline: 1.157 s); with safe_voltage
+    # the step that left it is the first not recorded (its command was the safe voltage)
+    t_out = tc[np.argmax(margin < 0.0)] if action == 'report' else tc[-1]
+    assert 1.1 < t_out < 1.3, t_out
+    assert any(d[3] == 2 and 'recoverable region' in d[4] for d in ctrl), ctrl
+    assert int(ctrl[-1][5]['steps_outside_region']) > 0
+    assert 'left the recoverable region' in log
+    if action == 'safe_voltage':
+        assert 'diverged: state left the recoverable region' in log
+        assert any(d[3] == 2 and d[4].startswith('diverged') for d in ctrl)
+        # latched at t_out: no controller_state after it, and the safe voltage from then on
+        # (2.8 s of the 4 s: the collector's last 1000 commands)
+        assert margin.min() > 0.0
+        cmds = [c[2] for c in data['valve_command']]
+        assert len(cmds) > 2000 and all(c == 0.0 for c in cmds[-1000:])

@@ -17,8 +17,8 @@ control_toolbox offers:
 It has the paper controller's ``step`` signature and returns the same
 :class:`~pam_control.core.controller.Signals`, so the simulator, the metrics and the plots serve
 both: v, v_cmd, u, delta_u and e are its own; alpha_bar holds the PID sum before the limit,
-z1 = x1 - y_r, and the signals it has no counterpart of (z2, r1, r2, alpha1, alpha1_dot and the
-three estimates) are 0.
+z1 = x1 - y_r, and the signals it has no counterpart of (z2, r1, r2, alpha1, alpha1_dot, the
+three estimates and the margin) are 0.
 """
 
 from __future__ import annotations
@@ -108,4 +108,4 @@ class PIDController:
             raise NumericalError(f'PID output overflowed: v={v}, integral={self.integral}')
         self._prev = (e, v)
         return Signals(v, v_cmd, v, u_used, delta_u, -e, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                       0.0, x1 - y_r)
+                       0.0, x1 - y_r, 0.0)

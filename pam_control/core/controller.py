@@ -59,6 +59,7 @@ from typing import Any, NamedTuple
 
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.params import param
+from pam_control.core.recoverable import Region, region_or_plane, safe_limit
 
 _INF = math.inf
 
@@ -129,8 +130,52 @@ class Initial:
 
 
 @dataclass(frozen=True)
+class Saturation:
+    """Not in the paper: what the controller knows of the valve bound (12), for the recoverable
+    region of (48) (:mod:`pam_control.core.recoverable`), its margin and the remedy."""
+
+    u_M: float = param(_INF, description='the valve bound u_M of (12) as the controller knows '
+                                         'it '
+                                         "(the valve's rated range); inf = unknown: the margin "
+                                         'is not computed and the remedy is off',
+                       unit='V', low=0.0, low_open=True, allow_inf=True)
+    u_M_observed: bool = param(False, description='lower the known u_M to |u| whenever the '
+                                                  'measured applied input is smaller than the '
+                                                  'command sent (the valve saturated there); '
+                                                  'for valves whose measured output is the '
+                                                  'held command, not one that lags it')
+    model: str = param('estimates', description='d1, d2 of the region: estimates (d1_hat, '
+                                                 'd2_hat of (28), every step) or nominal '
+                                                 '(saturation.d1, saturation.d2)',
+                       choices=('estimates', 'nominal'))
+    d1: float = param(0.0, description='nominal d1 of (48) for model "nominal"', unit='1/s^2')
+    d2: float = param(0.0, description='nominal d2 of (48) for model "nominal"', unit='1/s')
+    eta: str = param('estimate', description='the disturbance bound that shrinks the region: '
+                                             'estimate (D_hat + delta(x, t) of (11)) or value '
+                                             '(saturation.eta_max)',
+                     choices=('estimate', 'value'))
+    eta_max: float = param(0.0, description='the disturbance bound for eta "value"',
+                           unit='rad/s^2', low=0.0)
+    remedy: str = param('none', description="none: the paper's law; filter: a safety filter on "
+                                            'v that keeps the margin >= keep_margin (README, '
+                                            'remedy)', choices=('none', 'filter'))
+    keep_margin: float = param(0.3, description='filter: the margin it keeps, 0..1 of the '
+                                                "strip's half-width",
+                               low=0.0, high=1.0, high_open=True)
+    gamma: float = param(2.0, description='filter: rate at which |w x| may approach the kept '
+                                          "strip's edge, and returns from beyond it",
+                         unit='1/s', low=0.0, low_open=True)
+
+    def validate(self, path: str) -> None:
+        if self.remedy != 'none' and self.u_M == _INF:
+            raise ConfigError(f'{path}.remedy', 'the remedy needs the valve bound: set '
+                                                f'{path}.u_M')
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
-    """Everything the controller needs. It is never told u_M."""
+    """Everything the controller needs. The paper's law is never told u_M; only the
+    ``saturation`` group (margin and remedy, off while its u_M is inf) uses it."""
 
     b0_source: str = param('plant', description='where the known input gain b0 of (10) comes '
                                                 'from: "plant" the plant\'s own (for the '
@@ -157,6 +202,9 @@ class ControllerConfig:
     adaptation: Adaptation = param(Adaptation(), description='update laws (28)')
     robust: Robust = param(Robust(), description='uncertainty terms of (26)-(27)')
     initial: Initial = param(Initial(), description='initial estimates')
+    saturation: Saturation = param(Saturation(), description='not in the paper: the valve '
+                                                             'bound, the recoverable region '
+                                                             'and the remedy')
 
     @staticmethod
     def normalize(data: dict[str, Any], path: str) -> dict[str, Any]:
@@ -193,6 +241,9 @@ class Signals(NamedTuple):
     d2_hat: float      # (28)
     D_hat: float       # (28)
     e: float           # y - y_r, the tracking error
+    margin: float      # to the recoverable region's edge: 1 inside the plane or on the strip's
+    #                    centre line, 0 on its edge, < 0 outside (clipped at -1000, also for an
+    #                    empty region); 0 when not known (two unstable modes, a bad estimate)
 
 
 SIGNAL_NAMES: tuple[str, ...] = Signals._fields
@@ -293,6 +344,29 @@ def project(cfg: ControllerConfig, d1_hat: float, d2_hat: float,
     return (min(max(d1_hat, -m), m), min(max(d2_hat, -m), m), min(D_hat, m))
 
 
+def margin_of(cfg: ControllerConfig, b0: float, x1: float, x2: float, d1_hat: float,
+              d2_hat: float, D_hat: float, u_M: float | None = None) -> float:
+    """The margin of :class:`Signals` at one instant (the continuous mode's; the discrete
+    controller computes it in its step, with the u_M it has observed)."""
+    sc = cfg.saturation
+    u_M = sc.u_M if u_M is None else u_M
+    if u_M == _INF:
+        return 1.0
+    rb = cfg.robust
+    eta = (D_hat + rb.delta_c + rb.delta_x1 * abs(x1) + rb.delta_x2 * abs(x2)
+           if sc.eta == 'estimate' else sc.eta_max)
+    d1, d2 = (d1_hat, d2_hat) if sc.model == 'estimates' else (sc.d1, sc.d2)
+    return _margin(region_or_plane(d1, d2, b0, u_M, eta), x1, x2)
+
+
+def _margin(r: Region, x1: float, x2: float) -> float:
+    if r.kind == 'plane':
+        return 1.0
+    if r.kind == 'strip':
+        return max(1.0 - abs(r.w1 * x1 + r.w2 * x2) / r.bound, -1000.0)
+    return -1000.0 if r.kind == 'empty' else 0.0
+
+
 class AdaptiveBacksteppingController:
     """Discrete-time implementation of (14), (15), (19), (25)-(28).
 
@@ -305,7 +379,8 @@ class AdaptiveBacksteppingController:
         b0: the known input gain, resolved (see :func:`pam_control.core.scenario.resolve_b0`).
     """
 
-    __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev', '_k')
+    __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev', '_k',
+                 'u_M_known', 'region', 'filter_active', '_v_sent', '_guarded')
 
     def __init__(self, cfg: ControllerConfig, b0: float) -> None:
         if not (b0 > 0.0 and math.isfinite(b0)):
@@ -320,6 +395,8 @@ class AdaptiveBacksteppingController:
                    rb.epsilon, rb.delta_c, rb.delta_x1, rb.delta_x2,
                    1.0 / b0 if cfg.v_form == 'inverse_b0' else 1.0, cfg.v_limit,
                    cfg.auxiliary == 'enabled')
+        #: the saturation group's region, margin and remedy run only with a known u_M
+        self._guarded = cfg.saturation.u_M != _INF
         self.reset()
 
     def reset(self) -> None:
@@ -329,6 +406,10 @@ class AdaptiveBacksteppingController:
         self.r2 = 0.0
         self.d1_hat, self.d2_hat, self.D_hat = i.d1_hat, i.d2_hat, i.D_hat
         self._prev: tuple[float, float, float, float] | None = None   # x1, x2, z2, v
+        self._v_sent: float | None = None
+        self.u_M_known = self.cfg.saturation.u_M
+        self.region = region_or_plane(0.0, 0.0, self.b0, _INF, 0.0)
+        self.filter_active = False
 
     @property
     def last_v(self) -> float | None:
@@ -417,5 +498,37 @@ class AdaptiveBacksteppingController:
             raise NumericalError(f'controller state overflowed: r1={r1}, r2={r2}, '
                                  f'estimates=({d1_hat}, {d2_hat}, {D_hat})')
         self._prev = (x1, x2, z2, v)
+        if self._guarded:
+            margin, v_cmd = self._guard(x1, x2, u, delta + D_hat, v_cmd)
+        else:
+            margin = 1.0
+        self._v_sent = v_cmd
         return Signals(v, v_cmd, alpha_bar, u_used, delta_u, z1, z2, r1, r2, alpha1,
-                       alpha1_dot, d1_hat, d2_hat, D_hat, x1 - y_r)
+                       alpha1_dot, d1_hat, d2_hat, D_hat, x1 - y_r, margin)
+
+    def _guard(self, x1: float, x2: float, u: float | None, eta_estimate: float,
+               v_cmd: float) -> tuple[float, float]:
+        """The saturation group: the known u_M, the region, the margin and the remedy.
+
+        The remedy replaces only the command sent (v_cmd); v, and so delta_u = u - v of the
+        next step, stays the law's, so the auxiliary system (14) sees what the filter took away
+        as it sees what the valve took away.
+        """
+        sc = self.cfg.saturation
+        if sc.u_M_observed and u is not None and self._v_sent is not None \
+                and abs(u) < abs(self._v_sent) - 1e-9 * max(1.0, abs(u)) and abs(u) > 0.0:
+            self.u_M_known = abs(u)           # the valve saturated at |u|
+        d1, d2 = (self.d1_hat, self.d2_hat) if sc.model == 'estimates' else (sc.d1, sc.d2)
+        eta = eta_estimate if sc.eta == 'estimate' else sc.eta_max
+        r = region_or_plane(d1, d2, self.b0, self.u_M_known, eta)
+        self.region = r
+        margin = _margin(r, x1, x2)
+        self.filter_active = False
+        if sc.remedy == 'filter':
+            lim = safe_limit(r, x1, x2, self.b0, eta, sc.keep_margin, sc.gamma)
+            sg = 1.0 if r.w1 * x1 + r.w2 * x2 >= 0.0 else -1.0
+            if sg * v_cmd > lim:
+                u_M = min(self.u_M_known, self.cfg.v_limit)
+                v_cmd = min(max(sg * lim, -u_M), u_M)
+                self.filter_active = True
+        return margin, v_cmd

@@ -135,6 +135,17 @@ DisturbanceConfig = Union[PaperCase1Disturbance, PaperCase2Disturbance, Constant
                           SineDisturbance, NoiseDisturbance]
 
 
+def disturbance_bound(terms: tuple[DisturbanceConfig, ...]) -> float:
+    """A bound on |eta| of the disturbance terms: the sum of their amplitudes (each term is
+    bounded by its amplitude), inf when a term is Gaussian noise (unbounded)."""
+    total = 0.0
+    for d in terms:
+        if isinstance(d, NoiseDisturbance):
+            return math.inf if d.amplitude > 0.0 else total
+        total += abs(d.amplitude)
+    return total
+
+
 @dataclass(frozen=True)
 class PlantConfig:
     """Which plant, its saturation, its disturbance and its initial state."""

@@ -81,3 +81,41 @@ def margin(r: Region, x1: float, x2: float) -> float:
     if r.kind == 'unsupported':
         return math.nan
     return 1.0 - abs(r.w1 * x1 + r.w2 * x2) / r.bound
+
+
+def region_or_plane(d1: float, d2: float, b0: float, u_M: float, eta_max: float) -> Region:
+    """:func:`region`, with an unbounded input (u_M = inf) giving the whole plane and a
+    non-finite estimate giving 'unsupported' instead of an error (the controller's per-step
+    call)."""
+    if u_M == math.inf:
+        return Region('plane')
+    if not (math.isfinite(d1) and math.isfinite(d2) and math.isfinite(eta_max)) \
+            or not (b0 > 0.0 and u_M > 0.0 and eta_max >= 0.0):
+        return Region('unsupported')
+    return region(d1, d2, b0, u_M, eta_max)
+
+
+def safe_limit(r: Region, x1: float, x2: float, b0: float, eta_max: float, keep: float,
+               gamma: float) -> float:
+    """The largest admissible sign(xi) u of the remedy's safety filter (README, remedy).
+
+    With xi = w x, the unstable mode of a 'strip' obeys xi' = lambda_u xi + b0 u + eta, so
+
+        d|xi|/dt <= lambda_u |xi| + sign(xi) b0 u + eta_max.
+
+    Requiring d|xi|/dt <= gamma (xi_keep - |xi|), with xi_keep = (1 - keep) bound, keeps
+    |xi| <= xi_keep once there and brings it back at rate gamma from beyond (a control barrier
+    function on h = xi_keep - |xi|). That is the linear bound on u
+
+        sign(xi) u <= (gamma (xi_keep - |xi|) - lambda_u |xi| - eta_max) / b0,
+
+    which at |xi| = xi_keep asks for sign(xi) u <= -(lambda_u xi_keep + eta_max) / b0, within
+    [-u_M, u_M] because xi_keep <= bound: the bound is always admissible inside the kept strip.
+
+    Returns:
+        The limit on sign(xi) u [V], +inf when the region is not a strip (nothing to keep).
+    """
+    if r.kind != 'strip':
+        return math.inf
+    a = abs(r.w1 * x1 + r.w2 * x2)
+    return (gamma * ((1.0 - keep) * r.bound - a) - r.lambda_u * a - eta_max) / b0

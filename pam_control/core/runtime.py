@@ -89,6 +89,16 @@ class ControllerNodeSettings:
     drift_warn: float = param(100.0, description='WARN when an estimate is farther than this '
                                                  'from its leakage centre', low=0.0,
                               low_open=True)
+    margin_warn: float = param(0.2, description='WARN when the margin to the recoverable '
+                                                'region (controller.saturation) falls below '
+                                                'this; below 0 is ERROR', low=0.0, high=1.0)
+    unrecoverable_action: str = param('report', description='once the state has left the '
+                                                            'recoverable region: report '
+                                                            '(ERROR on /diagnostics, keep '
+                                                            'controlling) or safe_voltage '
+                                                            '(latch as diverged and command '
+                                                            'safe_voltage)',
+                                      choices=('report', 'safe_voltage'))
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
-                                         command, law, project, rates)
+                                         command, law, margin_of, project, rates)
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.integrators import rk4_step, rk4_step2
 from pam_control.core.metrics import compute_metrics
@@ -162,7 +162,7 @@ def _run_continuous(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, 
         yr, yrd, yrdd = ref(t)
         x1, x2, r1, r2, d1h, d2h, Dh = y
         sig = (v, v_cmd, lw.alpha_bar, u, u - v, lw.z1, lw.z2, r1, r2, lw.alpha1,
-               lw.alpha1_dot, d1h, d2h, Dh, x1 - yr)
+               lw.alpha1_dot, d1h, d2h, Dh, x1 - yr, margin_of(cfg, b0, x1, x2, d1h, d2h, Dh))
         if not all(math.isfinite(s) for s in sig):
             return rows, 'non-finite value in the controller', t
         why = _left_bounds(sc, x1, x2, sig)
@@ -191,6 +191,9 @@ def simulate(sc: Scenario, controller: Any = None) -> SimResult:
         every resolved parameter.
     """
     if sc.sim.mode == 'continuous':
+        if sc.controller.saturation.remedy != 'none':
+            raise ConfigError('controller.saturation.remedy',
+                              'the remedy runs in the sampled mode only')
         if controller is not None:
             raise ConfigError('sim.mode', 'a controller object runs in the sampled mode only')
         if (sc.sim.noise_x1 or sc.sim.noise_x2 or sc.sim.measurement_delay

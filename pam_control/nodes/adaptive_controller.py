@@ -12,7 +12,10 @@ step) and ``/diagnostics`` (1 Hz).
 
 Never publishes a NaN: a JointState that is stale, out of order, non-finite or has wrong-length
 arrays is dropped (WARN, throttled log); a diverged loop (state or r1, r2, v beyond their
-bounds, or a numerical error) latches ERROR and commands ``safe_voltage``.
+bounds, or a numerical error) latches ERROR and commands ``safe_voltage``. With a known valve
+bound (``controller.saturation.u_M``) it reports the margin to the recoverable region of (48)
+every second: WARN under ``node.margin_warn``, ERROR once the state has left it, and then the
+``node.unrecoverable_action``.
 """
 
 from __future__ import annotations
@@ -124,6 +127,10 @@ class AdaptiveController(Node):
         self._sat_window: deque[bool] = deque(maxlen=1000)
         self._last_warn = 0.0
         self._last_sig: Any = None
+        self._margin_min = 1.0          # over the diagnostics window
+        self._outside = 0               # steps outside the region, in the window
+        self._outside_total = 0
+        self._filtered = 0              # steps the remedy changed the command, in the window
         self._off_grid_warned = False
 
         self.pub_cmd = self.create_publisher(Float64, 'valve_command', LOOP_QOS)
@@ -171,6 +178,9 @@ class AdaptiveController(Node):
         new.r1, new.r2 = old.r1, old.r2
         new.d1_hat, new.d2_hat, new.D_hat = old.d1_hat, old.d2_hat, old.D_hat
         new._prev = old._prev
+        new._v_sent = old._v_sent
+        if cfg.saturation.u_M == old.cfg.saturation.u_M:
+            new.u_M_known = old.u_M_known         # what the valve has shown so far
         self.cfg, self.ctrl = cfg, new
 
     def _set_settings(self, s: ControllerNodeSettings) -> None:
@@ -304,6 +314,13 @@ class AdaptiveController(Node):
                 elif not (abs(sig.r1) < s.signal_bound and abs(sig.r2) < s.signal_bound
                           and abs(sig.v) < s.signal_bound):
                     self._diverge(f'r1, r2 or v left its bound {s.signal_bound}')
+                m = sig.margin
+                if m < self._margin_min:
+                    self._margin_min = m
+                if m < 0.0:
+                    self._left_region(m, x1, x2)
+                if self.ctrl.filter_active:
+                    self._filtered += 1
         else:
             sig = None
         if sig is None or self._diverged is not None:
@@ -386,6 +403,24 @@ class AdaptiveController(Node):
             self._last_warn = now
             self.get_logger().warn(f'input not used: {why} ({self._rejected} so far)')
 
+    def _left_region(self, m: float, x1: float, x2: float) -> None:
+        """A step outside the recoverable region (margin < 0): logged once per diagnostics
+        window, counted every step."""
+        if not self._outside:
+            r = self.ctrl.region
+            why = (f'state left the recoverable region of (48) (margin {m:.3g}, |w x| with w = '
+                   f'[{r.w1:.4g}, {r.w2:.4g}] against {r.bound:.4g}, x1={x1:.4g}, '
+                   f'x2={x2:.4g}): no input within u_M = {self.ctrl.u_M_known:.4g} V brings it '
+                   f'back for sure' if r.kind == 'strip' else
+                   f'the recoverable region is {r.kind}: the disturbance bound is at least '
+                   f'b0 u_M')
+            if self.settings.unrecoverable_action == 'safe_voltage':
+                self._diverge(why)
+            else:
+                self.get_logger().error(why)
+        self._outside += 1
+        self._outside_total += 1
+
     def _diverge(self, why: str) -> None:
         if self._diverged is None:
             self._diverged = why
@@ -403,11 +438,20 @@ class AdaptiveController(Node):
         drift = max(abs(c.d1_hat - a.d10), abs(c.d2_hat - a.d20), abs(c.D_hat - a.D0))
         sat_frac = sum(self._sat_window) / len(self._sat_window) if self._sat_window else 0.0
         st = DiagnosticStatus(name='adaptive_controller: loop', hardware_id='pam_joint')
+        m_min = self._margin_min if self._n_steps != n0 else (
+            self._last_sig.margin if self._last_sig is not None else 1.0)
         if self._diverged is not None:
             st.level, st.message = DiagnosticStatus.ERROR, f'diverged: {self._diverged}'
+        elif m_min < 0.0:
+            st.level = DiagnosticStatus.ERROR
+            st.message = (f'outside the recoverable region (margin {m_min:.3g}): no input '
+                          'within u_M brings the state back for sure')
         elif self._rejected_window:
             st.level = DiagnosticStatus.WARN
             st.message = f'{self._rejected_window} inputs not used in the last second'
+        elif m_min < self.settings.margin_warn:
+            st.level = DiagnosticStatus.WARN
+            st.message = f'near the edge of the recoverable region (margin {m_min:.3g})'
         elif drift > self.settings.drift_warn:
             st.level, st.message = DiagnosticStatus.WARN, f'estimate drift {drift:.3g}'
         elif self._n_steps == n0:
@@ -415,7 +459,19 @@ class AdaptiveController(Node):
         else:
             st.level, st.message = DiagnosticStatus.OK, 'tracking'
         self._rejected_window = 0
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in (
+        margin_now = self._last_sig.margin if self._last_sig is not None else 1.0
+        sat_values = (('recoverable_region', c.region.kind),
+                      ('recoverable_margin', f'{margin_now:.4g}'),
+                      ('recoverable_margin_min', f'{m_min:.4g}'),
+                      ('steps_outside_region', self._outside_total),
+                      ('u_M_known', f'{c.u_M_known:.6g}'),
+                      ('remedy', self.cfg.saturation.remedy),
+                      ('remedy_active_steps', self._filtered))
+        if self._last_sig is not None:
+            self._margin_min = margin_now
+        self._outside = 0
+        self._filtered = 0
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in sat_values + (
             ('loop_rate_hz', f'{rate:.1f}'), ('steps', self._n_steps),
             ('saturation_fraction', f'{sat_frac:.3f}'), ('rejected_inputs', self._rejected),
             ('dt_clamped', self._clamped), ('estimate_drift', f'{drift:.4g}'),

@@ -11,3 +11,8 @@ plant:
     - {kind: paper_case1, amplitude: 0.2}   # (49): 0.2 sin(x1 + x2) cos t
   x0: [2.5, 0.0]
 reference: {kind: sin, amplitude: 1.0, omega: 1.0}
+controller:
+  # Not in the paper: what the controller knows of the valve and of (48), for the margin to the
+  # recoverable region on /diagnostics and for the remedy (off; --variant remedy turns it on).
+  # The paper's law never reads it.
+  saturation: {u_M: 0.75, model: nominal, d1: 0.1, d2: 0.65}

@@ -6,3 +6,5 @@ plant:
   linear: {d1: 0.88, d2: 0.3, b0: 3.0}
   disturbance:
     - {kind: paper_case2, amplitude: 0.1}   # 0.1 sin(x2)
+controller:
+  saturation: {d1: 0.88, d2: 0.3}     # the nominal (48) of the recoverable region

@@ -42,6 +42,7 @@ plant:
 controller:
   b0: plant        # b0_source: (9) with ku; "eq9" for what the paper's printed (9) does
   v_limit: 10.0    # V, hardware bound of the valve driver's input
+  saturation: {u_M: 5.0}   # the valve bound, as known: the margin (the joint is stable: 1)
   # c1 = c2 = 20: the local stiffness falls from -311 to -122 1/s^2 over the range (slack
   # muscle, theta^2 gain), so the -d1_hat x1 cancellation can be off by ~190 1/s^2;
   # c1 c2 + 1 = 401 dominates that (c = 10, i.e. 101, let the joint run into its end stop).
