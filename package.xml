@@ -20,11 +20,13 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- rosbags is on PyPI only: pip install rosbags -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-scipy</test_depend>
+  <test_depend>python3-distributed</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

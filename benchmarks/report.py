@@ -19,7 +19,6 @@ import platform
 import sys
 import time
 import timeit
-from concurrent.futures import ProcessPoolExecutor
 from importlib import metadata
 from pathlib import Path
 
@@ -67,13 +66,13 @@ def _f(x: float | None, fmt: str = '.3g') -> str:
 
 
 # -- control quality ---------------------------------------------------------------------------
-def quality(ex: ProcessPoolExecutor) -> tuple[dict, dict, dict]:
+def quality(ex) -> tuple[dict, dict, dict]:
     pids, tuning = {}, {}
     for fam, scen in compare.FAMILY_TUNING.items():
         pids[fam], tuning[fam] = compare.tune_pid(scen, ex)
     tasks = [compare.task_for(c, k, pids[c.family]) for c in compare.CASES
              for k in compare.CONTROLLERS]
-    res = compare.run_all(tasks, ex)
+    res = compare.run_all(tasks, ex, desc='control quality')
     rows = {}
     i = 0
     for c in compare.CASES:
@@ -142,22 +141,29 @@ def quality_md(rows: dict, pids: dict, tuning: dict) -> list[str]:
     return md
 
 
-def monte_carlo_md(ex: ProcessPoolExecutor, pids: dict, n: int, seed: int) -> list[str]:
-    md = ['', '## Monte Carlo robustness', '',
+def monte_carlo_md(ex, pids: dict, n: int, seed: int, figures: Path | None) -> list[str]:
+    md = ['', '## Monte Carlo robustness, judged against the physical limit', '',
           f'N = {n} seeded draws (seed {seed}) per paper case: d1, d2 each x U(0.5, 1.5), the '
-          "plant's b0 x U(0.8, 1.2) (the controller keeps the nominal b0), u_M x U(0.7, 1.3), "
-          'x0 + U(+-0.5 rad, +-0.5 rad/s). Every controller sees the same draws. Runs go '
-          'through a `concurrent.futures` executor (here a process pool; a Dask or Ray '
-          'executor can be passed to `compare.monte_carlo` unchanged). RMS over the bounded '
-          'draws.', '',
-          '| case | controller | bounded | RMS median [rad] | RMS p90 | RMS max |',
-          '|---|---|---|---|---|---|']
-    for c in (c for c in compare.CASES if c.paper):
-        res = compare.monte_carlo(c, compare.CONTROLLERS, n, seed, pids, ex)
-        for k in compare.CONTROLLERS:
-            s = compare.summarise(res[k])
-            md.append(f'| {c.label} | {compare.LABELS[k]} | {100 * s["bounded_share"]:.0f} % '
-                      f'| {_f(s["rms_median"])} | {_f(s["rms_p90"])} | {_f(s["rms_max"])} |')
+          "plant's b0 x U(0.8, 1.2) (the controller keeps the nominal b0 and what "
+          'controller.saturation tells it: the nominal u_M, d1, d2), u_M x U(0.7, 1.3), '
+          'x0 + U(+-0.5 rad, +-0.5 rad/s). Every controller sees the same draws. A draw is '
+          '**feasible** when its initial state lies in the recoverable region of its own (48) '
+          '(the strip shrunk by the disturbance bound) and its reference needs at most b0 u_M '
+          "(max |y_r'' - d1 y_r - d2 y_r'| + the disturbance bound, `compare.feasibility`); "
+          'an infeasible draw may still stay bounded (the disturbance bound is a worst case), '
+          'but no controller can be blamed for it. Same table and a figure per case: '
+          '`pam-montecarlo --n N --out DIR`. RMS over the bounded draws.', '']
+    cases = [c for c in compare.CASES if c.paper]
+    res = compare.run_monte_carlo(cases, compare.CONTROLLERS, n, seed, pids, ex)
+    md += compare.monte_carlo_table(res)
+    if figures is not None:
+        from pam_control.plots import monte_carlo_figure
+        figures.mkdir(parents=True, exist_ok=True)
+        for label, r in res.items():
+            monte_carlo_figure(label, r['feasibility'], r['runs'],
+                               figures / f'fig_montecarlo_{label}.png')
+        md += ['', 'Figures: ' + ', '.join(
+            f'[{label}](figures/fig_montecarlo_{label}.png)' for label in res)]
     return md
 
 
@@ -304,15 +310,22 @@ def main() -> None:
     ap.add_argument('--seed', type=int, default=2026)
     ap.add_argument('--dds-duration', type=float, default=None)
     ap.add_argument('--skip-dds', action='store_true', help='no DDS figures (no ROS needed)')
-    ap.add_argument('--workers', type=int, default=os.cpu_count())
+    ap.add_argument('--scheduler', metavar='ADDRESS',
+                    help='run the sweeps on a running dask.distributed scheduler')
+    ap.add_argument('--workers', type=int, metavar='N',
+                    help='without --scheduler: a Dask LocalCluster of N workers (default: a '
+                         'process pool on every core)')
+    ap.add_argument('--no-figures', action='store_true',
+                    help='no Monte Carlo figures next to the output')
     ap.add_argument('--out', default=str(ROOT / 'docs' / 'benchmarks.md'))
     args = ap.parse_args()
     n = args.mc if args.mc is not None else (20 if args.quick else 100)
     dds = args.dds_duration if args.dds_duration is not None else (20.0 if args.quick else 60.0)
     t0 = time.monotonic()
-    with ProcessPoolExecutor(max_workers=args.workers) as ex:
+    figures = None if args.no_figures else Path(args.out).parent / 'figures'
+    with compare.executor(args.scheduler, args.workers) as ex:
         pids, tuning, rows = quality(ex)
-        mc = monte_carlo_md(ex, pids, n, args.seed)
+        mc = monte_carlo_md(ex, pids, n, args.seed, figures)
     speed, fig = speed_md(dds, args.skip_dds)    # after the pool: nothing else loads the CPU
     cmd = 'python benchmarks/report.py' + (' --quick' if args.quick else '') + \
         (f' --mc {args.mc}' if args.mc is not None else '') + \

@@ -238,7 +238,7 @@ def _search(scenario: str, grid: list[tuple[float, float, float]], b0: float,
     pids = [pid_from_normalised(*g, b0) for g in grid]
     ok = [math.hypot(p.kp * SIGMA_X1, p.kd * SIGMA_X2) <= NOISE_BUDGET * u_M for p in pids]
     tasks: list[Task] = [(scenario, (), asdict(p)) for p, k in zip(pids, ok) if k]
-    res = iter(run_all(tasks, executor, workers))
+    res = iter(run_all(tasks, executor, workers, desc=f'PID tuning {scenario}'))
     scores = [_score(next(res)) if k else math.inf for k in ok]
     i = int(np.argmin(scores))         # ties: the first, i.e. the smallest gains
     return grid[i], scores[i], len(grid)
@@ -422,3 +422,42 @@ def solve_ivp_loop(sc: Scenario, duration: float) -> dict[str, np.ndarray]:
         x1, x2 = plant.constrain(float(sol.y[0, -1]), float(sol.y[1, -1]))
         u_prev = u
     return {'t': out[:, 0], 'x1': out[:, 1], 'x2': out[:, 2]}
+
+
+def run_monte_carlo(cases: Sequence[Case], kinds: Sequence[str], n: int, seed: int,
+                    pids: dict[str, PIDConfig], executor: Executor | None = None,
+                    progress: bool | None = None) -> dict[str, dict[str, Any]]:
+    """:func:`monte_carlo` and :func:`monte_carlo_feasibility` of each case, summarised.
+
+    Returns:
+        Per case label: 'feasibility' (per draw), 'runs' (per controller, per draw) and
+        'summary' (per controller, :func:`summarise` with the feasibility).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for c in cases:
+        feas = monte_carlo_feasibility(c, n, seed)
+        runs = monte_carlo(c, kinds, n, seed, pids, executor, progress=progress)
+        out[c.label] = {'feasibility': feas, 'runs': runs,
+                        'summary': {k: summarise(runs[k], feas) for k in kinds}}
+    return out
+
+
+def monte_carlo_table(results: dict[str, dict[str, Any]]) -> list[str]:
+    """Markdown rows of :func:`run_monte_carlo`'s results: bounded among the feasible draws
+    and, on their own, among the infeasible ones."""
+    def pct(x: float) -> str:
+        return '—' if x != x else f'{100 * x:.1f} %'
+
+    def g(x: float) -> str:
+        return '—' if x != x else f'{x:.3g}'
+
+    md = ['| case | controller | feasible draws | bounded of feasible | infeasible draws | '
+          'bounded of infeasible | bounded of all | RMS median [rad] | RMS p90 |',
+          '|---|---|---|---|---|---|---|---|---|']
+    for label, r in results.items():
+        for k, s in r['summary'].items():
+            md.append(f'| {label} | {LABELS[k]} | {s["feasible_n"]} | '
+                      f'{pct(s["bounded_share_feasible"])} | {s["infeasible_n"]} | '
+                      f'{pct(s["bounded_share_infeasible"])} | {pct(s["bounded_share"])} | '
+                      f'{g(s["rms_median"])} | {g(s["rms_p90"])} |')
+    return md

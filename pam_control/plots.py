@@ -91,3 +91,37 @@ def write_figures(data: Mapping[str, np.ndarray], out: Path, title: str = '') ->
         axes[-1].set_xlabel('t [s]')
         save(fig, 'fig_estimates.png')
     return written
+
+
+def monte_carlo_figure(label: str, feasibility: list[dict], runs: Mapping[str, list[dict]],
+                       path: Path) -> Path:
+    """The draws of one Monte Carlo case in the (d2 factor, u_M factor) plane, one panel per
+    controller: bounded, diverged, and the infeasible draws (grey, by outcome)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    kinds = list(runs)
+    fig, axes = plt.subplots(1, len(kinds), figsize=(3.2 * len(kinds), 3.4), sharex=True,
+                             sharey=True, squeeze=False)
+    d2 = np.array([f['d2'] for f in feasibility])
+    uM = np.array([f['u_M'] for f in feasibility])
+    feas = np.array([f['verdict'] == 'feasible' for f in feasibility])
+    styles = (('feasible, bounded', True, True, dict(c='tab:green', marker='o')),
+              ('feasible, diverged', True, False, dict(c='tab:red', marker='x')),
+              ('infeasible, bounded', False, True, dict(c='0.75', marker='o')),
+              ('infeasible, diverged', False, False, dict(c='0.35', marker='x')))
+    for ax, k in zip(axes[0], kinds):
+        bounded = np.array([m['bounded'] for m in runs[k]])
+        for name, f_ok, b_ok, st in styles:
+            sel = (feas == f_ok) & (bounded == b_ok)
+            ax.scatter(d2[sel], uM[sel], s=14, label=f'{name} ({sel.sum()})', **st)
+        ax.set_title(k, fontsize=9)
+        ax.set_xlabel('d2 factor')
+        ax.legend(fontsize=6, loc='lower right')
+    axes[0][0].set_ylabel('u_M factor')
+    fig.suptitle(f'Monte Carlo, {label}: {len(feasibility)} draws', fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -37,8 +37,8 @@ pytestmark = [pytest.mark.install, pytest.mark.dds]
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
-EXECUTABLES = {'adaptive_controller', 'loop', 'pam-report', 'pam-reproduce', 'pam-run',
-               'pam-sim', 'plant_sim', 'recorder', 'reference', 'replay'}
+EXECUTABLES = {'adaptive_controller', 'loop', 'pam-montecarlo', 'pam-report', 'pam-reproduce',
+               'pam-run', 'pam-sim', 'plant_sim', 'recorder', 'reference', 'replay'}
 
 
 def sh(cmd: list[str], *, env: dict[str, str], cwd: Path, timeout: float = 600.0
@@ -173,6 +173,9 @@ def test_wheel(venv, tmp_path):
         sh([str(b / 'pam-reproduce'), '--no-plots', '--set', 'sim.duration=2.0', '--out',
             'paper', 'case1_sin', 'case2_sin'], env=env, cwd=work)
         assert (work / 'paper' / 'summary.md').exists()
+        sh([str(b / 'pam-montecarlo'), 'case1_exp', '--n', '2', '--controllers', 'paper_remedy',
+            '--out', 'mc'], env=env, cwd=work)
+        assert (work / 'mc' / 'fig_montecarlo_case1_exp.png').exists()
         sh([str(b / 'pam-run'), 'case1_sin', '--duration', '2', '--record', '--report',
             '--set', 'node.lockstep_timeout=10.0', '--out', 'run'], env=env, cwd=work)
         assert json.loads((work / 'run' / 'loop_stats.json').read_text()
@@ -241,6 +244,8 @@ def test_colcon_workspace(venv, tmp_path, symlink):
         'replay': [str(bindir / 'replay'), str(out / 'loop' / 'bag'), '--rate', '0.2'],
         'pam-sim': [str(bindir / 'pam-sim'), 'physical_sin', '--out', 'sim'],
         'pam-reproduce': [str(bindir / 'pam-reproduce'), '--out', 'paper'],
+        'pam-montecarlo': [str(bindir / 'pam-montecarlo'), '--n', '50', '--controllers',
+                           'paper_sign,paper_remedy', '--out', 'mc'],
         'pam-report': [str(bindir / 'pam-report'), str(out / 'loop' / 'bag'), '--out', 'rep'],
     })
     procs = {n: start(c, senv, runs, runs / f'{n}.log') for n, c in cmds.items()}

@@ -1,0 +1,60 @@
+"""The Monte Carlo on a process pool and on a Dask LocalCluster, draw for draw, and its CLI."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pam_control import compare
+
+SHORT = compare.Case('case1_exp, 3 s', 'case1_exp', ('sim.duration=3.0', 'metrics.t_start=1.0'),
+                     paper=True)
+KINDS = ('paper_sign', 'paper_remedy')
+
+
+def test_dask_local_cluster_equals_the_process_pool_draw_for_draw():
+    pytest.importorskip('distributed')
+    with compare.executor() as ex:
+        pool = compare.run_monte_carlo([SHORT], KINDS, 6, 11, {}, ex, progress=False)
+    with compare.executor(workers=2) as ex:
+        assert type(ex).__module__.startswith('distributed')
+        dask = compare.run_monte_carlo([SHORT], KINDS, 6, 11, {}, ex, progress=False)
+    assert dask == pool
+    runs = pool[SHORT.label]['runs']
+    assert all(len(runs[k]) == 6 for k in KINDS)
+    # the draws differ from each other (a sweep that ran one draw six times would pass above)
+    assert len({r['rms_error'] for r in runs['paper_remedy']}) > 1
+
+
+def run_cli(*args, env=None):
+    return subprocess.run([sys.executable, '-m', 'pam_control.cli.montecarlo', *args],
+                          capture_output=True, text=True, timeout=600, env=env)
+
+
+def test_cli_writes_table_json_and_figure_and_is_quiet_in_ci(tmp_path):
+    import os
+    env = {**os.environ, 'CI': 'true'}
+    r = run_cli('case1_exp', '--n', '4', '--controllers', 'paper_sign,paper_remedy',
+                '--out', str(tmp_path), env=env)
+    assert r.returncode == 0, r.stderr
+    assert 'bounded of feasible' in r.stdout and 'paper + remedy' in r.stdout
+    assert 'run/s' not in r.stderr and '%|' not in r.stderr        # no progress bar in CI
+    data = json.loads((tmp_path / 'montecarlo.json').read_text())
+    case = data['cases']['case1_exp']
+    assert len(case['feasibility']) == 4 and set(case['runs']) == set(KINDS)
+    assert (tmp_path / 'fig_montecarlo_case1_exp.png').stat().st_size > 10_000
+    r = run_cli('case1_exp', '--n', '2', '--controllers', 'paper_remedy', '--progress',
+                '--no-plots', '--out', str(tmp_path / 'p'), env=env)
+    assert r.returncode == 0 and 'run' in r.stderr and '%' in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize('args,message', [
+    (['--controllers', 'paper,pid'], 'paper'),
+    (['case3_sin'], 'not a paper case'),
+    (['--n', '0'], '--n'),
+    (['--workers', '0'], '--workers'),
+])
+def test_cli_refuses_bad_arguments(tmp_path, args, message):
+    r = run_cli(*args, '--out', str(tmp_path))
+    assert r.returncode == 2 and message in r.stderr and 'Traceback' not in r.stderr, r.stderr
