@@ -30,6 +30,7 @@ a Dask or Ray executor can be passed in unchanged): tasks are plain tuples, resu
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import sys
@@ -187,8 +188,12 @@ def executor(scheduler: str | None = None, workers: int | None = None) -> Iterat
         return
     if workers < 1:
         raise ConfigError('workers', f'needs at least 1 worker, got {workers}')
+    # silence_logs: a closing LocalCluster's workers may log a heartbeat to the scheduler that
+    # has just closed as an ERROR with a traceback (dask/distributed#9032, #7192); a task's
+    # own error still reaches the caller through its future
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
+            Client(cluster) as client:
         yield client.get_executor()
 
 
