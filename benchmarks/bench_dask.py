@@ -16,6 +16,27 @@ from quiet import LoadWatch
 from pam_control import compare
 
 
+def compare_executors(n: int, case_label: str, controller: str, seed: int) -> dict:
+    """Time the same Monte Carlo on the process pool and on a 2-worker LocalCluster."""
+    case = next(c for c in compare.CASES if c.label == case_label)
+    out, results = {}, []
+    for name, kw in (('process pool, every core', {}),
+                     ('Dask LocalCluster, 2 workers', {'workers': 2})):
+        with LoadWatch() as watch:
+            t0 = time.perf_counter()
+            with compare.executor(**kw) as ex:
+                t1 = time.perf_counter()
+                res = compare.monte_carlo(case, [controller], n, seed, {}, ex, progress=False)
+                t2 = time.perf_counter()
+            t3 = time.perf_counter()
+        results.append(res)
+        out[name] = {'start_s': t1 - t0, 'sweep_s': t2 - t1, 'stop_s': t3 - t2,
+                     'line': watch.line(), **watch.result}
+    sweeps = [v['sweep_s'] for v in out.values()]
+    return {'identical': results[0] == results[1], 'executors': out,
+            'overhead_ratio': sweeps[1] / sweeps[0]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -24,30 +45,17 @@ def main() -> None:
     ap.add_argument('--controller', default='paper_remedy', choices=compare.CONTROLLERS)
     ap.add_argument('--seed', type=int, default=2026)
     args = ap.parse_args()
-    case = next(c for c in compare.CASES if c.label == args.case)
-    out = {}
-    for name, kw in (('process pool, every core', {}), ('Dask LocalCluster, 2 workers',
-                                                         {'workers': 2})):
-        with LoadWatch() as watch:
-            t0 = time.perf_counter()
-            with compare.executor(**kw) as ex:
-                t1 = time.perf_counter()
-                res = compare.monte_carlo(case, [args.controller], args.n, args.seed, {}, ex,
-                                          progress=False)
-                t2 = time.perf_counter()
-            t3 = time.perf_counter()
-        out[name] = (res, t1 - t0, t2 - t1, t3 - t2, watch)
-    (pool, *_), (dask, *_) = out.values()
+    r = compare_executors(args.n, args.case, args.controller, args.seed)
     print(f'N = {args.n} draws of {args.case}, {args.controller}; identical results draw for '
-          f'draw: {pool == dask}')
+          f'draw: {r["identical"]}')
     print('| executor | start [s] | sweep [s] | stop [s] | runs/s |')
     print('|---|---|---|---|---|')
-    for name, (_, start, sweep, stop, _w) in out.items():
-        print(f'| {name} | {start:.2f} | {sweep:.1f} | {stop:.2f} | {args.n / sweep:.1f} |')
-    for name, v in out.items():
-        print(f'{name}: {v[4].line()}')
-    sweeps = [v[2] for v in out.values()]
-    print(f'overhead ratio (Dask sweep / pool sweep): {sweeps[1] / sweeps[0]:.3f}')
+    for name, v in r['executors'].items():
+        print(f'| {name} | {v["start_s"]:.2f} | {v["sweep_s"]:.1f} | {v["stop_s"]:.2f} | '
+              f'{args.n / v["sweep_s"]:.1f} |')
+    for name, v in r['executors'].items():
+        print(f'{name}: {v["line"]}')
+    print(f'overhead ratio (Dask sweep / pool sweep): {r["overhead_ratio"]:.3f}')
 
 
 if __name__ == '__main__':

@@ -167,6 +167,24 @@ def monte_carlo_md(ex, pids: dict, n: int, seed: int, figures: Path | None) -> l
     return md
 
 
+def dask_md(n: int) -> list[str]:
+    """The same Monte Carlo on the process pool and on a 2-worker Dask LocalCluster."""
+    from bench_dask import compare_executors
+    r = compare_executors(n, 'case1_exp', 'paper_remedy', 2026)
+    md = ['', '## Sweeps: process pool against a Dask LocalCluster', '',
+          f'N = {n} draws of case1_exp with the remedy, the same draws on each executor '
+          f'(`benchmarks/bench_dask.py --n {n}`); identical results draw for draw: '
+          f'**{r["identical"]}**.', '',
+          '| executor | start [s] | sweep [s] | stop [s] | runs/s | others used |',
+          '|---|---|---|---|---|---|']
+    for name, v in r['executors'].items():
+        md.append(f'| {name} | {v["start_s"]:.2f} | {v["sweep_s"]:.1f} | {v["stop_s"]:.2f} | '
+                  f'{n / v["sweep_s"]:.1f} | {100 * v["others_cpu_cores"]:.1f} % of a core'
+                  f'{" **(under load)**" if v["under_load"] else ""} |')
+    md += ['', f'Overhead ratio (Dask sweep / pool sweep): **{r["overhead_ratio"]:.3f}**.']
+    return md
+
+
 # -- software speed ----------------------------------------------------------------------------
 def step_speed() -> tuple[float, float]:
     """(us per call of the controller's step, as bench_core measures it; us per call of the
@@ -315,6 +333,9 @@ def main() -> None:
     ap.add_argument('--workers', type=int, metavar='N',
                     help='without --scheduler: a Dask LocalCluster of N workers (default: a '
                          'process pool on every core)')
+    ap.add_argument('--dask-draws', type=int, default=None,
+                    help='draws of the pool-against-Dask timing (default 1000, 100 with '
+                         '--quick; 0: skip it)')
     ap.add_argument('--no-figures', action='store_true',
                     help='no Monte Carlo figures next to the output')
     ap.add_argument('--out', default=str(ROOT / 'docs' / 'benchmarks.md'))
@@ -327,6 +348,8 @@ def main() -> None:
         pids, tuning, rows = quality(ex)
         mc = monte_carlo_md(ex, pids, n, args.seed, figures)
     speed, fig = speed_md(dds, args.skip_dds)    # after the pool: nothing else loads the CPU
+    n_dask = args.dask_draws if args.dask_draws is not None else (100 if args.quick else 1000)
+    sweeps = dask_md(n_dask) if n_dask > 0 else []
     cmd = 'python benchmarks/report.py' + (' --quick' if args.quick else '') + \
         (f' --mc {args.mc}' if args.mc is not None else '') + \
         (' --skip-dds' if args.skip_dds else '')
@@ -335,7 +358,7 @@ def main() -> None:
             f'{time.monotonic() - t0:.0f} s. Machine: {machine()}.', '',
             'Every figure below comes from that one run; rerun the command to check them. The '
             'DDS figures depend on the load of the machine (2 shared cores here).', '']
-    md = head + quality_md(rows, pids, tuning) + mc + speed + targets_md(rows, fig)
+    md = head + quality_md(rows, pids, tuning) + mc + sweeps + speed + targets_md(rows, fig)
     text = '\n'.join(md) + '\n'
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
