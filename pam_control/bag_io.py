@@ -26,6 +26,7 @@ LOOP_TYPES = {
     'joint_states': 'sensor_msgs/msg/JointState',
     'controller_state': 'trajectory_msgs/msg/JointTrajectory',
     'valve_command': 'std_msgs/msg/Float64',
+    'valve_command_stamped': 'sensor_msgs/msg/JointState',
     'valve_applied': 'std_msgs/msg/Float64',
     'reference': 'trajectory_msgs/msg/JointTrajectory',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',

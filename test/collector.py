@@ -25,19 +25,22 @@ from pam_control.nodes.common import install_stop_handlers
 
 # a deep reader queue: the collector must lose nothing while it is busy
 LOOP_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+# the measurement and command streams are best effort in wall mode: a best-effort reader
+# matches either kind of publisher
+STREAM_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('out')
     ap.add_argument('--quiet-exit', type=float, default=0.0)
-    ap.add_argument('--topics', nargs='*', help='only these (default: all five)')
+    ap.add_argument('--topics', nargs='*', help='only these (default: all)')
     args = ap.parse_args()
     stop = install_stop_handlers()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node('test_collector')
     data = {'joint_states': [], 'controller_state': [], 'valve_command': [],
-            'valve_applied': [], 'diagnostics': []}
+            'valve_command_stamped': [], 'valve_applied': [], 'diagnostics': []}
     last = [None]
 
     def stamp(m):
@@ -60,16 +63,21 @@ def main():
             data[name].append([last[0], None, m.data])
         return f
 
+    def on_cmd_stamped(m):
+        last[0] = time.monotonic()
+        data['valve_command_stamped'].append([last[0], stamp(m), list(m.effort)])
+
     def on_diag(m):
         for s in m.status:
             data['diagnostics'].append([time.monotonic(), stamp(m), s.name, int.from_bytes(
                 s.level, 'little') if isinstance(s.level, bytes) else int(s.level), s.message,
                 {kv.key: kv.value for kv in s.values}])
 
-    subs = {'joint_states': (JointState, on_js, LOOP_QOS),
+    subs = {'joint_states': (JointState, on_js, STREAM_QOS),
             'controller_state': (JointTrajectory, on_state, LOOP_QOS),
-            'valve_command': (Float64, on_f('valve_command'), LOOP_QOS),
-            'valve_applied': (Float64, on_f('valve_applied'), LOOP_QOS),
+            'valve_command': (Float64, on_f('valve_command'), STREAM_QOS),
+            'valve_command_stamped': (JointState, on_cmd_stamped, STREAM_QOS),
+            'valve_applied': (Float64, on_f('valve_applied'), STREAM_QOS),
             'diagnostics': (DiagnosticArray, on_diag, 10)}
     for name, (typ, cb, qos) in subs.items():
         if not args.topics or name in args.topics:

@@ -189,7 +189,8 @@ def test_the_recorder_stores_the_names_it_subscribed_to(tmp_path):
     info, _ = read_bag(tmp_path / 'bag')
     assert sorted(info.topics) == ['/clock', '/diagnostics', '/driver/command',
                                    '/rig/controller_state', '/rig/joint_states',
-                                   '/rig/reference', '/rig/valve_applied']
+                                   '/rig/reference', '/rig/valve_applied',
+                                   '/rig/valve_command_stamped']
 
 
 def test_composed_recording_holds_every_step(tmp_path):

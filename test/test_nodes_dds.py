@@ -107,8 +107,10 @@ def test_wall_clock_loop_runs_at_200_hz_for_10_s(tmp_path):
     assert n_cmd >= 0.95 * n_js_after, (n_cmd, n_js_after)
     x1 = np.array([m[2][0] for m in data['joint_states']])
     assert np.all(np.abs(x1) < 1.3)
-    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
-    assert ctrl and ctrl[-1][3] == 0, ctrl[-1:]          # OK at the end
+    # OK at the end of the run (its very end is an input gap: the plant has stopped)
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')
+            and d[0] <= data['joint_states'][-1][0]]
+    assert ctrl and ctrl[-1][3] == 0, ctrl[-1:]
 
 
 def test_plant_watchdog_engages_when_the_controller_is_killed(tmp_path):

@@ -162,8 +162,11 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         if (out / 'bag').exists():
             raise ConfigError('--record', f'{out / "bag"} exists; a bag is never overwritten')
         extra['plant_sim'].setdefault('node.wait_for_subscribers', 2)
+        # wall mode's control QoS is best effort: a reliable subscription would match nothing
+        best_effort = mode == 'wall' and 'node.loop_qos=reliable' not in overrides
         extra['recorder'] = {'output': str((out / 'bag').resolve()), 'storage': storage,
                              'use_sim_time': mode == 'lockstep',
+                             'qos': 'best_effort' if best_effort else 'reliable',
                              'custom_data': json.dumps({'scenario': scenario, 'mode': mode,
                                                         'overrides': json.dumps(overrides)})}
     params_file.write_text(yaml.safe_dump(node_params(scenario, mode, duration, overrides,

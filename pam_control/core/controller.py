@@ -411,6 +411,12 @@ class AdaptiveBacksteppingController:
         self.region = region_or_plane(0.0, 0.0, self.b0, _INF, 0.0)
         self.filter_active = False
 
+    def resume(self) -> None:
+        """After a gap in the input: the next step neither integrates (14) and (28) over the gap
+        nor uses a delta_u from before it; r1, r2 and the estimates stay as they are."""
+        self._prev = None
+        self._v_sent = None
+
     @property
     def last_v(self) -> float | None:
         """The designed v of the last step (None before the first)."""

@@ -59,6 +59,31 @@ class PlantSimSettings:
     duration: float = param(0.0, description='simulated time after which the plant stops '
                                              'stepping (0: run until shut down)', unit='s',
                             low=0.0)
+    loop_qos: str = param('control', description='wall mode: QoS of joint_states, valve_applied '
+                                                 'and the commands: control (best effort, keep '
+                                                 'last 1: nothing old is queued or resent) or '
+                                                 'reliable (keep last 1000: every sample, but a '
+                                                 'lost packet holds back all behind it); '
+                                                 'lockstep is always reliable',
+                          choices=('control', 'reliable'), read_only=True)
+    command_input: str = param('stamped', description='stamped: valve_command_stamped '
+                                                      '(sensor_msgs/JointState, the stamp of '
+                                                      'the joint state it answers: old ones are '
+                                                      'rejected); plain: valve_command '
+                                                      '(std_msgs/Float64, no age check)',
+                               choices=('stamped', 'plain'), read_only=True)
+    max_command_age: float = param(0.0, description='a stamped command whose joint state is '
+                                                    'older than this when it arrives is '
+                                                    'rejected and counted; 0: 5 publish '
+                                                    'periods (wall), the awaited step only '
+                                                    '(lockstep)', unit='s', low=0.0, high=10.0)
+    delay_warn_periods: float = param(3.0, description='WARN when the loop delay (stamp of the '
+                                                       'joint state to the command applied) '
+                                                       'exceeds this many publish periods',
+                                      low=0.0, low_open=True)
+    delay_error_periods: float = param(10.0, description='ERROR when the loop delay exceeds '
+                                                         'this many publish periods',
+                                       low=0.0, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -86,6 +111,26 @@ class ControllerNodeSettings:
                                              'step is published; batching saves a publish per '
                                              'step); 1 = one message per step', low=1,
                              high=1000, read_only=True)
+    plain_command: bool = param(True, description='also publish valve_command '
+                                                  '(std_msgs/Float64) beside '
+                                                  'valve_command_stamped, for drivers that '
+                                                  'take a bare number', read_only=True)
+    gap_periods: float = param(5.0, description='an input gap: joint_states stamps more than '
+                                                'this many control periods apart; across it '
+                                                '(14) and (28) are not integrated, and delta_u '
+                                                'is taken as 0 for as many steps after it',
+                               low=1.0, high=1e6)
+    clock_offset_warn: float = param(0.05, description='WARN when joint_states stamps differ '
+                                                       "from this node's clock by more than "
+                                                       'this (unsynchronised machines)',
+                                     unit='s', low=0.0, low_open=True)
+    loop_qos: str = param('control', description='wall mode: QoS of joint_states, valve_applied '
+                                                 'and the commands: control (best effort, keep '
+                                                 'last 1: nothing old is queued or resent) or '
+                                                 'reliable (keep last 1000: every sample, but a '
+                                                 'lost packet holds back all behind it); '
+                                                 'lockstep is always reliable',
+                          choices=('control', 'reliable'), read_only=True)
     drift_warn: float = param(100.0, description='WARN when an estimate is farther than this '
                                                  'from its leakage centre', low=0.0,
                               low_open=True)

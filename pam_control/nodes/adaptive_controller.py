@@ -3,12 +3,19 @@
 Subscribes ``joint_states`` (sensor_msgs/JointState, ``pam_joint``), ``valve_applied``
 (std_msgs/Float64, V: what the valve really applied, for delta_u = u - v) and ``reference``
 (trajectory_msgs/JointTrajectory: a window of samples of y_r, y_r_dot, y_r_ddot, each at
-header.stamp + time_from_start). Publishes ``valve_command`` (std_msgs/Float64, V),
+header.stamp + time_from_start). Publishes ``valve_command_stamped`` (sensor_msgs/JointState,
+``pam_joint``, the voltage in ``effort``, header.stamp = the stamp of the joint state it answers,
+so a driver can reject an old one), ``valve_command`` (std_msgs/Float64, V; unless
+``node.plain_command`` is false),
 ``controller_state`` (trajectory_msgs/JointTrajectory whose ``joint_names`` list the signals of
 :class:`pam_control.core.controller.Signals` and whose points hold their values at every control
 step, ``state_batch`` steps per message, each point at header.stamp + time_from_start = the
 joint state's stamp: self-describing, recordable, and one publish per batch instead of one per
 step) and ``/diagnostics`` (1 Hz).
+
+After an input gap (stamps more than ``node.gap_periods`` control periods apart) it resumes
+without integrating (14) and (28) across the gap and takes delta_u = 0 for as many steps: r1, r2
+and the estimates go on from where they were. The start of a gap is logged when it starts.
 
 Never publishes a NaN: a JointState that is stale, out of order, non-finite or has wrong-length
 arrays is dropped (WARN, throttled log); a diverged loop (state or r1, r2, v beyond their
@@ -45,7 +52,7 @@ from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import load_scenario, resolve_b0
 from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
                                       declare_record, known_parameter_names, load_node_scenario,
-                                      parameter_overrides, rebuild, spin, usage,
+                                      parameter_overrides, rebuild, spin, stream_qos, usage,
                                       validated_updates, warn_unknown_parameters)
 
 _B0, _B0_SOURCE = 'controller.b0', 'controller.b0_source'
@@ -133,12 +140,25 @@ class AdaptiveController(Node):
         self._filtered = 0              # steps the remedy changed the command, in the window
         self._off_grid_warned = False
 
-        self.pub_cmd = self.create_publisher(Float64, 'valve_command', LOOP_QOS)
+        # gaps in the input (bumpless recovery) and the clocks of the two machines
+        self._period: float | None = None     # the control period, from the stamps
+        self._hold = 0                        # steps left with delta_u = 0 after a gap
+        self._last_rx = time.monotonic()      # when the last joint state arrived
+        self._in_gap = False
+        self._gaps = 0
+        self._gaps_window = 0
+        self._offset_max = 0.0                # largest |clock - stamp| in the window [s]
+
+        qos = stream_qos(self._lockstep, self.settings.loop_qos)
+        self.pub_cmd = (self.create_publisher(Float64, 'valve_command', qos)
+                        if self.settings.plain_command else None)
         self._cmd_msg = Float64()
+        self.pub_cmd_stamped = self.create_publisher(JointState, 'valve_command_stamped', qos)
+        self._cmd_stamped = JointState(name=[JOINT])
         self.pub_state = self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state, LOOP_QOS)
-        self.create_subscription(Float64, 'valve_applied', self._on_applied, LOOP_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
+        self.create_subscription(Float64, 'valve_applied', self._on_applied, qos)
         self.create_subscription(JointTrajectory, 'reference', self._on_reference, LOOP_QOS)
         # controller_state: one message whose points are filled in place (publish serializes
         # at once, so reuse is safe, and building message objects is most of a step's cost)
@@ -148,6 +168,8 @@ class AdaptiveController(Node):
         self._batch_ns = 0
         self._diag_prev = (time.monotonic(), 0)
         self.create_timer(1.0, self._diagnostics)
+        if not self._lockstep:
+            self.create_timer(0.01, self._watch_gap)
         self.get_logger().info(f'adaptive_controller: b0 = {self.ctrl.b0:.6g}, v_form '
                                f'{self.cfg.v_form}, D term {self.cfg.robust.d_term}, sync '
                                f'{self.settings.sync}')
@@ -290,16 +312,34 @@ class AdaptiveController(Node):
         x1, x2, ns = x
         if self.drives_own_clock:
             self._set_sim_time(Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME))
+        s = self.settings
+        if self._in_gap:
+            self._in_gap = False
+            quiet = time.monotonic() - self._last_rx
+            self.get_logger().info(f'joint_states back after {quiet:.3f} s; resuming with r1, '
+                                   'r2 and the estimates of before the gap')
+        self._last_rx = time.monotonic()
         if self._last_stamp is None:
             dt = 0.0
         else:
             dt = (ns - self._last_stamp) * 1e-9
-            s = self.settings
-            if dt < s.dt_min or dt > s.dt_max:
-                self._clamped += 1
-                dt = min(max(dt, s.dt_min), s.dt_max)
+            p = self._period
+            if p is not None and dt > s.gap_periods * p:
+                # bumpless: no Euler step of (14), (28) across the gap, and no delta_u of the
+                # safe voltage the plant applied meanwhile
+                self.ctrl.resume()
+                self._hold = int(math.ceil(s.gap_periods))
+                dt = p
+            else:
+                self._period = dt if p is None else 0.99 * p + 0.01 * dt
+                if dt < s.dt_min or dt > s.dt_max:
+                    self._clamped += 1
+                    dt = min(max(dt, s.dt_min), s.dt_max)
         self._last_stamp = ns
         self._n_steps += 1
+        if self._hold:
+            self._hold -= 1
+            u = None                        # delta_u = 0 until the valve shows our commands
         if self._diverged is None:
             try:
                 sig = self.ctrl.step(x1, x2, ref[0], ref[1], ref[2], u, dt)
@@ -324,12 +364,10 @@ class AdaptiveController(Node):
         else:
             sig = None
         if sig is None or self._diverged is not None:
-            self.pub_cmd.publish(Float64(data=self.settings.safe_voltage))
+            self._command(msg, self.settings.safe_voltage)
             self.flush_state()
             return
-        cmd = self._cmd_msg
-        cmd.data = sig.v_cmd                # one message, filled in place (publish copies)
-        self.pub_cmd.publish(cmd)
+        self._command(msg, sig.v_cmd)
         if u is not None and self._last_sig is not None:
             self._sat_window.append(abs(u - self._last_sig.v_cmd) > 1e-9 * max(1.0, abs(u)))
         self._last_sig = sig
@@ -343,6 +381,29 @@ class AdaptiveController(Node):
         self._n_batch += 1
         if self._n_batch >= len(self._state_msg.points):
             self.flush_state()
+
+    def _command(self, answered: JointState, v: float) -> None:
+        """Publish v, stamped with the joint state it answers (and plain, if asked)."""
+        m = self._cmd_stamped               # one message each, filled in place (publish copies)
+        m.header.stamp = answered.header.stamp
+        m.effort = array('d', (v,))
+        self.pub_cmd_stamped.publish(m)
+        if self.pub_cmd is not None:
+            self._cmd_msg.data = v
+            self.pub_cmd.publish(self._cmd_msg)
+
+    def _watch_gap(self) -> None:
+        """Wall mode, 100 Hz: the start of an input gap is logged when it starts, not after."""
+        if self._in_gap or self._period is None:
+            return
+        quiet = time.monotonic() - self._last_rx
+        if quiet > max(self.settings.gap_periods * self._period, 0.02):
+            self._in_gap = True
+            self._gaps += 1
+            self._gaps_window += 1
+            self.get_logger().warn(f'input gap: no joint_states for {quiet:.3f} s (last stamp '
+                                   f"{(self._last_stamp or 0) * 1e-9:.3f} s); the plant's "
+                                   'watchdog will apply its safe voltage')
 
     def flush_state(self) -> None:
         """Publish the steps batched so far as one controller_state message."""
@@ -390,6 +451,8 @@ class AdaptiveController(Node):
         # reading without building an rclpy Time (a few us on the hot path)
         now = (self.get_clock().now().nanoseconds if self._sim_time else time.time_ns())
         age = now - ns
+        if abs(age) > self._offset_max * 1e9:
+            self._offset_max = abs(age) * 1e-9
         if age > self.settings.stale_timeout * 1e9:
             self._reject(f'stale joint_states ({age * 1e-9:.3f} s old)')
             return None
@@ -446,9 +509,21 @@ class AdaptiveController(Node):
             st.level = DiagnosticStatus.ERROR
             st.message = (f'outside the recoverable region (margin {m_min:.3g}): no input '
                           'within u_M brings the state back for sure')
+        elif self._in_gap:
+            st.level = DiagnosticStatus.WARN
+            st.message = (f'input gap: no joint_states for '
+                          f'{time.monotonic() - self._last_rx:.2f} s')
         elif self._rejected_window:
             st.level = DiagnosticStatus.WARN
             st.message = f'{self._rejected_window} inputs not used in the last second'
+        elif self._offset_max > self.settings.clock_offset_warn:
+            st.level = DiagnosticStatus.WARN
+            st.message = (f'joint_states stamps differ from this clock by up to '
+                          f'{1e3 * self._offset_max:.1f} ms: synchronise the clocks (chrony, '
+                          'PTP) or look for a delay')
+        elif self._gaps_window:
+            st.level = DiagnosticStatus.WARN
+            st.message = f'{self._gaps_window} input gaps in the last second'
         elif m_min < self.settings.margin_warn:
             st.level = DiagnosticStatus.WARN
             st.message = f'near the edge of the recoverable region (margin {m_min:.3g})'
@@ -458,7 +533,10 @@ class AdaptiveController(Node):
             st.level, st.message = DiagnosticStatus.WARN, 'no joint_states in the last second'
         else:
             st.level, st.message = DiagnosticStatus.OK, 'tracking'
-        self._rejected_window = 0
+        rejected_window, gaps_window = self._rejected_window, self._gaps_window
+        offset = self._offset_max
+        self._rejected_window = self._gaps_window = 0
+        self._offset_max = 0.0
         margin_now = self._last_sig.margin if self._last_sig is not None else 1.0
         sat_values = (('recoverable_region', c.region.kind),
                       ('recoverable_margin', f'{margin_now:.4g}'),
@@ -474,6 +552,8 @@ class AdaptiveController(Node):
         st.values = [KeyValue(key=k, value=str(v)) for k, v in sat_values + (
             ('loop_rate_hz', f'{rate:.1f}'), ('steps', self._n_steps),
             ('saturation_fraction', f'{sat_frac:.3f}'), ('rejected_inputs', self._rejected),
+            ('rejected_inputs_window', rejected_window), ('input_gaps', self._gaps),
+            ('input_gaps_window', gaps_window), ('stamp_offset_max_ms', f'{1e3 * offset:.3f}'),
             ('dt_clamped', self._clamped), ('estimate_drift', f'{drift:.4g}'),
             ('d1_hat', f'{c.d1_hat:.6g}'), ('d2_hat', f'{c.d2_hat:.6g}'),
             ('D_hat', f'{c.D_hat:.6g}'), ('diverged', self._diverged or 'no'))]

@@ -40,6 +40,19 @@ from pam_control.core.scenario import Scenario, load_scenario, yaml_load
 #: lag a full second at 1 kHz without losing anything.
 LOOP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST)
+#: Wall mode's measurement and command streams (``node.loop_qos: control``, the default): the
+#: ROS 2 sensor-data convention (rclpy's qos_profile_sensor_data: best effort, keep last,
+#: volatile) at depth 1. A lost sample is not resent and nothing queues behind it: a control
+#: loop wants the newest sample, and a late one is worse than none (README, QoS). A best-effort
+#: subscription also matches a reliable publisher, so either side may be a driver of its own.
+CONTROL_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                         history=HistoryPolicy.KEEP_LAST)
+
+
+def stream_qos(lockstep: bool, loop_qos: str) -> QoSProfile:
+    """The QoS of joint_states, valve_applied and the commands: lockstep delivers every sample
+    (reliable, LOOP_QOS) whatever ``loop_qos`` says; wall mode takes ``loop_qos``."""
+    return LOOP_QOS if lockstep or loop_qos == 'reliable' else CONTROL_QOS
 JOINT = 'pam_joint'
 DEFAULT_SCENARIO = 'case1_sin'
 

@@ -1,6 +1,9 @@
 """plant_sim: integrates the PAM joint and plays the valve, over ROS 2.
 
-Subscribes ``valve_command`` (std_msgs/Float64, V). Publishes ``joint_states``
+Subscribes ``valve_command_stamped`` (sensor_msgs/JointState, ``pam_joint``, the voltage in
+``effort``, the header stamp that of the joint state the command answers; a command older than
+``max_command_age`` or out of order is rejected and counted), or with ``node.command_input:
+plain`` ``valve_command`` (std_msgs/Float64, V, no age check). Publishes ``joint_states``
 (sensor_msgs/JointState, ``pam_joint``: rad, rad/s, N m), ``valve_applied`` (std_msgs/Float64,
 the voltage actually applied after the saturation (12), V), ``/diagnostics`` (1 Hz) and, in
 lockstep mode, ``/clock``.
@@ -12,8 +15,12 @@ lockstep mode, ``/clock``.
   it, integrates one control period and publishes step k + 1; a command that does not come
   within ``lockstep_timeout`` gives the safe voltage for that period. Deterministic; the same RK4
   and the same ZOH as the offline simulator.
-- watchdog: no command for ``watchdog_timeout`` (or a lockstep wait that times out) applies
-  ``safe_voltage`` (0 V: P1 = P2 = P0) and reports it; joint_states keep coming.
+- watchdog: no accepted command for ``watchdog_timeout`` (or a lockstep wait that times out)
+  applies ``safe_voltage`` (0 V: P1 = P2 = P0) and reports it; joint_states keep coming. A
+  rejected command does not feed the watchdog.
+- the loop delay: from the stamp of the joint state a command answers to the physics tick that
+  applies it (wall mode), in loop_stats.json and on /diagnostics.
+- QoS (wall mode, ``node.loop_qos``): best effort, keep last 1 by default; lockstep: reliable.
 """
 
 from __future__ import annotations
@@ -34,10 +41,11 @@ from pam_control.core.integrators import rk4_step2
 from pam_control.core.model import PlantConfig, make_plant, sat
 from pam_control.core.runtime import PlantSimSettings
 from pam_control.core.scenario import load_scenario
+from pam_control.bag_io import stamp_ns
 from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
                                       declare_record, known_parameter_names, load_node_scenario,
-                                      rebuild, s_to_stamp, spin, usage, validated_updates,
-                                      warn_unknown_parameters)
+                                      rebuild, s_to_stamp, spin, stream_qos, usage,
+                                      validated_updates, warn_unknown_parameters)
 
 
 class PlantSim(Node):
@@ -73,15 +81,36 @@ class PlantSim(Node):
         self._first_cpu = 0.0
         self._first_cmd_sample: int | None = None
         self._latency: list[float] = []    # joint_states publish -> command receipt [s]
+        self._delays: list[float] = []     # loop delay: answered stamp -> applied [s] (wall)
+        self._delay_window: list[float] = []
+        self._pending_stamp: int | None = None   # stamp of an accepted command not yet applied
+        self._last_cmd_stamp: int | None = None
+        self._stale_cmd = 0
+        self._order_cmd = 0
+        self._rejected_window = 0
+        self._watchdog_trips = 0
+        self._trips_window = 0
+        self._step_ns = 0                  # lockstep: stamp of the step awaited
+        self._cmd_k = -1                   # lockstep: the step whose command has come
         self._running = True
+        s = self.settings
+        lockstep = s.mode == 'lockstep'
+        self._period = 1.0 / (s.control_rate if lockstep else s.publish_rate)
+        self._max_age_ns = int(1e9 * (s.max_command_age or 5.0 * self._period))
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        qos = stream_qos(lockstep, s.loop_qos)
 
-        self.pub_js = self.create_publisher(JointState, 'joint_states', LOOP_QOS)
-        self.pub_applied = self.create_publisher(Float64, 'valve_applied', LOOP_QOS)
+        self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
+        self.pub_applied = self.create_publisher(Float64, 'valve_applied', qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_clock = (self.create_publisher(Clock, '/clock', LOOP_QOS)
                           if self.settings.mode == 'lockstep' else None)
-        self._sub_cmd = self.create_subscription(Float64, 'valve_command', self._on_command,
-                                                 LOOP_QOS)
+        if s.command_input == 'stamped':
+            self._sub_cmd = self.create_subscription(
+                JointState, 'valve_command_stamped', self._on_command_stamped, qos)
+        else:
+            self._sub_cmd = self.create_subscription(Float64, 'valve_command',
+                                                     self._on_command, qos)
         self._diag_prev = (time.monotonic(), 0)
         self.create_timer(1.0, self._diagnostics)
         self._js = JointState()
@@ -128,6 +157,61 @@ class PlantSim(Node):
                 self._bad_cmd += 1       # never applied; the watchdog covers a silent line
         if self._awaiting and self._n_cmd > self._k:
             self._lockstep_advance(timed_out=False)
+
+    def _on_command_stamped(self, msg: JointState) -> None:
+        """A command with the stamp of the joint state it answers: too old, out of order or
+        malformed, it is rejected and counted, and it does not feed the watchdog."""
+        try:
+            v = msg.effort[msg.name.index(JOINT)]
+        except (ValueError, IndexError):
+            with self._lock:
+                self._bad_cmd += 1
+            return
+        ns = stamp_ns(msg.header.stamp)
+        if self.settings.mode == 'lockstep':
+            self._lockstep_command(v, ns)
+            return
+        now_ns = self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
+        with self._lock:
+            self._n_cmd += 1
+            if not math.isfinite(v):
+                self._bad_cmd += 1
+                return
+            if self._last_cmd_stamp is not None and ns <= self._last_cmd_stamp:
+                self._order_cmd += 1          # older than one already applied (a replay)
+                self._rejected_window += 1
+                return
+            if now_ns - ns > self._max_age_ns:
+                self._stale_cmd += 1
+                self._rejected_window += 1
+                return
+            self._v = v
+            self._last_cmd_stamp = self._pending_stamp = ns
+            now = time.monotonic()
+            self._last_cmd_wall = now
+            if self._first_cmd_sample is None:
+                self._first_cmd_sample = self._published
+            self._latency.append(now - self._published_mono)
+
+    def _lockstep_command(self, v: float, ns: int) -> None:
+        """Lockstep: the command of the awaited step (same stamp, to the microsecond) advances
+        the loop; one for an earlier step (it came after its time-out) is rejected."""
+        if not math.isfinite(v):
+            self._bad_cmd += 1
+            return
+        if abs(ns - self._step_ns) <= 1000 and self._cmd_k < self._k:
+            self._n_cmd += 1
+            self._v = v
+            self._cmd_k = self._k
+            if self._first_cmd_sample is None:
+                self._first_cmd_sample = self._published
+            self._latency.append(time.monotonic() - self._published_mono)
+            if self._awaiting:
+                self._lockstep_advance(timed_out=False)
+        else:
+            self._stale_cmd += ns < self._step_ns
+            self._order_cmd += ns >= self._step_ns
+            self._rejected_window += 1
 
     # -- outputs -----------------------------------------------------------------------------
     def _publish(self, stamp_s: float | None) -> None:
@@ -187,13 +271,21 @@ class PlantSim(Node):
         while self._running:
             now = time.monotonic()
             with self._lock:
-                stale = now - self._last_cmd_wall > self.settings.watchdog_timeout
+                # engaged on the last tick before the timeout is exceeded: at <= timeout
+                stale = now + h - self._last_cmd_wall > self.settings.watchdog_timeout
                 if stale or self._v is None:
                     self._engage_safe(stale)
                     self.u = self.settings.safe_voltage
                 else:
                     self._release_safe()
                     self.u = sat(self._v, self.plant.u_M)
+                    if self._pending_stamp is not None:       # a new command, applied now
+                        now_ns = (self.get_clock().now().nanoseconds if self._sim_time
+                                  else time.time_ns())
+                        d = (now_ns - self._pending_stamp) * 1e-9
+                        self._delays.append(d)
+                        self._delay_window.append(d)
+                        self._pending_stamp = None
             if k % every == 0:
                 self._publish(None)
             self._integrate(h, 1)
@@ -233,12 +325,14 @@ class PlantSim(Node):
         """Publish /clock, valve_applied and joint_states of step k, then await its command."""
         self.t = self._k / self.settings.control_rate
         s_to_stamp(self.t, self._clock_msg.clock)
+        self._step_ns = stamp_ns(self._clock_msg.clock)   # = the joint state's stamp
         self.pub_clock.publish(self._clock_msg)
         self._step_sent = time.monotonic()
         self._awaiting = True
         self._publish(self.t)
-        if self._n_cmd > self._k:       # its command is already here (it can be, in-process)
-            self._lockstep_advance(timed_out=False)
+        stamped = self.settings.command_input == 'stamped'
+        if (self._cmd_k == self._k) if stamped else (self._n_cmd > self._k):
+            self._lockstep_advance(timed_out=False)   # already here (it can be, in-process)
 
     def _lockstep_advance(self, timed_out: bool) -> None:
         """Apply the command of step k (or the safe voltage), integrate one control period with
@@ -252,7 +346,8 @@ class PlantSim(Node):
             self._lockstep_timeouts += timed_out
             self._engage_safe(True)
             self.u = s.safe_voltage
-            self._n_cmd = max(self._n_cmd, self._k + 1)   # a late command is not re-used
+            if s.command_input == 'plain':
+                self._n_cmd = max(self._n_cmd, self._k + 1)   # a late command is not re-used
         self._integrate(1.0 / s.control_rate / s.substeps, s.substeps)
         self._k += 1
         if not self._running:
@@ -289,6 +384,8 @@ class PlantSim(Node):
             return
         if because_stale and not self._safe:
             self._safe = True
+            self._watchdog_trips += 1
+            self._trips_window += 1
             self.get_logger().warn(f'watchdog: no command for '
                                    f'{self.settings.watchdog_timeout} s; applying safe voltage '
                                    f'{self.settings.safe_voltage} V')
@@ -304,30 +401,61 @@ class PlantSim(Node):
         t0, n0 = self._diag_prev
         rate = (self._published - n0) / max(now - t0, 1e-9)
         self._diag_prev = (now, self._published)
+        with self._lock:
+            delays = sorted(self._delay_window)
+            self._delay_window = []
+            rejected, self._rejected_window = self._rejected_window, 0
+            trips, self._trips_window = self._trips_window, 0
+        s = self.settings
+        d_max = delays[-1] if delays else 0.0
+        d_p50 = delays[len(delays) // 2] if delays else 0.0
         st = DiagnosticStatus(name='plant_sim: valve and joint', hardware_id='pam_joint_sim')
         if self._v is None:
             st.level, st.message = DiagnosticStatus.OK, 'waiting for the first command'
-        elif self._safe:
-            st.level, st.message = DiagnosticStatus.WARN, 'watchdog engaged: safe voltage applied'
+        elif d_max > s.delay_error_periods * self._period:
+            st.level = DiagnosticStatus.ERROR
+            st.message = (f'loop delay {1e3 * d_max:.1f} ms > {s.delay_error_periods:g} '
+                          'control periods')
+        elif self._safe or trips:
+            st.level = DiagnosticStatus.WARN
+            st.message = (f'watchdog engaged: safe voltage applied ({trips} trips in the last '
+                          'report)')
+        elif rejected:
+            st.level = DiagnosticStatus.WARN
+            st.message = f'{rejected} commands rejected (too old or out of order)'
+        elif d_max > s.delay_warn_periods * self._period:
+            st.level = DiagnosticStatus.WARN
+            st.message = (f'loop delay {1e3 * d_max:.1f} ms > {s.delay_warn_periods:g} '
+                          'control periods')
         elif self._bad_cmd:
             st.level, st.message = DiagnosticStatus.WARN, 'non-finite commands were ignored'
         else:
             st.level, st.message = DiagnosticStatus.OK, 'running'
         st.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ('mode', self.settings.mode), ('watchdog', 'engaged' if self._safe else 'ok'),
+            ('mode', s.mode), ('watchdog', 'engaged' if self._safe else 'ok'),
             ('publish_rate_hz', f'{rate:.1f}'), ('sim_time_s', f'{self.t:.3f}'),
             ('applied_voltage', f'{self.u:.4f}'), ('ignored_commands', self._bad_cmd),
-            ('lockstep_timeouts', self._lockstep_timeouts))]
+            ('lockstep_timeouts', self._lockstep_timeouts),
+            ('watchdog_trips', self._watchdog_trips), ('watchdog_trips_window', trips),
+            ('rejected_commands_window', rejected),
+            ('rejected_stale', self._stale_cmd), ('rejected_out_of_order', self._order_cmd),
+            ('loop_delay_p50_ms', f'{1e3 * d_p50:.3f}'),
+            ('loop_delay_max_ms', f'{1e3 * d_max:.3f}'),
+            ('max_command_age_ms', f'{1e-6 * self._max_age_ns:.3f}'))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
 
     def stats(self) -> dict[str, float | int | None]:
-        """Loop statistics: samples published, commands received, commands lost (samples after
-        the first command that got none), latency percentiles [ms]."""
+        """Loop statistics: samples published, commands received (accepted), commands lost
+        (samples after the first command that got none), rejected commands, watchdog trips,
+        latency percentiles [ms] (command arrival after the latest joint state published) and
+        loop delay percentiles [ms] (wall mode: the answered joint state's stamp to the tick that
+        applied the command: what the loop really waits)."""
         lat = sorted(self._latency)
+        dly = sorted(self._delays)
 
-        def pct(q: float) -> float | None:
+        def pct(q: float, lat: list[float] = lat) -> float | None:
             return 1e3 * lat[min(len(lat) - 1, int(q * len(lat)))] if lat else None
         first = self._first_cmd_sample
         expected = 0 if first is None else self._published - first
@@ -339,7 +467,11 @@ class PlantSim(Node):
                 'loop_wall_s': self._published_mono - self._first_mono,
                 'cpu_fraction': ((time.process_time() - self._first_cpu)
                                  / max(self._published_mono - self._first_mono, 1e-9)),
-                'ignored_commands': self._bad_cmd, 'lockstep_timeouts': self._lockstep_timeouts}
+                'ignored_commands': self._bad_cmd, 'lockstep_timeouts': self._lockstep_timeouts,
+                'rejected_stale': self._stale_cmd, 'rejected_out_of_order': self._order_cmd,
+                'watchdog_trips': self._watchdog_trips,
+                'loop_delay_p50_ms': pct(0.5, dly), 'loop_delay_p99_ms': pct(0.99, dly),
+                'loop_delay_max_ms': pct(1.0, dly)}
 
     def close(self) -> None:
         """Stop the loop thread before the node is destroyed; write the stats file."""

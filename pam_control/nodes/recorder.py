@@ -5,14 +5,16 @@
         -p "topics:=[joint_states, valve_command]"
 
 Subscribes with ``raw=True`` and hands the serialized bytes to the writer (no conversion). Each
-topic's QoS is taken from its publisher when one is known, written into metadata.yaml as the
-offered profile, so ``ros2 bag play`` replays with it. Time stamps are receive times on the
+topic's QoS is taken from its publisher when one is known (``qos: auto``; best effort when none
+is yet, which matches a publisher of either kind), written into metadata.yaml as the offered
+profile, so ``ros2 bag play`` replays with it. Time stamps are receive times on the
 node's clock (sim time with use_sim_time). The bag is flushed every ``flush_period`` seconds (a
 SIGKILL loses at most that much) and closed on SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -35,6 +37,10 @@ PARAMETERS: tuple[tuple[str, Any, str, dict[str, str]], ...] = (
      {'additional_constraints': 'one of: mcap, sqlite3'}),
     ('flush_period', 1.0, 'seconds between flushes (what a SIGKILL may lose) [s]', {}),
     ('custom_data', '{}', 'JSON object of strings stored in metadata.yaml (custom_data)', {}),
+    ('qos', 'auto', "subscriptions: auto (the publisher's reliability when one is known, else "
+                    'best effort, which matches every publisher), reliable (every sample of a '
+                    'reliable publisher: lockstep), or best_effort',
+     {'additional_constraints': 'one of: auto, reliable, best_effort'}),
 )
 
 
@@ -46,7 +52,9 @@ class Recorder(Node):
         values = [self.declare_parameter(name, default, ParameterDescriptor(
             description=text, read_only=True, **extra)).value
             for name, default, text, extra in PARAMETERS]
-        output, topics, storage, period, custom = values
+        output, topics, storage, period, custom, qos_choice = values
+        if qos_choice not in ('auto', 'reliable', 'best_effort'):
+            raise BagError(f'qos must be auto, reliable or best_effort, got {qos_choice!r}')
         if not output:
             raise BagError('parameter output (the bag directory) is required')
         try:
@@ -64,6 +72,8 @@ class Recorder(Node):
                 self.get_logger().warn(f'{name}: type unknown (no publisher yet); skipped')
                 continue
             qos = self._offered_qos(name)
+            if qos_choice != 'auto':
+                qos = dataclasses.replace(qos, reliable=qos_choice == 'reliable')
             sub_qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE
                                  if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -84,8 +94,8 @@ class Recorder(Node):
 
     def _offered_qos(self, topic: str) -> QosSpec:
         infos = self.get_publishers_info_by_topic(topic)
-        if not infos:
-            return QosSpec(reliable=True, depth=LOOP_QOS.depth)
+        if not infos:       # best effort matches a publisher of either kind that comes later
+            return QosSpec(reliable=False, depth=LOOP_QOS.depth)
         q = infos[0].qos_profile
         # discovery does not carry the history depth (it reads 0): keep the loop's
         return QosSpec(reliable=q.reliability == ReliabilityPolicy.RELIABLE,
