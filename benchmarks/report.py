@@ -167,6 +167,19 @@ def monte_carlo_md(ex, pids: dict, n: int, seed: int, figures: Path | None) -> l
     return md
 
 
+def faults_md() -> list[str]:
+    """The two-host fault matrix (benchmarks/bench_faults.py) at 200 Hz and 1 kHz."""
+    import bench_faults
+    return ['', '## Two hosts: link cut, packet loss, controller restart', '',
+            'plant_sim in one network namespace, adaptive_controller and reference in another, '
+            'joined by a veth pair (DDS over UDPv4 on the veth), wall mode on physical_sin: 8 s '
+            'baseline, a 3 s cut (iptables DROP both ways), 5 s, 10 s of 5 % random loss each '
+            'way (iptables statistic), 3 s, a SIGKILL and immediate restart of the controller, '
+            '13 s. RMS of e from controller_state: baseline 3-8 s, after the cut 13-16 s, the '
+            'loss 16-26 s, after the restart 36-42 s. `sudo .venv/bin/python '
+            'benchmarks/bench_faults.py`.', ''] + bench_faults.run([200.0, 1000.0])
+
+
 def dask_md(n: int) -> list[str]:
     """The same Monte Carlo on the process pool and on a 2-worker Dask LocalCluster."""
     from bench_dask import compare_executors
@@ -350,6 +363,7 @@ def main() -> None:
     speed, fig = speed_md(dds, args.skip_dds)    # after the pool: nothing else loads the CPU
     n_dask = args.dask_draws if args.dask_draws is not None else (100 if args.quick else 1000)
     sweeps = dask_md(n_dask) if n_dask > 0 else []
+    faults = [] if args.skip_dds else faults_md()
     cmd = 'python benchmarks/report.py' + (' --quick' if args.quick else '') + \
         (f' --mc {args.mc}' if args.mc is not None else '') + \
         (' --skip-dds' if args.skip_dds else '')
@@ -358,7 +372,8 @@ def main() -> None:
             f'{time.monotonic() - t0:.0f} s. Machine: {machine()}.', '',
             'Every figure below comes from that one run; rerun the command to check them. The '
             'DDS figures depend on the load of the machine (2 shared cores here).', '']
-    md = head + quality_md(rows, pids, tuning) + mc + sweeps + speed + targets_md(rows, fig)
+    md = (head + quality_md(rows, pids, tuning) + mc + sweeps + speed + faults
+          + targets_md(rows, fig))
     text = '\n'.join(md) + '\n'
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -83,12 +83,16 @@ class PlantSim(Node):
         self._latency: list[float] = []    # joint_states publish -> command receipt [s]
         self._delays: list[float] = []     # loop delay: answered stamp -> applied [s] (wall)
         self._delay_window: list[float] = []
-        self._pending_stamp: int | None = None   # stamp of an accepted command not yet applied
+        self._pending: tuple[float, int] | None = None   # (v, stamp): accepted, not yet applied
         self._last_cmd_stamp: int | None = None
         self._stale_cmd = 0
         self._order_cmd = 0
         self._rejected_window = 0
         self._watchdog_trips = 0
+        #: each trip: [engaged, released or None] (CLOCK_MONOTONIC, the same in every process of
+        #: the machine) and how long after the last accepted command it engaged [s]
+        self._watchdog_events: list[list[float | None]] = []
+        self._watchdog_after: list[float] = []
         self._trips_window = 0
         self._step_ns = 0                  # lockstep: stamp of the step awaited
         self._cmd_k = -1                   # lockstep: the step whose command has come
@@ -185,13 +189,30 @@ class PlantSim(Node):
                 self._stale_cmd += 1
                 self._rejected_window += 1
                 return
-            self._v = v
-            self._last_cmd_stamp = self._pending_stamp = ns
-            now = time.monotonic()
-            self._last_cmd_wall = now
+            # applied (and fed to the watchdog) by the next physics tick, if still young enough
+            self._pending = (v, ns)
+            self._last_cmd_stamp = ns
             if self._first_cmd_sample is None:
                 self._first_cmd_sample = self._published
-            self._latency.append(now - self._published_mono)
+            self._latency.append(time.monotonic() - self._published_mono)
+
+    def _apply_pending(self, now: float) -> None:
+        """Wall mode, physics thread, under the lock: the command accepted since the last tick
+        is applied from this tick on, unless its joint state has grown older than
+        max_command_age meanwhile (a late tick): then it is rejected too. So no command older
+        than max_command_age is ever applied, and only applied ones feed the watchdog."""
+        v, ns = self._pending
+        self._pending = None
+        now_ns = self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
+        age = now_ns - ns
+        if age > self._max_age_ns:
+            self._stale_cmd += 1
+            self._rejected_window += 1
+            return
+        self._v = v
+        self._last_cmd_wall = now
+        self._delays.append(age * 1e-9)
+        self._delay_window.append(age * 1e-9)
 
     def _lockstep_command(self, v: float, ns: int) -> None:
         """Lockstep: the command of the awaited step (same stamp, to the microsecond) advances
@@ -271,6 +292,8 @@ class PlantSim(Node):
         while self._running:
             now = time.monotonic()
             with self._lock:
+                if self._pending is not None:      # a new stamped command: still young enough?
+                    self._apply_pending(now)
                 # engaged on the last tick before the timeout is exceeded: at <= timeout
                 stale = now + h - self._last_cmd_wall > self.settings.watchdog_timeout
                 if stale or self._v is None:
@@ -279,13 +302,6 @@ class PlantSim(Node):
                 else:
                     self._release_safe()
                     self.u = sat(self._v, self.plant.u_M)
-                    if self._pending_stamp is not None:       # a new command, applied now
-                        now_ns = (self.get_clock().now().nanoseconds if self._sim_time
-                                  else time.time_ns())
-                        d = (now_ns - self._pending_stamp) * 1e-9
-                        self._delays.append(d)
-                        self._delay_window.append(d)
-                        self._pending_stamp = None
             if k % every == 0:
                 self._publish(None)
             self._integrate(h, 1)
@@ -386,6 +402,9 @@ class PlantSim(Node):
             self._safe = True
             self._watchdog_trips += 1
             self._trips_window += 1
+            now = time.monotonic()
+            self._watchdog_events.append([now, None])
+            self._watchdog_after.append(now - self._last_cmd_wall)
             self.get_logger().warn(f'watchdog: no command for '
                                    f'{self.settings.watchdog_timeout} s; applying safe voltage '
                                    f'{self.settings.safe_voltage} V')
@@ -393,6 +412,8 @@ class PlantSim(Node):
     def _release_safe(self) -> None:
         if self._safe:
             self._safe = False
+            if self._watchdog_events:
+                self._watchdog_events[-1][1] = time.monotonic()
             self.get_logger().info('watchdog: commands are back')
 
     # -- diagnostics -------------------------------------------------------------------------
@@ -470,6 +491,8 @@ class PlantSim(Node):
                 'ignored_commands': self._bad_cmd, 'lockstep_timeouts': self._lockstep_timeouts,
                 'rejected_stale': self._stale_cmd, 'rejected_out_of_order': self._order_cmd,
                 'watchdog_trips': self._watchdog_trips,
+                'watchdog_events_monotonic': self._watchdog_events,
+                'watchdog_engaged_after_s': self._watchdog_after,
                 'loop_delay_p50_ms': pct(0.5, dly), 'loop_delay_p99_ms': pct(0.99, dly),
                 'loop_delay_max_ms': pct(1.0, dly)}
 

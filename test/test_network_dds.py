@@ -1,0 +1,115 @@
+"""The loop's contract for a plant and a controller that a network separates: commands that
+carry their age, a watchdog fed only by commands it accepts, bumpless recovery after an input
+gap, and diagnostics that count what happened. Over real DDS, real processes.
+
+A gap is made by stopping a process (SIGSTOP, SIGCONT): what a cut link looks like to the other
+side, without network namespaces (test_netns_dds.py puts the two on two network hosts).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import dds
+
+pytestmark = pytest.mark.dds
+
+
+def test_old_commands_are_rejected_and_do_not_feed_the_watchdog(tmp_path):
+    # plant_sim alone; a sender publishes 3 V commands stamped 1 s in the past for 3 s, then
+    # 1 s of fresh ones: the old ones are never applied (the valve stays at the safe 0 V), each
+    # is counted, and the fresh ones are applied
+    params = {'/**': {'scenario': 'physical_sin'},
+              'plant_sim': {'node.publish_rate': 200.0,
+                            'node.stats_file': str(tmp_path / 'stats.json')}}
+    col = dds.Collector(tmp_path, topics=['valve_applied', 'diagnostics'])
+    plant = dds.start_node('plant_sim', params, tmp_path)
+    try:
+        r = subprocess.run([sys.executable, str(dds.HERE / 'old_commands.py'), '3', '1.0', '3.0'],
+                           env=dds.env(), capture_output=True, text=True, timeout=120)
+        assert 'sent' in r.stdout, r.stdout + r.stderr
+        n_old = int(r.stdout.split()[1])
+        time.sleep(1.5)
+    finally:
+        data = col.stop()
+        dds.stop(plant)
+    stats = json.loads((tmp_path / 'stats.json').read_text())
+    assert stats['rejected_stale'] >= 0.9 * n_old, (stats, n_old)
+    applied = [a[2] for a in data['valve_applied']]
+    assert applied and set(applied) <= {0.0, 3.0}
+    # applied for the 1 s of fresh ones and the 0.5 s of watchdog after them (1.5 s at 200 Hz),
+    # never for the 3 s of old ones (600 samples more)
+    n_on = applied.count(3.0)
+    assert 100 < n_on < 400, n_on
+    plant_diag = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    assert any(d[3] == 1 and 'rejected' in d[4] for d in plant_diag), plant_diag
+    assert max(int(d[5]['rejected_stale']) for d in plant_diag) >= 0.5 * n_old
+
+
+def _series(collected, name):
+    recs = collected['controller_state']
+    i = recs[0][2].index(name)
+    return np.array([r[1] for r in recs]), np.array([r[3][i] for r in recs])
+
+
+@pytest.mark.parametrize('stopped', ['adaptive_controller', 'plant_sim'])
+def test_bumpless_recovery_after_a_3_s_gap(tmp_path, stopped):
+    # the wall loop on physical_sin at 200 Hz; at 6 s one side is stopped for 3 s. Controller
+    # stopped: the plant's watchdog applies the safe voltage meanwhile, the joint moves on.
+    # Plant stopped: the controller sees no joint_states, and says so while it lasts. Either
+    # way the controller resumes without integrating across the gap: |r2| and |v| after it stay
+    # within 2x their envelope before it, the loop commands again within 1 s, nothing is NaN.
+    params = {'/**': {'scenario': 'physical_sin'},
+              'plant_sim': {'node.publish_rate': 200.0,
+                            'node.stats_file': str(tmp_path / 'stats.json')}}
+    col = dds.Collector(tmp_path, topics=['controller_state', 'diagnostics', 'valve_applied',
+                                          'joint_states'])
+    names = ('adaptive_controller', 'reference', 'plant_sim')
+    procs = dict(zip(names, (dds.start_node(n, params, tmp_path) for n in names)))
+    try:
+        assert dds.wait_for(lambda: (tmp_path / 'plant_sim.log').stat().st_size > 0, 30)
+        time.sleep(8.0)
+        procs[stopped].send_signal(signal.SIGSTOP)
+        time.sleep(3.0)
+        procs[stopped].send_signal(signal.SIGCONT)
+        t_back = time.monotonic()
+        time.sleep(5.0)
+        alive = all(p.poll() is None for p in procs.values())
+    finally:
+        data = col.stop()
+        dds.stop(*procs.values())
+    assert alive, dds.explain(tmp_path)
+    t, r2 = _series(data, 'r2')
+    _, v = _series(data, 'v_cmd')
+    assert np.all(np.isfinite(r2)) and np.all(np.isfinite(v))
+    rx = np.array([r[0] for r in data['controller_state']])
+    gaps = np.diff(t)
+    k = int(np.argmax(gaps))
+    assert gaps[k] > 2.0, gaps[k]                           # the gap is in the record
+    before = slice(max(0, k - 600), k + 1)                 # 3 s before it, at 200 Hz
+    after = slice(k + 1, k + 1 + 400)                      # 2 s after it
+    assert np.max(np.abs(r2[after])) <= 2.0 * max(np.max(np.abs(r2[before])), 1e-3), (
+        np.max(np.abs(r2[after])), np.max(np.abs(r2[before])))
+    assert np.max(np.abs(v[after])) <= 2.0 * np.max(np.abs(v[before])), (
+        np.max(np.abs(v[after])), np.max(np.abs(v[before])))
+    # commanding again within 1 s of the gap's end (controller_state is batched: 10 steps)
+    assert rx[k + 1] - t_back < 1.0 + 0.1, rx[k + 1] - t_back
+    log = (tmp_path / 'adaptive_controller.log').read_text()
+    assert 'input gap' in log and 'resuming with r1, r2' in log
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    assert max(int(d[5]['input_gaps']) for d in ctrl) >= 1
+    plant = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    if stopped == 'adaptive_controller':
+        assert max(int(d[5]['watchdog_trips']) for d in plant) >= 1
+        assert any(d[3] == 1 and 'watchdog' in d[4] for d in plant)
+    stats = json.loads((tmp_path / 'stats.json').read_text())
+    assert stats['loop_delay_p50_ms'] is not None and stats['loop_delay_p50_ms'] < 50.0
+    assert math.isfinite(stats['loop_delay_max_ms'])
