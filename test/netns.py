@@ -125,6 +125,8 @@ def run_matrix(tmp: Path, rate: float = 200.0, scenario: str = 'physical_sin'
     phase (the controller's, over the second half of each phase, and of the 10 s of loss), the
     watchdog's trips, the recovery times, the largest loop delay, NaN counts."""
     params = {'/**': {'ros__parameters': {'scenario': scenario}},
+              'adaptive_controller': {'ros__parameters': {
+                  'node.state_file': str(tmp / 'estimates.json'), 'node.warm_start': True}},
               'plant_sim': {'ros__parameters': {
                   'node.publish_rate': rate, 'node.physics_rate': max(rate, 1000.0),
                   'node.stats_file': str(tmp / 'stats.json')}}}
@@ -210,6 +212,13 @@ def run_matrix(tmp: Path, rate: float = 200.0, scenario: str = 'physical_sin'
     later = rx[rx > marks['kill']]
     out['restart_commands_after_s'] = float(later[0] - marks['kill']) if later.size else None
     out['watchdog_trip_on_restart'] = any(eng >= marks['kill'] for eng, _ in ev)
+    # warm restart: the restarted controller goes on from the estimates the first one saved
+    d1 = np.array([r[3][names.index('d1_hat')] for r in recs])
+    i = int(np.searchsorted(rx, marks['kill']))
+    out['warm_start'] = 'warm start from' in (tmp / 'controller2.log').read_text()
+    out['d1_hat_jump_at_restart'] = (float(abs(d1[i] - d1[i - 1]))
+                                     if 0 < i < len(d1) else None)
+    out['d1_hat_moved'] = float(abs(d1[i - 1] - d1[0])) if 0 < i < len(d1) else None
     out['loop_delay_max_ms'] = stats['loop_delay_max_ms']
     out['loop_delay_p50_ms'] = stats['loop_delay_p50_ms']
     out['max_command_age_ms'] = 1e3 * 5.0 / rate

@@ -113,3 +113,33 @@ def test_bumpless_recovery_after_a_3_s_gap(tmp_path, stopped):
     stats = json.loads((tmp_path / 'stats.json').read_text())
     assert stats['loop_delay_p50_ms'] is not None and stats['loop_delay_p50_ms'] < 50.0
     assert math.isfinite(stats['loop_delay_max_ms'])
+
+
+@pytest.mark.parametrize('content', ['{"d1_hat": -150.5, "d2_hat": -3.25, "D_hat": 0.5}',
+                                     '{"d1_hat": NaN}', 'not json'])
+def test_warm_start_from_saved_estimates(tmp_path, content):
+    state = tmp_path / 'estimates.json'
+    state.write_text(content)
+    params = {'/**': {'scenario': 'physical_sin'},
+              'adaptive_controller': {'node.state_file': str(state), 'node.warm_start': True}}
+    col = dds.Collector(tmp_path, topics=['diagnostics'])
+    ctrl = dds.start_node('adaptive_controller', params, tmp_path)
+    try:
+        assert dds.wait_for(lambda: 'adaptive_controller: b0' in
+                            (tmp_path / 'adaptive_controller.log').read_text(), 60)
+        time.sleep(3.0)
+        alive = ctrl.poll() is None
+    finally:
+        data = col.stop()
+        dds.stop(ctrl)
+    assert alive, dds.explain(tmp_path)
+    log = (tmp_path / 'adaptive_controller.log').read_text()
+    diag = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    assert diag, dds.explain(tmp_path)
+    if content.startswith('{"d1_hat": -150.5'):
+        assert 'warm start from' in log
+        assert float(diag[-1][5]['d1_hat']) == -150.5 and float(diag[-1][5]['D_hat']) == 0.5
+    else:
+        assert 'not a valid state file' in log and 'Traceback' not in log
+        assert float(diag[-1][5]['d1_hat']) != -150.5      # controller.initial
+    assert state.read_text() == content        # never stepped: the file is left as it was

@@ -131,6 +131,13 @@ class ControllerNodeSettings:
                                                  'lost packet holds back all behind it); '
                                                  'lockstep is always reliable',
                           choices=('control', 'reliable'), read_only=True)
+    state_file: str = param('', description='if set, the estimates d1_hat, d2_hat, D_hat are '
+                                            'written to this JSON file every second and at '
+                                            'shutdown (atomically: write, then rename)',
+                            read_only=True)
+    warm_start: bool = param(False, description='start from the estimates in state_file (when '
+                                                'it exists and holds finite values) instead of '
+                                                'controller.initial', read_only=True)
     drift_warn: float = param(100.0, description='WARN when an estimate is farther than this '
                                                  'from its leakage centre', low=0.0,
                               low_open=True)

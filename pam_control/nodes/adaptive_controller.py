@@ -28,9 +28,11 @@ every second: WARN under ``node.margin_warn``, ERROR once the state has left it,
 from __future__ import annotations
 
 import dataclasses
-from array import array
+import json
 import math
+import os
 import time
+from array import array
 from bisect import bisect_left, bisect_right
 from collections import deque
 from typing import Any
@@ -46,7 +48,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.bag_io import stamp_ns, trajectory_points
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
-                                         ControllerConfig)
+                                         ControllerConfig, project)
 from pam_control.core.errors import NumericalError
 from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import load_scenario, resolve_b0
@@ -100,6 +102,8 @@ class AdaptiveController(Node):
             ControllerNodeSettings, self._set_names, 'node',
             {n: self.get_parameter(n).value for n in self._set_names})
         self.ctrl = AdaptiveBacksteppingController(self.cfg, self.cfg.b0)
+        if self.settings.warm_start:
+            self._warm_start()
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._lockstep = self.settings.sync == 'lockstep'        # read-only: fixed
         #: lockstep on sim time: the node's sim clock is set from each joint state's stamp
@@ -173,6 +177,50 @@ class AdaptiveController(Node):
         self.get_logger().info(f'adaptive_controller: b0 = {self.ctrl.b0:.6g}, v_form '
                                f'{self.cfg.v_form}, D term {self.cfg.robust.d_term}, sync '
                                f'{self.settings.sync}')
+
+    # -- warm restart ------------------------------------------------------------------------
+    def _warm_start(self) -> None:
+        """The estimates of the last run, from node.state_file; a cold start, said in the log,
+        when there is none or it is not valid."""
+        path = self.settings.state_file
+        if not path:
+            self.get_logger().warn('node.warm_start needs node.state_file; starting cold')
+            return
+        try:
+            with open(path) as fh:
+                saved = json.load(fh)
+            est = [float(saved[k]) for k in ('d1_hat', 'd2_hat', 'D_hat')]
+            if not all(math.isfinite(x) for x in est) or est[2] < 0.0:
+                raise ValueError(f'not finite, or D_hat < 0: {est}')
+        except FileNotFoundError:
+            self.get_logger().info(f'warm start: no {path} yet; starting from '
+                                   'controller.initial')
+            return
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            self.get_logger().error(f'warm start: {path} is not a valid state file ({exc}); '
+                                    'starting from controller.initial')
+            return
+        c = self.ctrl
+        c.d1_hat, c.d2_hat, c.D_hat = project(self.cfg, *est)
+        self.get_logger().info(f'warm start from {path}: d1_hat = {c.d1_hat:.6g}, d2_hat = '
+                               f'{c.d2_hat:.6g}, D_hat = {c.D_hat:.6g} (saved at '
+                               f'{saved.get("saved_at", "?")})')
+
+    def save_state(self) -> None:
+        """Write the estimates to node.state_file (if set), atomically."""
+        path = self.settings.state_file
+        if not path:
+            return
+        c = self.ctrl
+        data = {'d1_hat': c.d1_hat, 'd2_hat': c.d2_hat, 'D_hat': c.D_hat,
+                'steps': self._n_steps, 'saved_at': time.strftime('%Y-%m-%dT%H:%M:%S%z')}
+        tmp = f'{path}.tmp'
+        try:
+            with open(tmp, 'w') as fh:
+                json.dump(data, fh)
+            os.replace(tmp, path)
+        except OSError as exc:
+            self.get_logger().warn(f'state not saved to {path}: {exc}')
 
     def _b0_selects_value(self, params: list[Parameter]) -> list[Parameter]:
         """Setting controller.b0 alone selects it: b0_source becomes "value"."""
@@ -421,6 +469,8 @@ class AdaptiveController(Node):
 
     def close(self) -> None:
         """On shutdown: the last, partial batch of controller_state is published too."""
+        if self._n_steps:                # a controller that never stepped keeps the file as is
+            self.save_state()
         try:
             self.flush_state()
         except Exception as exc:  # noqa: BLE001 - a context already shut down: nothing to do
@@ -492,6 +542,8 @@ class AdaptiveController(Node):
 
     # -- diagnostics -------------------------------------------------------------------------
     def _diagnostics(self) -> None:
+        if self._n_steps:
+            self.save_state()
         now = time.monotonic()
         t0, n0 = self._diag_prev
         rate = (self._n_steps - n0) / max(now - t0, 1e-9)
