@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -169,6 +170,7 @@ def run_matrix(tmp: Path, rate: float = 200.0, scenario: str = 'physical_sin'
             ctrl.send_signal(signal.SIGKILL)
             ctrl.wait(timeout=10)
             marks['kill'] = time.monotonic()
+            saved = json.loads((tmp / 'estimates.json').read_text())   # what the restart loads
             ctrl = hosts.start('ctrl', _node('adaptive_controller', pf), tmp / 'controller2.log')
             procs[1] = ctrl
             at(42.0)
@@ -212,13 +214,14 @@ def run_matrix(tmp: Path, rate: float = 200.0, scenario: str = 'physical_sin'
     later = rx[rx > marks['kill']]
     out['restart_commands_after_s'] = float(later[0] - marks['kill']) if later.size else None
     out['watchdog_trip_on_restart'] = any(eng >= marks['kill'] for eng, _ in ev)
-    # warm restart: the restarted controller goes on from the estimates the first one saved
-    d1 = np.array([r[3][names.index('d1_hat')] for r in recs])
-    i = int(np.searchsorted(rx, marks['kill']))
-    out['warm_start'] = 'warm start from' in (tmp / 'controller2.log').read_text()
-    out['d1_hat_jump_at_restart'] = (float(abs(d1[i] - d1[i - 1]))
-                                     if 0 < i < len(d1) else None)
-    out['d1_hat_moved'] = float(abs(d1[i - 1] - d1[0])) if 0 < i < len(d1) else None
+    # warm restart: what the restarted controller loaded (its log) against what the first one
+    # had saved when it was killed
+    log2 = (tmp / 'controller2.log').read_text()
+    found = re.search(r'warm start from .*: d1_hat = (\S+), d2_hat = (\S+), D_hat = (\S+) ',
+                      log2)
+    out['saved_estimates'] = saved
+    out['loaded_estimates'] = (dict(zip(('d1_hat', 'd2_hat', 'D_hat'),
+                                        map(float, found.groups()))) if found else None)
     out['loop_delay_max_ms'] = stats['loop_delay_max_ms']
     out['loop_delay_p50_ms'] = stats['loop_delay_p50_ms']
     out['max_command_age_ms'] = 1e3 * 5.0 / rate

@@ -36,6 +36,7 @@ def test_fault_matrix_on_two_hosts(tmp_path):
     assert rms['after restart'] is not None and rms['after restart'] <= 2.0 * base, m
     assert m['restart_commands_after_s'] is not None, m
     # and it goes on from the estimates the first one saved, not from controller.initial
-    assert m['warm_start'], m
-    assert m['d1_hat_jump_at_restart'] is not None
-    assert m['d1_hat_jump_at_restart'] <= 0.1 * m['d1_hat_moved'] + 1e-6, m
+    loaded = m['loaded_estimates']
+    assert loaded is not None, m
+    for k, v in loaded.items():           # logged with 6 significant digits
+        assert v == pytest.approx(m['saved_estimates'][k], rel=1e-5, abs=1e-9), m
