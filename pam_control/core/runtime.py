@@ -61,7 +61,7 @@ class PlantSimSettings:
                             low=0.0)
     loop_qos: str = param('control', description='wall mode: QoS of joint_states, valve_applied '
                                                  'and the commands: control (best effort, keep '
-                                                 'last 1: nothing old is queued or resent) or '
+                                                 'last 5: nothing old is queued or resent) or '
                                                  'reliable (keep last 1000: every sample, but a '
                                                  'lost packet holds back all behind it); '
                                                  'lockstep is always reliable',
@@ -126,7 +126,7 @@ class ControllerNodeSettings:
                                      unit='s', low=0.0, low_open=True)
     loop_qos: str = param('control', description='wall mode: QoS of joint_states, valve_applied '
                                                  'and the commands: control (best effort, keep '
-                                                 'last 1: nothing old is queued or resent) or '
+                                                 'last 5: nothing old is queued or resent) or '
                                                  'reliable (keep last 1000: every sample, but a '
                                                  'lost packet holds back all behind it); '
                                                  'lockstep is always reliable',
@@ -156,6 +156,12 @@ class ControllerNodeSettings:
 @dataclass(frozen=True)
 class ReferenceNodeSettings:
     """reference: windows of y_r samples, ``rate`` messages per second of wall or sim time."""
+
+    loop_qos: str = param('control', description='on wall time: QoS of reference, control (best '
+                                                 'effort, keep last 5: windows held back by a '
+                                                 'loss or a gap are never replayed) or reliable; '
+                                                 'on sim time (lockstep) always reliable',
+                          choices=('control', 'reliable'), read_only=True)
 
     rate: float = param(100.0, description='messages per second (wall clock or sim time); each '
                                            'carries a window of samples',

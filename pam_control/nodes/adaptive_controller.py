@@ -147,6 +147,7 @@ class AdaptiveController(Node):
         # gaps in the input (bumpless recovery) and the clocks of the two machines
         self._period: float | None = None     # the control period, from the stamps
         self._hold = 0                        # steps left with delta_u = 0 after a gap
+        self._hold_until = 0.0                # ... and until this time (monotonic)
         self._last_rx = time.monotonic()      # when the last joint state arrived
         self._in_gap = False
         self._gaps = 0
@@ -163,7 +164,7 @@ class AdaptiveController(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
         self.create_subscription(Float64, 'valve_applied', self._on_applied, qos)
-        self.create_subscription(JointTrajectory, 'reference', self._on_reference, LOOP_QOS)
+        self.create_subscription(JointTrajectory, 'reference', self._on_reference, qos)
         # controller_state: one message whose points are filled in place (publish serializes
         # at once, so reuse is safe, and building message objects is most of a step's cost)
         self._state_msg = JointTrajectory(joint_names=list(SIGNAL_NAMES), points=[
@@ -305,7 +306,9 @@ class AdaptiveController(Node):
         times, values = next((w for w in reversed(self._windows) if key >= w[0][0]),
                              self._windows[0])
         i = max(bisect_right(times, key) - 1, 0)
-        dt = min(max((key - times[i]) * 1e-9, -0.1), 0.1)
+        if abs(key - times[i]) > 100_000_000:
+            return None             # no window within 0.1 s of the stamp: none is current
+        dt = (key - times[i]) * 1e-9
         y, yd, ydd = values[i]
         return y + dt * (yd + 0.5 * dt * ydd), yd + dt * ydd, ydd
 
@@ -355,7 +358,8 @@ class AdaptiveController(Node):
         if x is None:
             return
         if ref is None:
-            self._reject('no reference yet')
+            self._reject('no current reference (none yet, or none within 0.1 s of the joint '
+                         "state's stamp)")
             return
         x1, x2, ns = x
         if self.drives_own_clock:
@@ -376,7 +380,11 @@ class AdaptiveController(Node):
                 # bumpless: no Euler step of (14), (28) across the gap, and no delta_u of the
                 # safe voltage the plant applied meanwhile
                 self.ctrl.resume()
+                # delta_u = 0 for gap_periods steps and twice that in time: samples queued
+                # during the gap come in a burst, and the plant applies our commands (and
+                # valve_applied shows them) only once fresh ones reach it
                 self._hold = int(math.ceil(s.gap_periods))
+                self._hold_until = time.monotonic() + 2.0 * s.gap_periods * p
                 dt = p
             else:
                 self._period = dt if p is None else 0.99 * p + 0.01 * dt
@@ -385,8 +393,8 @@ class AdaptiveController(Node):
                     dt = min(max(dt, s.dt_min), s.dt_max)
         self._last_stamp = ns
         self._n_steps += 1
-        if self._hold:
-            self._hold -= 1
+        if self._hold or (self._hold_until and time.monotonic() < self._hold_until):
+            self._hold = max(self._hold - 1, 0)
             u = None                        # delta_u = 0 until the valve shows our commands
         if self._diverged is None:
             try:

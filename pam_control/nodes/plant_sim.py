@@ -20,7 +20,7 @@ lockstep mode, ``/clock``.
   rejected command does not feed the watchdog.
 - the loop delay: from the stamp of the joint state a command answers to the physics tick that
   applies it (wall mode), in loop_stats.json and on /diagnostics.
-- QoS (wall mode, ``node.loop_qos``): best effort, keep last 1 by default; lockstep: reliable.
+- QoS (wall mode, ``node.loop_qos``): best effort, keep last 5 by default; lockstep: reliable.
 """
 
 from __future__ import annotations

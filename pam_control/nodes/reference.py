@@ -30,8 +30,8 @@ from pam_control.core.runtime import ReferenceNodeSettings
 from pam_control.core.scenario import load_scenario
 from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
                                       declare_record, known_parameter_names, load_node_scenario,
-                                      rebuild, spin, stamp_to_s, usage, validated_updates,
-                                      warn_unknown_parameters)
+                                      rebuild, spin, stamp_to_s, stream_qos, usage,
+                                      validated_updates, warn_unknown_parameters)
 
 
 class Reference(Node):
@@ -50,8 +50,9 @@ class Reference(Node):
                                 {n: self.get_parameter(n).value for n in snames})
         accept_ros_typing(self)
         warn_unknown_parameters(self, known_parameter_names(sc))
-        self.pub = self.create_publisher(JointTrajectory, 'reference', LOOP_QOS)
         st = self.settings
+        self.pub = self.create_publisher(JointTrajectory, 'reference', stream_qos(
+            bool(self.get_parameter('use_sim_time').value), st.loop_qos))
         if st.points * st.point_period < 1.0 / st.rate:
             self.get_logger().warn(f'a window of {st.points} x {st.point_period} s does not cover '
                                    f'the {1.0 / st.rate:.4g} s between messages: the controller '
