@@ -10,6 +10,16 @@ from dataclasses import dataclass
 from pam_control.core.params import param
 
 
+def _loop_qos(topics: str) -> str:
+    """The ``loop_qos`` parameter of a node, for the streams it names (README, QoS)."""
+    return param('control', description=f'wall mode: QoS of {topics}: control (best effort, '
+                                        'keep last 5: nothing old is queued or resent) or '
+                                        'reliable (keep last 1000: every sample, but a lost '
+                                        'packet holds back all behind it); lockstep is always '
+                                        'reliable', choices=('control', 'reliable'),
+                 read_only=True)
+
+
 @dataclass(frozen=True)
 class PlantSimSettings:
     """plant_sim: timing, watchdog and safe state."""
@@ -59,13 +69,7 @@ class PlantSimSettings:
     duration: float = param(0.0, description='simulated time after which the plant stops '
                                              'stepping (0: run until shut down)', unit='s',
                             low=0.0)
-    loop_qos: str = param('control', description='wall mode: QoS of joint_states, valve_applied '
-                                                 'and the commands: control (best effort, keep '
-                                                 'last 5: nothing old is queued or resent) or '
-                                                 'reliable (keep last 1000: every sample, but a '
-                                                 'lost packet holds back all behind it); '
-                                                 'lockstep is always reliable',
-                          choices=('control', 'reliable'), read_only=True)
+    loop_qos: str = _loop_qos('joint_states, valve_applied and the commands')
     command_input: str = param('stamped', description='stamped: valve_command_stamped '
                                                       '(sensor_msgs/JointState, the stamp of '
                                                       'the joint state it answers: old ones are '
@@ -124,13 +128,7 @@ class ControllerNodeSettings:
                                                        "from this node's clock by more than "
                                                        'this (unsynchronised machines)',
                                      unit='s', low=0.0, low_open=True)
-    loop_qos: str = param('control', description='wall mode: QoS of joint_states, valve_applied '
-                                                 'and the commands: control (best effort, keep '
-                                                 'last 5: nothing old is queued or resent) or '
-                                                 'reliable (keep last 1000: every sample, but a '
-                                                 'lost packet holds back all behind it); '
-                                                 'lockstep is always reliable',
-                          choices=('control', 'reliable'), read_only=True)
+    loop_qos: str = _loop_qos('joint_states, valve_applied and the commands')
     state_file: str = param('', description='if set, the estimates d1_hat, d2_hat, D_hat are '
                                             'written to this JSON file every second and at '
                                             'shutdown (atomically: write, then rename)',
@@ -157,11 +155,7 @@ class ControllerNodeSettings:
 class ReferenceNodeSettings:
     """reference: windows of y_r samples, ``rate`` messages per second of wall or sim time."""
 
-    loop_qos: str = param('control', description='on wall time: QoS of reference, control (best '
-                                                 'effort, keep last 5: windows held back by a '
-                                                 'loss or a gap are never replayed) or reliable; '
-                                                 'on sim time (lockstep) always reliable',
-                          choices=('control', 'reliable'), read_only=True)
+    loop_qos: str = _loop_qos('reference')
 
     rate: float = param(100.0, description='messages per second (wall clock or sim time); each '
                                            'carries a window of samples',
