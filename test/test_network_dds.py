@@ -96,7 +96,9 @@ def test_bumpless_recovery_after_a_3_s_gap(tmp_path, stopped):
     assert gaps[k] > 2.0, gaps[k]                           # the gap is in the record
     before = slice(max(0, k - 600), k + 1)                 # 3 s before it, at 200 Hz
     after = slice(k + 1, k + 1 + 400)                      # 2 s after it
-    assert np.max(np.abs(r2[after])) <= 2.0 * max(np.max(np.abs(r2[before])), 1e-3), (
+    # physical_sin never saturates, so its baseline r2 is ~0: the floor of 0.05 rad/s keeps the
+    # test about the kick it guards against (|r2| of 2-10 without bumpless recovery)
+    assert np.max(np.abs(r2[after])) <= 2.0 * max(np.max(np.abs(r2[before])), 0.05), (
         np.max(np.abs(r2[after])), np.max(np.abs(r2[before])))
     assert np.max(np.abs(v[after])) <= 2.0 * np.max(np.abs(v[before])), (
         np.max(np.abs(v[after])), np.max(np.abs(v[before])))
