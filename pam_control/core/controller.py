@@ -60,6 +60,7 @@ from typing import Any, NamedTuple
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.params import param
 from pam_control.core.recoverable import Region, region_or_plane, safe_limit
+from pam_control.core.recoverable import margin as region_margin
 
 _INF = math.inf
 
@@ -353,18 +354,24 @@ def margin_of(cfg: ControllerConfig, b0: float, x1: float, x2: float, d1_hat: fl
     if u_M == _INF:
         return 1.0
     rb = cfg.robust
-    eta = (D_hat + rb.delta_c + rb.delta_x1 * abs(x1) + rb.delta_x2 * abs(x2)
-           if sc.eta == 'estimate' else sc.eta_max)
+    delta = rb.delta_c + rb.delta_x1 * abs(x1) + rb.delta_x2 * abs(x2)
+    r, _ = _region_of(sc, b0, u_M, d1_hat, d2_hat, D_hat + delta)
+    return _margin(r, x1, x2)
+
+
+def _region_of(sc: Saturation, b0: float, u_M: float, d1_hat: float, d2_hat: float,
+               eta_estimate: float) -> tuple[Region, float]:
+    """The region per ``sc.model`` and ``sc.eta``, and the disturbance bound used."""
     d1, d2 = (d1_hat, d2_hat) if sc.model == 'estimates' else (sc.d1, sc.d2)
-    return _margin(region_or_plane(d1, d2, b0, u_M, eta), x1, x2)
+    eta = eta_estimate if sc.eta == 'estimate' else sc.eta_max
+    return region_or_plane(d1, d2, b0, u_M, eta), eta
 
 
 def _margin(r: Region, x1: float, x2: float) -> float:
-    if r.kind == 'plane':
-        return 1.0
-    if r.kind == 'strip':
-        return max(1.0 - abs(r.w1 * x1 + r.w2 * x2) / r.bound, -1000.0)
-    return -1000.0 if r.kind == 'empty' else 0.0
+    """:func:`~pam_control.core.recoverable.margin`, finite for a topic: clipped at -1000
+    (an empty region too), 0 where it is not known."""
+    m = region_margin(r, x1, x2)
+    return 0.0 if m != m else max(m, -1000.0)
 
 
 class AdaptiveBacksteppingController:
@@ -524,9 +531,7 @@ class AdaptiveBacksteppingController:
         if sc.u_M_observed and u is not None and self._v_sent is not None \
                 and abs(u) < abs(self._v_sent) - 1e-9 * max(1.0, abs(u)) and abs(u) > 0.0:
             self.u_M_known = abs(u)           # the valve saturated at |u|
-        d1, d2 = (self.d1_hat, self.d2_hat) if sc.model == 'estimates' else (sc.d1, sc.d2)
-        eta = eta_estimate if sc.eta == 'estimate' else sc.eta_max
-        r = region_or_plane(d1, d2, self.b0, self.u_M_known, eta)
+        r, eta = _region_of(sc, self.b0, self.u_M_known, self.d1_hat, self.d2_hat, eta_estimate)
         self.region = r
         margin = _margin(r, x1, x2)
         self.filter_active = False
