@@ -18,7 +18,8 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     python_requires='>=3.10',
-    install_requires=['setuptools', 'numpy', 'pyyaml', 'matplotlib', 'rosbags>=0.10', 'tqdm'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'rosbags>=0.10',
+                      'tqdm'],
     extras_require={
         'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support', 'scipy',
                  'colcon-common-extensions', 'dask', 'distributed'],
@@ -45,6 +46,8 @@ setup(
             'pam-report = pam_control.cli.report:main',
             'pam-montecarlo = pam_control.cli.montecarlo:main',
             'loop = pam_control.nodes.loop:main',
+            'excitation = pam_control.nodes.excitation:main',
+            'pam-identify = pam_control.cli.identify:main',
         ],
     },
 )

@@ -37,7 +37,8 @@ pytestmark = [pytest.mark.install, pytest.mark.dds]
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
-EXECUTABLES = {'adaptive_controller', 'loop', 'pam-montecarlo', 'pam-report', 'pam-reproduce',
+EXECUTABLES = {'adaptive_controller', 'excitation', 'loop', 'pam-identify', 'pam-montecarlo',
+               'pam-report', 'pam-reproduce',
                'pam-run', 'pam-sim', 'plant_sim', 'recorder', 'reference', 'replay'}
 
 

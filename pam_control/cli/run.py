@@ -28,9 +28,9 @@ import yaml
 
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import walk
-from pam_control.core.runtime import (ControllerNodeSettings, PlantSimSettings,
-                                      ReferenceNodeSettings)
-from pam_control.core.scenario import load_scenario, parse_override
+from pam_control.core.runtime import (ControllerNodeSettings, ExcitationNodeSettings,
+                                      PlantSimSettings, ReferenceNodeSettings)
+from pam_control.core.scenario import load_scenario, params_file_overrides, parse_override
 
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 #: ROS_DOMAIN_IDs that are safe on Linux: the DDS ports of the others reach into the kernel's
@@ -58,6 +58,7 @@ def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
         'adaptive_controller': {'ros__parameters': {
             'node.sync': 'lockstep' if lock else 'latest', 'use_sim_time': lock}},
         'reference': {'ros__parameters': {'use_sim_time': lock}},
+        'excitation': {'ros__parameters': {'use_sim_time': lock}},
     }
     # reference windows of 12 samples, one per control period, sent every 10 periods: each
     # step's exact y_r is there before the step (off the lockstep critical path)
@@ -74,8 +75,9 @@ def _float_keys(scenario: str) -> set[str]:
     """Dotted names of every float parameter the nodes declare for this scenario."""
     sc = load_scenario(scenario)
     leaves = list(walk(sc.plant, 'plant')) + list(walk(sc.controller, 'controller')) + \
-        list(walk(sc.reference, 'reference'))
-    for settings in (PlantSimSettings(), ControllerNodeSettings(), ReferenceNodeSettings()):
+        list(walk(sc.reference, 'reference')) + list(walk(sc.excitation, 'excitation'))
+    for settings in (PlantSimSettings(), ControllerNodeSettings(), ReferenceNodeSettings(),
+                     ExcitationNodeSettings()):
         leaves += list(walk(settings, 'node'))
     return {leaf.key for leaf in leaves if isinstance(leaf.value, float)}
 
@@ -104,12 +106,14 @@ def _die_with_parent() -> None:
 
 
 def start_node(name: str, params_file: Path, log: Path, env: dict[str, str],
-               remaps: list[str] | None = None, args: list[str] | None = None
-               ) -> subprocess.Popen[bytes]:
+               remaps: list[str] | None = None, args: list[str] | None = None,
+               more_params: tuple[Path, ...] = ()) -> subprocess.Popen[bytes]:
     """Start one node executable (or ``loop``, the composed one) as its own process, output to
-    ``log``."""
+    ``log``; ``more_params`` are params files read after ``params_file`` (later ones win)."""
     cmd = [sys.executable, '-m', f'pam_control.nodes.{name}', *(args or []), '--ros-args',
            '--params-file', str(params_file)]
+    for extra in more_params:
+        cmd += ['--params-file', str(extra)]
     for r in remaps or []:
         cmd += ['-r', r]
     fh = log.open('wb')
@@ -143,16 +147,24 @@ class _Stop(Exception):
 def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[str],
         timeout: float | None = None, extra: dict[str, dict[str, Any]] | None = None,
         domain_id: int | None = None, record: bool = False, storage: str = 'mcap',
-        composed: bool = False) -> int:
+        composed: bool = False, excite: bool = False, params_files: tuple[Path, ...] = ()
+        ) -> int:
     """Run the loop; return 0 when the plant finished its duration, non-zero otherwise.
 
     With ``record`` a recorder writes every loop topic to ``out/bag`` (the plant waits for it
     in lockstep), and is stopped last, so the bag holds the whole run. With ``composed`` the
     nodes (recorder included) are one process, ``loop`` (log: ``out/loop.log``), on one
-    executor; otherwise each is its own process.
+    executor; otherwise each is its own process. With ``excite`` the excitation node takes
+    the controller's place (no controller, no reference). ``params_files`` (ROS params files,
+    e.g. pam-identify's) are given to every node after the run's own params.yaml.
     """
-    load_scenario(scenario, [o for o in overrides if o.split('=', 1)[0].split('.')[0] in
-                             ('plant', 'controller', 'reference')])   # fail before starting
+    if excite and composed:
+        raise ConfigError('--excite', 'the excitation runs as separate processes only')
+    params_files = tuple(Path(p).resolve() for p in params_files)
+    from_files = [o for f in params_files for o in params_file_overrides(f)]
+    load_scenario(scenario, [o for o in [*overrides, *from_files]
+                             if o.split('=', 1)[0].split('.')[0] in
+                             ('plant', 'controller', 'reference', 'excitation')])   # fail early
     out.mkdir(parents=True, exist_ok=True)
     params_file = out / 'params.yaml'
     extra = dict(extra or {})
@@ -185,14 +197,16 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     try:
         if composed:        # one process; it ends itself with the plant's duration
             procs['plant_sim'] = start_node('loop', params_file, out / 'loop.log', env,
-                                            args=['--record'] if record else [])
+                                            args=['--record'] if record else [],
+                                            more_params=params_files)
             record = False
         else:
             # controller and reference first, so the plant's first sample finds them listening
-            names = (('recorder',) if record else ()) + ('adaptive_controller', 'reference',
-                                                         'plant_sim')
+            loop = ('excitation',) if excite else ('adaptive_controller', 'reference')
+            names = (('recorder',) if record else ()) + loop + ('plant_sim',)
             for name in names:
-                procs[name] = start_node(name, params_file, out / f'{name}.log', env)
+                procs[name] = start_node(name, params_file, out / f'{name}.log', env,
+                                         more_params=params_files)
         log_of = {n: out / ('loop.log' if composed else f'{n}.log') for n in procs}
         limit = time.monotonic() + (timeout if timeout is not None
                                     else 60.0 + 3.0 * duration)
@@ -239,7 +253,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='pam-run', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('scenario', nargs='?', default='case1_sin')
-    ap.add_argument('--duration', type=float, default=20.0, help='simulated seconds')
+    ap.add_argument('--duration', type=float, default=None,
+                    help="simulated seconds (default 20; with --excite the experiment's "
+                         'excitation.duration plus 1 s)')
     ap.add_argument('--mode', choices=('lockstep', 'wall'), default='lockstep')
     ap.add_argument('--out', type=Path, required=True)
     ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
@@ -250,13 +266,27 @@ def main(argv: list[str] | None = None) -> int:
                     help='with --record: render figures and metrics from the bag to OUT/report')
     ap.add_argument('--composed', action='store_true',
                     help='every node in one process (the loop executable), on one executor')
+    ap.add_argument('--excite', action='store_true',
+                    help='the excitation experiment (excitation.*) instead of the controller: '
+                         'record it with --record, then pam-identify OUT/bag')
+    ap.add_argument('--params-file', dest='params_files', action='append', default=[],
+                    type=Path, metavar='FILE',
+                    help='a ROS params file for the nodes, after the scenario (e.g. the '
+                         'controller file pam-identify writes); repeatable')
     args = ap.parse_args(argv)
-    if args.duration <= 0:
-        ap.error('--duration must be > 0')
+    if args.excite and args.report:
+        ap.error('--report renders a controller run; for an excitation run use pam-identify')
     try:
-        code = run(args.scenario, args.out, args.duration, args.mode, args.overrides,
+        duration = args.duration
+        if duration is None:
+            duration = (load_scenario(args.scenario).excitation.duration + 1.0 if args.excite
+                        else 20.0)
+        if duration <= 0:
+            ap.error('--duration must be > 0')
+        code = run(args.scenario, args.out, duration, args.mode, args.overrides,
                    record=args.record or args.report, storage=args.storage,
-                   composed=args.composed)
+                   composed=args.composed, excite=args.excite,
+                   params_files=tuple(args.params_files))
     except ConfigError as exc:
         print(f'pam-run: configuration error: {exc}', file=sys.stderr)
         return 2

@@ -3,6 +3,9 @@
     pam-sim case1_sin --out results/case1_sin
     pam-sim my_scenario.yaml --set controller.robust.d_term=tanh --out results/smooth
     pam-sim --list
+    pam-sim dmsp10_sin --excite --out results/excite          (bring-up, offline: then
+    pam-identify results/excite --out identified.yaml          pam-identify the run, and
+    pam-sim dmsp10_sin --params-file identified.yaml --out results/first    close the loop)
 """
 
 from __future__ import annotations
@@ -17,8 +20,9 @@ import numpy as np
 
 from pam_control.cli import interruptible
 from pam_control.core.errors import ConfigError
-from pam_control.core.scenario import (VARIANTS, load_scenario, scenario_names,
-                                       variant_overrides)
+from pam_control.core.excitation import Excitation
+from pam_control.core.scenario import (VARIANTS, load_scenario, params_file_overrides,
+                                       scenario_names, variant_overrides)
 from pam_control.core.simulator import simulate
 
 
@@ -60,6 +64,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--format', choices=('csv', 'npz'), default='csv')
     ap.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     ap.add_argument('--list', action='store_true', help='list the shipped scenarios')
+    ap.add_argument('--params-file', dest='params_files', action='append', default=[],
+                    type=Path, metavar='FILE',
+                    help="the controller's parameters from a ROS params file (its "
+                         'adaptive_controller or /** section, e.g. what pam-identify writes), '
+                         'applied before --set; node.* settings are for the ROS node only')
+    ap.add_argument('--excite', action='store_true',
+                    help='run the excitation experiment (excitation.*) instead of the '
+                         'controller, for sim.duration = excitation.duration unless --set')
     args = ap.parse_args(argv)
     if args.list:
         for name in scenario_names():
@@ -68,13 +80,26 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenario is None or args.out is None:
         ap.error('a scenario and --out are required (or --list)')
     try:
-        sc = load_scenario(args.scenario, variant_overrides(args.variant) + args.overrides)
+        from_files = [o for f in args.params_files for o in params_file_overrides(f)
+                      if o.startswith('controller.')]
+        overrides = variant_overrides(args.variant) + from_files + args.overrides
+        sc = load_scenario(args.scenario, overrides)
+        if args.excite and not any(o.startswith('sim.duration=') for o in args.overrides):
+            sc = load_scenario(args.scenario, overrides +
+                               [f'sim.duration={sc.excitation.duration}'])
     except ConfigError as exc:
         print(f'pam-sim: configuration error: {exc}', file=sys.stderr)
         return 2
-    res = simulate(sc)
+    exc_run = Excitation(sc.excitation) if args.excite else None
+    res = simulate(sc, exc_run)
     write_outputs(res.data, res.metrics, args.out, args.format, not args.no_plots, title=sc.name)
     m = res.metrics
+    if exc_run is not None:
+        end = (f'stopped at t = {exc_run.t:.3f} s: {exc_run.stopped}' if exc_run.stopped
+               else 'complete')
+        print(f'{sc.name}: excitation {sc.excitation.form} {end}; max |x1| '
+              f'{np.max(np.abs(res.data["x1"])):.3g} rad; outputs in {args.out}')
+        return 0
     state = ('bounded' if m['bounded']
              else f'DIVERGED at t = {m["t_unbounded"]:.3f} s ({m["reason"]})')
     rms = 'n/a' if m['rms_error'] is None else f'{m["rms_error"]:.4g}'

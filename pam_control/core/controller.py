@@ -53,6 +53,7 @@ period, then evaluates (15), (19), (26), (25) at the new sample. The same :func:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -94,6 +95,40 @@ class Adaptation:
         _INF, description='not in the paper: |d1_hat|, |d2_hat| and D_hat are projected onto '
                           '[-bound, bound] (D_hat onto [0, bound]); inf = off',
         low=0.0, low_open=True, allow_inf=True)
+    # Not in the paper: the rates of (28) stated on a physical scale (README, adaptation on a
+    # physical scale). With exact cancellation elsewhere, z2 ~ (d1_err x1 + d2_err x2) / c2,
+    # so (28) gives d1_err' ~ -eta_d1 x1^2 d1_err / c2: a time constant c2 / (eta_d1 x1^2).
+    tau_d1: float = param(0.0, description='not in the paper: time constant of d1_hat at '
+                                           '|x1| = x1_scale; sets eta_d1 = c2 / (tau_d1 '
+                                           'x1_scale^2); 0 = use eta_d1 as given',
+                          unit='s', low=0.0)
+    tau_d2: float = param(0.0, description='not in the paper: time constant of d2_hat at '
+                                           '|x2| = x2_scale; sets eta_d2 = c2 / (tau_d2 '
+                                           'x2_scale^2); 0 = use eta_d2 as given',
+                          unit='s', low=0.0)
+    tau_leak: float = param(0.0, description='not in the paper: time constant of the leakage '
+                                             'pull of d1_hat, d2_hat to d10, d20; sets l_d1 = '
+                                             '1 / (tau_leak eta_d1), likewise l_d2; 0 = use '
+                                             'l_d1, l_d2 as given', unit='s', low=0.0)
+    x1_scale: float = param(0.5, description='the operating amplitude of x1 for tau_d1 (rms of '
+                                             'the identification data)', unit='rad', low=0.0,
+                            low_open=True)
+    x2_scale: float = param(0.5, description='the operating amplitude of x2 for tau_d2',
+                            unit='rad/s', low=0.0, low_open=True)
+
+    def effective(self, c2: float) -> 'Adaptation':
+        """The rates and leakage gains (28) uses: the time constants turned into eta_d1,
+        eta_d2, l_d1, l_d2 (and then set to 0), or this record when none is set."""
+        if not (self.tau_d1 or self.tau_d2 or self.tau_leak):
+            return self
+        e1 = c2 / (self.tau_d1 * self.x1_scale ** 2) if self.tau_d1 else self.eta_d1
+        e2 = c2 / (self.tau_d2 * self.x2_scale ** 2) if self.tau_d2 else self.eta_d2
+        l1, l2 = self.l_d1, self.l_d2
+        if self.tau_leak:
+            l1 = 1.0 / (self.tau_leak * e1) if e1 > 0.0 else l1
+            l2 = 1.0 / (self.tau_leak * e2) if e2 > 0.0 else l2
+        return dataclasses.replace(self, eta_d1=e1, eta_d2=e2, l_d1=l1, l_d2=l2, tau_d1=0.0,
+                                   tau_d2=0.0, tau_leak=0.0)
 
 
 @dataclass(frozen=True)
@@ -206,6 +241,12 @@ class ControllerConfig:
     saturation: Saturation = param(Saturation(), description='not in the paper: the valve '
                                                              'bound, the recoverable region '
                                                              'and the remedy')
+
+    def resolved(self) -> 'ControllerConfig':
+        """This configuration with the adaptation's time constants turned into the rates and
+        leakage gains of (28) (:meth:`Adaptation.effective`)."""
+        a = self.adaptation.effective(self.gains.c2)
+        return self if a is self.adaptation else dataclasses.replace(self, adaptation=a)
 
     @staticmethod
     def normalize(data: dict[str, Any], path: str) -> dict[str, Any]:
@@ -394,7 +435,7 @@ class AdaptiveBacksteppingController:
             raise ValueError(f'b0 must be finite and > 0, got {b0!r}')
         self.cfg = cfg
         self.b0 = b0
-        g, a, rb = cfg.gains, cfg.adaptation, cfg.robust
+        g, a, rb = cfg.gains, cfg.adaptation.effective(cfg.gains.c2), cfg.robust
         self._k = (g.c1, g.c2, g.ck1, g.ck2, b0,
                    a.eta_d1, a.eta_d2, a.eta_D, a.l_d1, a.l_d2, a.l_D, a.d10, a.d20, a.D0,
                    a.projection_bound,

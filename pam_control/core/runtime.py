@@ -149,6 +149,21 @@ class ControllerNodeSettings:
                                                             '(latch as diverged and command '
                                                             'safe_voltage)',
                                       choices=('report', 'safe_voltage'))
+    latch_timeout: float = param(1.0, description='end-stop latch (core.latch): the joint still '
+                                                  '(|x2| < latch_velocity) while the valve is '
+                                                  'saturated toward the unreached reference for '
+                                                  'this long: ERROR on /diagnostics and the '
+                                                  'latch_action; 0 = off', unit='s', low=0.0,
+                                 high=600.0)
+    latch_action: str = param('report', description='when the latch engages: report (ERROR, '
+                                                     'keep controlling; clears when the joint '
+                                                     'moves) or safe_voltage (command '
+                                                     'safe_voltage from then on, as diverged)',
+                              choices=('report', 'safe_voltage'))
+    latch_velocity: float = param(0.05, description='end-stop latch: |x2| below this is still',
+                                  unit='rad/s', low=0.0, low_open=True)
+    latch_error: float = param(0.02, description='end-stop latch: |y_r - x1| above this is '
+                                                 'not reached', unit='rad', low=0.0)
 
 
 @dataclass(frozen=True)
@@ -168,3 +183,13 @@ class ReferenceNodeSettings:
                                                    'control period, for exact samples at each '
                                                    'step)', unit='s', low=1e-6, high=10.0,
                                 read_only=True)
+
+
+@dataclass(frozen=True)
+class ExcitationNodeSettings:
+    """excitation: what it publishes (the signal itself is excitation.*)."""
+
+    loop_qos: str = _loop_qos('joint_states and the commands')
+    plain_command: bool = param(True, description='also publish valve_command '
+                                                  '(std_msgs/Float64) beside '
+                                                  'valve_command_stamped', read_only=True)

@@ -18,6 +18,7 @@ import yaml
 
 from pam_control.core.controller import ControllerConfig
 from pam_control.core.errors import ConfigError
+from pam_control.core.excitation import ExcitationConfig
 from pam_control.core.model import PlantConfig, derived_coefficients
 from pam_control.core.params import build, deep_merge, param, set_dotted, to_dict
 from pam_control.core.reference import ReferenceConfig
@@ -80,6 +81,10 @@ class Scenario:
     controller: ControllerConfig = param(ControllerConfig(), description='the controller')
     sim: SimConfig = param(SimConfig(), description='offline simulation settings')
     metrics: MetricsConfig = param(MetricsConfig(), description='metric settings')
+    excitation: ExcitationConfig = param(ExcitationConfig(), description='the excitation '
+                                                                     'experiment (pam-run '
+                                                                     '--excite, the excitation '
+                                                                     'node)')
     name: str = param('', description='scenario name')
     description: str = param('', description='one line on what the scenario is')
 
@@ -192,6 +197,48 @@ def variant_overrides(names: list[str] | tuple[str, ...]) -> list[str]:
         if name not in VARIANTS:
             raise ConfigError('variant', f'{name!r} is not one of {", ".join(VARIANTS)}')
         out += VARIANTS[name][1]
+    return out
+
+
+def params_file_overrides(path: str | Path, node: str = 'adaptive_controller') -> list[str]:
+    """The parameters a ROS 2 params file gives node ``node``, as ``key=value`` overrides
+    (what pam-identify writes, for pam-sim; the ROS nodes read the file themselves).
+
+    Sections apply in the file's order: ``/**``, ``/**/NODE``, ``NODE`` and ``/NODE``.
+
+    Raises:
+        ConfigError: a file that cannot be read or is not a params file.
+    """
+    p = Path(path)
+    try:
+        data = yaml_load(p.read_text())
+    except OSError as exc:
+        raise ConfigError(str(p), f'cannot read: {exc.strerror}') from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(p), f'invalid YAML: {exc}') from exc
+    if not isinstance(data, dict):
+        raise ConfigError(str(p), 'a params file holds a mapping of node names')
+    out: list[str] = []
+    for key, section in data.items():
+        if str(key) not in ('/**', f'/**/{node}', node, f'/{node}'):
+            continue
+        params = section.get('ros__parameters') if isinstance(section, dict) else None
+        if not isinstance(params, dict):
+            raise ConfigError(f'{p}: {key}', 'a node section needs a ros__parameters mapping')
+        for name, value in _flatten(params):
+            out.append(f'{name}={yaml.safe_dump(value, default_flow_style=True).strip()}'
+                       .replace('\n...', ''))
+    return out
+
+
+def _flatten(d: dict[str, Any], prefix: str = '') -> list[tuple[str, Any]]:
+    out: list[tuple[str, Any]] = []
+    for k, v in d.items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out += _flatten(v, f'{key}.')
+        else:
+            out.append((key, v))
     return out
 
 

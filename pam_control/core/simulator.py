@@ -32,6 +32,7 @@ from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingContr
                                          command, law, margin_of, project, rates)
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.integrators import rk4_step, rk4_step2
+from pam_control.core.latch import longest_pinned
 from pam_control.core.metrics import compute_metrics
 from pam_control.core.model import derived_coefficients, make_plant, sat
 from pam_control.core.params import to_dict
@@ -133,7 +134,7 @@ def _run_sampled(sc: Scenario, ctrl: Any = None
 def _run_continuous(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, float | None]:
     plant = make_plant(sc.plant)
     ref = make_reference(sc.reference)
-    cfg = sc.controller
+    cfg = sc.controller.resolved()   # the time constants of (28) as rates
     b0 = resolve_b0(sc)
     u_M = plant.u_M
     h = sc.sim.continuous_step
@@ -210,6 +211,10 @@ def simulate(sc: Scenario, controller: Any = None) -> SimResult:
                               data['v_cmd'],
                               t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band,
                               bounded=reason is None, t_unbounded=t_fail, reason=reason)
+    # the end-stop latch of core.latch, with the controller node's default thresholds
+    metrics['longest_pinned_s'] = longest_pinned(data['t'], data['x2'], data['x1'] - data['y_r'],
+                                                 data['v_cmd'], data['u_applied'],
+                                                 sc.controller.v_limit)
     metrics['parameters'] = resolved_parameters(sc)
     return SimResult(sc, data, metrics)
 

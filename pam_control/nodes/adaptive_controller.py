@@ -50,6 +50,7 @@ from pam_control.bag_io import stamp_ns, trajectory_points
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
                                          ControllerConfig, project)
 from pam_control.core.errors import NumericalError
+from pam_control.core.latch import LatchDetector
 from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import load_scenario, resolve_b0
 from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
@@ -143,6 +144,8 @@ class AdaptiveController(Node):
         self._outside_total = 0
         self._filtered = 0              # steps the remedy changed the command, in the window
         self._off_grid_warned = False
+        s = self.settings
+        self._latch = LatchDetector(s.latch_timeout, s.latch_velocity, s.latch_error)
 
         # gaps in the input (bumpless recovery) and the clocks of the two machines
         self._period: float | None = None     # the control period, from the stamps
@@ -256,6 +259,8 @@ class AdaptiveController(Node):
 
     def _set_settings(self, s: ControllerNodeSettings) -> None:
         self.settings = s
+        la = self._latch
+        la.timeout, la.velocity, la.error = s.latch_timeout, s.latch_velocity, s.latch_error
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_applied(self, msg: Float64) -> None:
@@ -426,6 +431,15 @@ class AdaptiveController(Node):
         self._command(msg, sig.v_cmd)
         if u is not None and self._last_sig is not None:
             self._sat_window.append(abs(u - self._last_sig.v_cmd) > 1e-9 * max(1.0, abs(u)))
+        if self._last_sig is not None:
+            # u answers the command of the last step
+            was = self._latch.latched
+            if self._latch.update(ns * 1e-9, x2, sig.e, self._last_sig.v_cmd, u,
+                                  self.cfg.v_limit):
+                self._latched(x1, x2, sig.e, self._last_sig.v_cmd, u)
+            elif was and not self._latch.latched:
+                self.get_logger().info(f'end-stop latch cleared: the joint moves or the valve '
+                                       f'is no longer saturated (x1={x1:.4g}, x2={x2:.4g})')
         self._last_sig = sig
         # after the command: the state is off the loop's critical path
         if not self._n_batch:
@@ -542,6 +556,19 @@ class AdaptiveController(Node):
         self._outside += 1
         self._outside_total += 1
 
+    def _latched(self, x1: float, x2: float, e: float, v_cmd: float, u: float | None) -> None:
+        """The end-stop latch engaged: log why, and act per node.latch_action."""
+        s = self.settings
+        why = (f'end-stop latch: the joint has been still (|x2| < {s.latch_velocity} rad/s) for '
+               f'{s.latch_timeout} s at x1={x1:.4g} rad, {abs(e):.3g} rad from the reference, '
+               f'while the valve is saturated toward it (command {v_cmd:.4g} V, applied '
+               f'{"?" if u is None else f"{u:.4g}"} V): an end stop, an obstacle, or a valve '
+               'that cannot give the force')
+        if s.latch_action == 'safe_voltage':
+            self._diverge(why)
+        else:
+            self.get_logger().error(f'{why}; node.latch_action is report: still controlling')
+
     def _diverge(self, why: str) -> None:
         if self._diverged is None:
             self._diverged = why
@@ -565,6 +592,10 @@ class AdaptiveController(Node):
             self._last_sig.margin if self._last_sig is not None else 1.0)
         if self._diverged is not None:
             st.level, st.message = DiagnosticStatus.ERROR, f'diverged: {self._diverged}'
+        elif self._latch.latched:
+            st.level = DiagnosticStatus.ERROR
+            st.message = ('end-stop latch: the joint is still while the valve is saturated '
+                          'toward the reference')
         elif m_min < 0.0:
             st.level = DiagnosticStatus.ERROR
             st.message = (f'outside the recoverable region (margin {m_min:.3g}): no input '
@@ -616,7 +647,9 @@ class AdaptiveController(Node):
             ('input_gaps_window', gaps_window), ('stamp_offset_max_ms', f'{1e3 * offset:.3f}'),
             ('dt_clamped', self._clamped), ('estimate_drift', f'{drift:.4g}'),
             ('d1_hat', f'{c.d1_hat:.6g}'), ('d2_hat', f'{c.d2_hat:.6g}'),
-            ('D_hat', f'{c.D_hat:.6g}'), ('diverged', self._diverged or 'no'))]
+            ('D_hat', f'{c.D_hat:.6g}'), ('diverged', self._diverged or 'no'),
+            ('latched', 'yes' if self._latch.latched else 'no'),
+            ('latch_events', self._latch.events))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)

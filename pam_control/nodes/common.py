@@ -191,13 +191,14 @@ def warn_unknown_parameters(node: Node, known: set[str]) -> None:
 
 def known_parameter_names(sc: Scenario) -> set[str]:
     """Every parameter a pam_control node declares for scenario ``sc``."""
-    from pam_control.core.runtime import (ControllerNodeSettings, PlantSimSettings,
-                                          ReferenceNodeSettings)
+    from pam_control.core.runtime import (ControllerNodeSettings, ExcitationNodeSettings,
+                                          PlantSimSettings, ReferenceNodeSettings)
     from pam_control.nodes.recorder import PARAMETERS as RECORDER
     names = {'scenario', 'reference.kind'} | {name for name, *_ in RECORDER}
     for record, prefix in ((sc.plant, 'plant'), (sc.controller, 'controller'),
                            (sc.reference, 'reference'), (PlantSimSettings(), 'node'),
-                           (ControllerNodeSettings(), 'node'), (ReferenceNodeSettings(), 'node')):
+                           (ControllerNodeSettings(), 'node'), (ReferenceNodeSettings(), 'node'),
+                           (sc.excitation, 'excitation'), (ExcitationNodeSettings(), 'node')):
         names.update(leaf.key for leaf in walk(record, prefix))
     return names
 

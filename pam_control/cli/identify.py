@@ -1,0 +1,290 @@
+"""pam-identify: fit the linear model (48) to a recorded loop and write a controller for it.
+
+    pam-identify results/excite/bag --out identified.yaml --report results/identify
+    pam-run physical_sin --params-file identified.yaml --out results/first
+
+Also reads a pam-sim output directory (the offline bring-up: ``pam-sim SCENARIO --excite``).
+Reads ``joint_states`` (the angle and velocity of ``pam_joint`` at each stamp) and
+``valve_applied`` (the voltage applied over the period that ends at the next joint state) from
+any bag of the loop: an excitation run (``pam-run SCENARIO --excite --record``) or a closed-loop
+run. ``valve_command_stamped`` (or ``valve_command``), when recorded, measures how often the
+valve saturated. Fits x2' = d1 x1 + d2 x2 + b0 u + c by filtered derivatives and least squares
+(core.identify), validates on the last 30 % of the data, and writes an adaptive_controller
+params file (section ``/**/adaptive_controller``: any namespace) with controller.b0, the leakage
+centres and initial estimates at the fit, the adaptation as time constants, the valve bound
+u_M from the recorded valve range, and gains by the README's rule. ``--report DIR`` writes
+fit.json and validation.png.
+
+A bag that cannot identify the model gets a refusal that names what is missing (exit 3);
+missing topics or an unreadable bag exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from pam_control.bag_io import BagError, read_bag, role, stamp_ns
+from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
+                                       controller_parameters, fit)
+
+JOINT = 'pam_joint'
+
+
+def bag_series(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """t, x1, x2, u (applied over [t_k, t_k+1)) and v (the command, NaN where not recorded)
+    from a bag, and the bag's custom data.
+
+    Raises:
+        BagError: unreadable, or joint_states / valve_applied missing or empty.
+    """
+    info, msgs = read_bag(path)
+    js = [m for m in msgs if role(m.topic) == 'joint_states']
+    applied = [m for m in msgs if role(m.topic) == 'valve_applied']
+    missing = [n for n, lst in (('joint_states', js), ('valve_applied', applied)) if not lst]
+    if missing:
+        raise BagError(f'{path}: no {" and no ".join(missing)} messages (recorded topics: '
+                       f'{", ".join(sorted(info.topics)) or "none"}); pam-identify needs '
+                       'joint_states and valve_applied (the voltage the valve really applied)')
+    rows = []
+    for m in js:
+        names = list(m.msg.name)
+        if JOINT not in names:
+            continue
+        i = names.index(JOINT)
+        if i >= len(m.msg.position) or i >= len(m.msg.velocity):
+            continue
+        rows.append((stamp_ns(m.msg.header.stamp), m.t_ns, m.msg.position[i],
+                     m.msg.velocity[i]))
+    if len(rows) < 3:
+        raise BagError(f'{path}: joint_states has {len(rows)} usable samples of {JOINT!r}')
+    st = np.array([r[0] for r in rows], dtype=np.int64)
+    log = np.array([r[1] for r in rows], dtype=np.int64)
+    x1 = np.array([r[2] for r in rows], dtype=float)
+    x2 = np.array([r[3] for r in rows], dtype=float)
+    a_val = np.array([m.msg.data for m in applied], dtype=float)
+    v = np.full(len(rows) - 1, np.nan)
+    by_stamp = {}
+    for m in msgs:
+        if role(m.topic) == 'valve_command_stamped' and len(m.msg.effort):
+            by_stamp[stamp_ns(m.msg.header.stamp)] = float(m.msg.effort[0])
+    if by_stamp:
+        v = np.array([by_stamp.get(int(s), np.nan) for s in st[:-1]])
+    u = _pair_applied(a_val, np.array([m.t_ns for m in applied], dtype=np.int64), log, v)
+    order = np.argsort(st[:-1], kind='stable')
+    data = {'t': st[:-1][order] * 1e-9, 'x1': x1[:-1][order], 'x2': x2[:-1][order],
+            'u': u[order], 'v': v[order]}
+    keep = np.isfinite(data['u'])
+    if not np.all(keep):
+        data = {k: a[keep] for k, a in data.items()}
+    return data, dict(info.custom_data)
+
+
+def sim_series(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The same series from a pam-sim output directory (timeseries.csv or .npz, metrics.json):
+    the offline bring-up.
+
+    Raises:
+        BagError: the files are not readable or lack a column.
+    """
+    try:
+        if (path / 'timeseries.npz').exists():
+            with np.load(path / 'timeseries.npz') as z:
+                cols = {k: z[k] for k in z.files}
+        else:
+            arr = np.genfromtxt(path / 'timeseries.csv', delimiter=',', names=True)
+            cols = {k: np.atleast_1d(arr[k]) for k in arr.dtype.names or ()}
+        meta = json.loads((path / 'metrics.json').read_text()) \
+            if (path / 'metrics.json').exists() else {}
+    except (OSError, ValueError) as exc:
+        raise BagError(f'{path}: cannot read the pam-sim output: {exc}') from exc
+    missing = [c for c in ('t', 'x1', 'x2', 'u_applied') if c not in cols]
+    if missing:
+        raise BagError(f'{path}: the pam-sim output has no {", ".join(missing)} column')
+    data = {'t': cols['t'], 'x1': cols['x1'], 'x2': cols['x2'], 'u': cols['u_applied'],
+            'v': cols.get('v_cmd', np.full(len(cols['t']), np.nan))}
+    name = (meta.get('parameters') or {}).get('name')
+    return data, ({'scenario': name} if name else {})
+
+
+def _pair_applied(a_val: np.ndarray, a_log: np.ndarray, js_log: np.ndarray,
+                  v: np.ndarray) -> np.ndarray:
+    """u over [t_k, t_k+1) for each joint state k but the last.
+
+    The plant publishes one valve_applied (u of the period that ends) just before each joint
+    state, so the one before joint state k+1 holds the u applied after joint state k. With a
+    few messages more than joint states (one at start-up or shutdown) the sequences are
+    aligned at the offset where u best matches the commands; with messages lost (best effort),
+    each joint state takes the last valve_applied received before it.
+    """
+    n = len(js_log)
+    extra = len(a_val) - n
+    if 0 <= extra <= 5:
+        best, best_score = a_val[:n], -1.0
+        for j in range(extra + 1):
+            cand = a_val[j:j + n]
+            ok = np.isfinite(v)
+            score = (float(np.mean(np.abs(cand[1:][ok] - v[ok]) <= 1e-9 * np.maximum(
+                1.0, np.abs(v[ok])))) if ok.any() else (1.0 if j == extra else 0.0))
+            if score > best_score:
+                best, best_score = cand, score
+        return best[1:]
+    idx = np.searchsorted(a_log, js_log, side='right') - 1
+    u_end = np.where(idx >= 0, a_val[np.clip(idx, 0, None)], np.nan)
+    return u_end[1:]
+
+
+def true_coefficients(custom: dict[str, Any]) -> dict[str, float] | None:
+    """The simulated plant's (9) coefficients, when the bag says which scenario it ran (for
+    comparing a fit with the truth; a real rig has none)."""
+    name = custom.get('scenario')
+    if not name:
+        return None
+    try:
+        from pam_control.core.model import derived_coefficients
+        from pam_control.core.scenario import load_scenario
+        overrides = json.loads(custom.get('overrides') or '[]')
+        sc = load_scenario(name, [o for o in overrides if o.startswith('plant.')])
+    except Exception:   # noqa: BLE001 - a bag from elsewhere: no truth to show
+        return None
+    if sc.plant.physical is not None:
+        return derived_coefficients(sc.plant.physical)._asdict()
+    assert sc.plant.linear is not None
+    lin = sc.plant.linear
+    return {'d1': lin.d1, 'd2': lin.d2, 'b0': lin.b0, 'b2': 0.0}
+
+
+def write_params(path: Path, params: dict[str, Any], header: list[str]) -> None:
+    """The params file: comments, then one section for the controller in any namespace."""
+    body = yaml.safe_dump({'/**/adaptive_controller': {'ros__parameters': params}},
+                          sort_keys=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(''.join(f'# {line}\n' for line in header) + body)
+
+
+def figure(fit_: Any, path: Path) -> None:
+    """Validation: measured and simulated x1 on the held-out data, and u."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    val = fit_.validation
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(val['t'], val['x1'], label='measured x1')
+    ax[0].plot(val['t'], val['x1_sim'], '--', label='(48) fitted, simulated')
+    ax[0].set_ylabel('x1 [rad]')
+    ax[0].set_title(f'held-out validation: fit {fit_.validation_fit:.1f} %, R^2 of the '
+                    f'acceleration {fit_.r2:.4f}')
+    ax[0].legend(loc='upper right')
+    ax[1].plot(val['t'], val['u'], color='tab:gray')
+    ax[1].set_ylabel('u applied [V]')
+    ax[1].set_xlabel('t [s]')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of pam-identify."""
+    ap = argparse.ArgumentParser(prog='pam-identify', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('bag', type=Path)
+    ap.add_argument('--out', type=Path, required=True, help='the params file to write')
+    ap.add_argument('--report', type=Path, default=None, metavar='DIR',
+                    help='write fit.json and validation.png here')
+    ap.add_argument('--control-rate', type=float, default=None,
+                    help="rate the controller will run at [Hz] (default: the bag's sample "
+                         'rate); bounds the gains')
+    ap.add_argument('--cutoff', type=float, default=20.0,
+                    help='zero-phase low-pass on every column [Hz]')
+    ap.add_argument('--theta2', action='store_true',
+                    help='also fit b2 of the theta^2 input gain (reported; the controller '
+                         'uses b0)')
+    ap.add_argument('--max-delay', type=int, default=0,
+                    help='search an input delay of 0..N control periods')
+    ap.add_argument('--holdout', type=float, default=0.3,
+                    help='share of the data, at the end, kept for validation')
+    ap.add_argument('--u-M', dest='u_M', type=float, default=None,
+                    help='the valve bound u_M [V] when known (default: the largest |u| recorded)')
+    ap.add_argument('--tau-adapt', type=float, default=GainRule.tau_adapt,
+                    help='time constant of d1_hat, d2_hat at the operating scale [s]')
+    ap.add_argument('--bandwidth-ratio', type=float, default=GainRule.bandwidth_ratio,
+                    help='c1 = c2 = ratio * omega_n (bounded, README)')
+    a = ap.parse_args(argv)
+    if not 0.0 <= a.holdout < 0.9:
+        ap.error('--holdout must be in [0, 0.9)')
+    if a.cutoff <= 0 or a.max_delay < 0 or a.tau_adapt <= 0 or a.bandwidth_ratio <= 0:
+        ap.error('--cutoff, --tau-adapt and --bandwidth-ratio must be > 0, --max-delay >= 0')
+    try:
+        data, custom = (sim_series(a.bag) if (a.bag / 'timeseries.csv').exists()
+                        or (a.bag / 'timeseries.npz').exists() else bag_series(a.bag))
+    except BagError as exc:
+        print(f'pam-identify: {exc}', file=sys.stderr)
+        return 2
+    v = data['v'] if np.any(np.isfinite(data['v'])) else None
+    if v is not None:
+        v = np.where(np.isfinite(v), v, data['u'])     # unanswered steps: no saturation seen
+    opts = FitOptions(cutoff=a.cutoff, theta2=a.theta2, max_delay=a.max_delay,
+                      holdout=a.holdout)
+    try:
+        p = fit(data['t'], data['x1'], data['x2'], data['u'], v, opts)
+    except IdentificationError as exc:
+        print(f'pam-identify: {a.bag}: {exc}', file=sys.stderr)
+        return 3
+    rate = a.control_rate or 1.0 / p.period
+    params = controller_parameters(p, rate, GainRule(bandwidth_ratio=a.bandwidth_ratio,
+                                                     tau_adapt=a.tau_adapt))
+    u_M_note = 'the largest |u| recorded (a lower bound unless the valve saturated)'
+    if a.u_M is not None:
+        params['controller.saturation.u_M'] = float(a.u_M)
+        u_M_note = 'given with --u-M'
+    elif p.saturated_fraction > 0.0:
+        u_M_note = (f'the largest |u| recorded; the valve saturated '
+                    f'{100 * p.saturated_fraction:.1f} % of the time')
+    se = p.se
+    header = [
+        f'adaptive_controller parameters identified by pam-identify from {a.bag}',
+        f'on {time.strftime("%Y-%m-%d %H:%M:%S")}; the rule of each value: README, bring-up.',
+        f'fit of (48): d1 = {p.d1:.6g} +- {se["d1"]:.2g} 1/s^2, d2 = {p.d2:.6g} +- '
+        f'{se["d2"]:.2g} 1/s, b0 = {p.b0:.6g} +- {se["b0"]:.2g} rad/(s^2 V), c = {p.c:.4g}'
+        + (f', b2 = {p.b2:.4g} +- {se["b2"]:.2g}' if p.b2 is not None else '')
+        + f', input delay {p.delay} periods',
+        f'R^2 {p.r2:.4f}, residual std {p.residual_std:.3g} rad/s^2, held-out fit '
+        f'{p.validation_fit:.1f} %, {p.n_samples} samples over {p.duration:.1f} s',
+        f'omega_n = {p.omega_n:.4g} rad/s, zeta = {p.zeta:.3g}; u_M: {u_M_note}',
+    ]
+    write_params(a.out, params, header)
+    print('\n'.join(header[2:]))
+    print(f'pam-identify: wrote {a.out}')
+    if a.report is not None:
+        a.report.mkdir(parents=True, exist_ok=True)
+        out = {'bag': str(a.bag), 'fit': p.summary(), 'parameters': params,
+               'true_local': true_coefficients(custom)}
+        truth = out['true_local']
+        if truth:
+            out['errors_percent'] = {k: 100.0 * (getattr(p, k) / truth[k] - 1.0)
+                                     for k in ('d1', 'd2', 'b0') if truth[k]}
+        (a.report / 'fit.json').write_text(json.dumps(out, indent=2, default=_json))
+        if p.validation:
+            figure(p, a.report / 'validation.png')
+        print(f'pam-identify: report in {a.report}')
+    return 0
+
+
+def _json(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(type(x).__name__)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""excitation: the safe excitation experiment of the bring-up (core.excitation), in place of the
+controller.
+
+    ros2 run pam_control excitation --ros-args --params-file config/physical_sin.yaml \\
+        -p excitation.form:=chirp -p excitation.amplitude:=0.5 -p excitation.v_limit:=3.0
+
+Answers each ``joint_states`` (sensor_msgs/JointState, ``pam_joint``) with one command, as the
+controller does: ``valve_command_stamped`` (sensor_msgs/JointState, the voltage in ``effort``,
+stamped with the joint state it answers) and ``valve_command`` (std_msgs/Float64; unless
+``node.plain_command`` is false). The experiment's time is the joint states' time since the
+first one, so it runs the same in wall mode, in lockstep and on hardware. It ramps up from
+``excitation.safe_voltage`` and back down to it, honours ``excitation.v_limit``, and beyond
+``excitation.position_limit`` or ``velocity_limit`` commands the safe voltage at once and ends
+(ERROR on /diagnostics, the reason logged). After the end it keeps answering with the safe
+voltage until it is stopped: a valve driver's watchdog never sees a gap. ``/diagnostics`` (1 Hz)
+says running, complete, or stopped and why.
+
+Record it like any run (``pam-run SCENARIO --excite --record``), then ``pam-identify BAG``.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from pam_control.bag_io import stamp_ns
+from pam_control.core.excitation import Excitation, ExcitationConfig
+from pam_control.core.runtime import ExcitationNodeSettings
+from pam_control.core.scenario import load_scenario
+from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, accept_ros_typing,
+                                      declare_record, known_parameter_names, load_node_scenario,
+                                      rebuild, spin, stream_qos, usage, warn_unknown_parameters)
+
+
+class ExcitationNode(Node):
+    """Thin wrapper: joint state in, the experiment's command out."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('excitation', **kwargs)     # kwargs: rclpy Node's
+        sc = load_node_scenario(self)
+        names = declare_record(self, sc.excitation, 'excitation')
+        self.cfg: ExcitationConfig = rebuild(ExcitationConfig, names, 'excitation',
+                                             {n: self.get_parameter(n).value for n in names})
+        snames = declare_record(self, ExcitationNodeSettings(), 'node')
+        self.settings: ExcitationNodeSettings = rebuild(
+            ExcitationNodeSettings, snames, 'node', {n: self.get_parameter(n).value
+                                                     for n in snames})
+        accept_ros_typing(self)
+        warn_unknown_parameters(self, known_parameter_names(sc))
+        self.exc = Excitation(self.cfg)
+        lockstep = bool(self.get_parameter('use_sim_time').value)
+        qos = stream_qos(lockstep, self.settings.loop_qos)
+        self.pub_stamped = self.create_publisher(JointState, 'valve_command_stamped', qos)
+        self.pub_plain = (self.create_publisher(Float64, 'valve_command', qos)
+                          if self.settings.plain_command else None)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
+        self._cmd = JointState(name=[JOINT])
+        self._plain = Float64()
+        self._last_ns: int | None = None
+        self._steps = 0
+        self._rejected = 0
+        self._ended_logged = False
+        self._v = self.cfg.safe_voltage
+        self.create_timer(1.0, self._diagnostics)
+        c = self.cfg
+        self.get_logger().info(
+            f'excitation: {c.form}, {c.amplitude} V around {c.safe_voltage} V, '
+            f'{c.f_low}-{c.f_high} Hz, {c.duration} s (ramps {c.ramp_time} s); limits |v| <= '
+            f'{c.v_limit} V, |x1| <= {c.position_limit} rad, |x2| <= {c.velocity_limit} rad/s')
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            i = list(msg.name).index(JOINT)
+            x1, x2 = msg.position[i], msg.velocity[i]
+        except (ValueError, IndexError):
+            self._reject(f'joint_states without position and velocity of {JOINT!r}')
+            x1 = x2 = math.nan
+        ns = stamp_ns(msg.header.stamp)
+        if self._last_ns is not None and ns <= self._last_ns:
+            self._reject('out-of-order or repeated joint_states stamp')
+            return
+        dt = 0.0 if self._last_ns is None else (ns - self._last_ns) * 1e-9
+        self._last_ns = ns
+        if not (math.isfinite(x1) and math.isfinite(x2)):
+            # no state to check the limits against: the experiment ends, safely
+            if not self.exc.done:
+                self.exc.stop('no valid joint state (non-finite or missing)')
+            v = self.cfg.safe_voltage
+        else:
+            v = self.exc.step(x1, x2, 0.0, 0.0, 0.0, None, dt).v_cmd
+        self._steps += 1
+        self._v = v
+        self._cmd.header.stamp = msg.header.stamp
+        self._cmd.effort = array('d', (v,))
+        self.pub_stamped.publish(self._cmd)
+        if self.pub_plain is not None:
+            self._plain.data = v
+            self.pub_plain.publish(self._plain)
+        if self.exc.done and not self._ended_logged:
+            self._ended_logged = True
+            if self.exc.stopped:
+                self.get_logger().error(f'experiment stopped at t = {self.exc.t:.3f} s: '
+                                        f'{self.exc.stopped}; commanding the safe voltage '
+                                        f'{self.cfg.safe_voltage} V')
+            else:
+                self.get_logger().info(f'experiment complete ({self.exc.t:.3f} s); holding the '
+                                       f'safe voltage {self.cfg.safe_voltage} V')
+
+    def _reject(self, why: str) -> None:
+        self._rejected += 1
+        if self._rejected == 1 or self._rejected % 1000 == 0:
+            self.get_logger().warn(f'input not used: {why} ({self._rejected} so far)')
+
+    def _diagnostics(self) -> None:
+        e = self.exc
+        st = DiagnosticStatus(name='excitation: experiment', hardware_id=JOINT)
+        if e.stopped:
+            st.level, st.message = DiagnosticStatus.ERROR, f'stopped: {e.stopped}'
+        elif e.done:
+            st.level, st.message = DiagnosticStatus.OK, 'complete: holding the safe voltage'
+        elif not self._steps:
+            st.level, st.message = DiagnosticStatus.WARN, 'waiting for joint_states'
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = f'running: {e.t:.1f} of {self.cfg.duration} s'
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            ('t', f'{e.t:.3f}'), ('steps', self._steps), ('command_v', f'{self._v:.6g}'),
+            ('rejected_inputs', self._rejected), ('done', 'yes' if e.done else 'no'),
+            ('stopped', e.stopped or 'no'), ('form', self.cfg.form))]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+
+def _help() -> str:
+    sc = load_scenario(DEFAULT_SCENARIO)
+    return usage('excitation', __doc__ or '',
+                 [(sc.excitation, 'excitation'), (ExcitationNodeSettings(), 'node')])
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run pam_control excitation``."""
+    return spin(ExcitationNode, args, _help)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
