@@ -1,0 +1,115 @@
+"""Bring-up from data over DDS, in lockstep: excite -> bag -> pam-identify -> the closed loop
+configured from the identified file, on both muscles; the excitation's limits; the end-stop
+latch of the controller node.
+
+Lockstep runs are deterministic, so the targets hold on a loaded machine; the timeouts are wide.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from pam_control.core.model import derived_coefficients
+from pam_control.core.scenario import load_scenario
+
+import dds
+
+pytestmark = pytest.mark.dds
+
+
+def pam_run(out, *args, timeout=400):
+    return subprocess.run([sys.executable, '-m', 'pam_control.cli.run', *args, '--out',
+                           str(out)], env=dds.env(), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def identify(bag, out, report):
+    return subprocess.run([sys.executable, '-m', 'pam_control.cli.identify', str(bag), '--out',
+                           str(out), '--report', str(report)], capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.mark.parametrize('muscle', ['physical', 'dmsp10'])
+def test_bring_up_from_data_over_dds_on_both_muscles(tmp_path, muscle):
+    sin, step = f'{muscle}_sin', f'{muscle}_step'
+    r = pam_run(tmp_path / 'excite', sin, '--excite', '--record', '--set',
+                'excitation.duration=20.0', '--set', 'node.lockstep_timeout=10.0')
+    assert r.returncode == 0, dds.explain(r, tmp_path / 'excite')
+    assert 'experiment complete' in (tmp_path / 'excite' / 'excitation.log').read_text()
+    ident = tmp_path / 'identified.yaml'
+    r = identify(tmp_path / 'excite' / 'bag', ident, tmp_path / 'fit')
+    assert r.returncode == 0, r.stdout + r.stderr
+    fit = json.loads((tmp_path / 'fit' / 'fit.json').read_text())
+    true = derived_coefficients(load_scenario(sin).plant.physical)
+    assert abs(fit['fit']['b0'] / true.b0 - 1.0) < 0.15, (fit['fit']['b0'], true.b0)
+    params = yaml.safe_load(ident.read_text())['/**/adaptive_controller']['ros__parameters']
+    for name in (sin, step):
+        out = tmp_path / name
+        r = pam_run(out, name, '--params-file', str(ident), '--report', '--set',
+                    'node.lockstep_timeout=10.0')
+        assert r.returncode == 0, dds.explain(r, out)
+        log = (out / 'adaptive_controller.log').read_text()
+        # the controller runs on the identified b0, not the plant's
+        b0 = float(re.search(r'b0 = ([0-9.eE+-]+),', log).group(1))
+        assert b0 == pytest.approx(params['controller.b0'], rel=1e-5)
+        assert abs(b0 / true.b0 - 1.0) > 1e-4
+        m = json.loads((out / 'report' / 'metrics.json').read_text())
+        assert m['bounded'], m
+        if name == sin:
+            assert m['rms_error'] <= 0.02, m['rms_error']
+        else:
+            assert m['saturation_fraction'] < 0.2, m
+            assert 'end-stop latch' not in log
+
+
+def test_the_excitation_node_stops_at_its_position_limit(tmp_path):
+    col = dds.Collector(tmp_path, topics=['joint_states', 'valve_command', 'diagnostics'])
+    try:
+        r = pam_run(tmp_path / 'run', 'physical_sin', '--excite', '--duration', '6', '--set',
+                    'excitation.position_limit=0.05', '--set', 'excitation.safe_voltage=0.25',
+                    '--set', 'excitation.duration=5.0', '--set', 'node.wait_for_subscribers=2',
+                    '--set', 'node.lockstep_timeout=10.0')
+        assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
+    finally:
+        data = col.stop()
+    log = (tmp_path / 'run' / 'excitation.log').read_text()
+    assert 'experiment stopped' in log and 'position_limit' in log, log
+    diag = [d for d in data['diagnostics'] if d[2].startswith('excitation')]
+    assert any(d[3] == 2 and 'position_limit' in d[4] for d in diag), diag
+    # the collector is best effort, outside the loop: on a loaded machine it may miss some
+    cmds = [c[2] for c in data['valve_command']]
+    assert len(cmds) > 500 and all(c == 0.25 for c in cmds[-300:])
+    assert max(abs(c - 0.25) for c in cmds) <= 1.0 + 1e-9     # never beyond its amplitude
+
+
+@pytest.mark.parametrize('action', ['report', 'safe_voltage'])
+def test_the_controller_reports_an_end_stop_latch(tmp_path, action):
+    # a reference beyond the end stop (+-1.25 rad): the joint pins there with the valve
+    # saturated; after node.latch_timeout the controller says so, and acts per latch_action
+    col = dds.Collector(tmp_path, topics=['joint_states', 'valve_command', 'diagnostics'])
+    try:
+        r = pam_run(tmp_path / 'run', 'physical_step', '--duration', '6', '--composed', '--set',
+                    'reference.final=1.4', '--set', 'node.latch_timeout=1.0', '--set',
+                    f'node.latch_action={action}', '--set', 'node.wait_for_subscribers=2',
+                    '--set', 'node.lockstep_timeout=10.0')
+        assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
+    finally:
+        data = col.stop()
+    log = (tmp_path / 'run' / 'loop.log').read_text()
+    assert 'end-stop latch: the joint has been still' in log, log[-3000:]
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    assert any(d[3] == 2 and 'end-stop latch' in d[4] for d in ctrl), ctrl
+    assert max(int(d[5]['latch_events']) for d in ctrl) >= 1
+    cmds = [c[2] for c in data['valve_command']]
+    if action == 'safe_voltage':
+        assert 'diverged: end-stop latch' in log
+        assert len(cmds) > 500 and all(c == 0.0 for c in cmds[-300:])
+    else:
+        assert 'still controlling' in log
+        assert len(cmds) > 500 and all(c > 4.9 for c in cmds[-300:])      # saturated toward the stop, as before
