@@ -112,4 +112,5 @@ def test_the_controller_reports_an_end_stop_latch(tmp_path, action):
         assert len(cmds) > 500 and all(c == 0.0 for c in cmds[-300:])
     else:
         assert 'still controlling' in log
-        assert len(cmds) > 500 and all(c > 4.9 for c in cmds[-300:])      # saturated toward the stop, as before
+        # saturated toward the stop, as before
+        assert len(cmds) > 500 and all(c > 4.9 for c in cmds[-300:])
