@@ -364,6 +364,8 @@ def main() -> None:
     n_dask = args.dask_draws if args.dask_draws is not None else (100 if args.quick else 1000)
     sweeps = dask_md(n_dask) if n_dask > 0 else []
     faults = [] if args.skip_dds else faults_md()
+    from bench_bringup import bringup_md
+    bringup = bringup_md()
     cmd = 'python benchmarks/report.py' + (' --quick' if args.quick else '') + \
         (f' --mc {args.mc}' if args.mc is not None else '') + \
         (' --skip-dds' if args.skip_dds else '')
@@ -372,7 +374,7 @@ def main() -> None:
             f'{time.monotonic() - t0:.0f} s. Machine: {machine()}.', '',
             'Every figure below comes from that one run; rerun the command to check them. The '
             'DDS figures depend on the load of the machine (2 shared cores here).', '']
-    md = (head + quality_md(rows, pids, tuning) + mc + sweeps + speed + faults
+    md = (head + quality_md(rows, pids, tuning) + bringup + mc + sweeps + speed + faults
           + targets_md(rows, fig))
     text = '\n'.join(md) + '\n'
     out = Path(args.out)

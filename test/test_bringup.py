@@ -296,3 +296,12 @@ def test_pam_identify_refuses_bad_input_with_a_clear_message(tmp_path):
         assert abs(rep['errors_percent']['b0']) < 15.0, rep
     else:
         assert r.returncode == 3 and 'cannot identify' in r.stderr, r.stderr
+
+
+def test_pam_identify_names_the_missing_topic_of_a_bag(tmp_path):
+    from test_bag_io import _write_bag
+    _write_bag(tmp_path / 'bag')          # joint_states and valve_command, no valve_applied
+    r = _cli('pam_control.cli.identify', str(tmp_path / 'bag'), '--out', str(tmp_path / 'x.yaml'))
+    assert r.returncode == 2, r.stderr
+    assert 'no valve_applied messages' in r.stderr and 'joint_states' in r.stderr, r.stderr
+    assert 'Traceback' not in r.stderr and not (tmp_path / 'x.yaml').exists()

@@ -181,11 +181,20 @@ def test_wheel(venv, tmp_path):
             '--set', 'node.lockstep_timeout=10.0', '--out', 'run'], env=env, cwd=work)
         assert json.loads((work / 'run' / 'loop_stats.json').read_text()
                           )['commands_received'] == 2001
+        # the bring-up, offline: excite, identify, close the loop from the file
+        sh([str(b / 'pam-sim'), 'physical_sin', '--excite', '--no-plots', '--set',
+            'excitation.duration=10.0', '--out', 'excite'], env=env, cwd=work)
+        sh([str(b / 'pam-identify'), 'excite', '--out', 'identified.yaml', '--report', 'fit'],
+           env=env, cwd=work)
+        assert (work / 'fit' / 'validation.png').exists()
+        sh([str(b / 'pam-sim'), 'physical_sin', '--params-file', 'identified.yaml', '--set',
+            'sim.duration=2.0', '--out', 'closed'], env=env, cwd=work)
+        assert json.loads((work / 'closed' / 'metrics.json').read_text())['bounded'] is True
         sh([str(b / 'pam-report'), 'run/bag', '--out', 'report2'], env=env, cwd=work)
         assert (work / 'report2' / 'metrics.json').exists()
         sh([str(b / 'replay'), 'run/bag', '--rate', '20', '--topics', 'joint_states'],
            env=env, cwd=work)
-        for name in NODES:
+        for name in (*NODES, 'excitation'):
             text = sh([str(b / name), '--help'], env=env, cwd=work).stdout
             assert 'Parameters' in text and 'usage: ros2 run pam_control' in text, text
         assert 'one process' in sh([str(b / 'loop'), '--help'], env=env, cwd=work).stdout
@@ -219,7 +228,7 @@ def test_colcon_workspace(venv, tmp_path, symlink):
     assert (share / 'package.xml').exists() and (share / 'launch' / 'pam_loop.launch.py').exists()
     assert {p.name for p in (share / 'config').glob('*.yaml')} >= {
         'case1_sin.yaml', 'case1_exp.yaml', 'case2_sin.yaml', 'case2_exp.yaml',
-        'physical_sin.yaml', 'physical_step.yaml'}
+        'physical_sin.yaml', 'physical_step.yaml', 'dmsp10_sin.yaml', 'dmsp10_step.yaml'}
     bindir = prefix / 'lib' / 'pam_control'
     assert {p.name for p in bindir.iterdir()} == EXECUTABLES
     senv = sourced(ws, venv)             # with this test's domain, localhost only (dds.env)
@@ -239,8 +248,10 @@ def test_colcon_workspace(venv, tmp_path, symlink):
     # every executable, as ros2 run starts it, then SIGINT
     runs = out / 'each'
     runs.mkdir()
-    cmds = {n: [str(bindir / n)] for n in NODES}                 # no arguments: defaults
+    cmds = {n: [str(bindir / n)] for n in (*NODES, 'excitation')}   # no arguments: defaults
     cmds['recorder'] += ['--ros-args', '-p', 'output:=bag']
+    sh([str(bindir / 'pam-sim'), 'dmsp10_sin', '--excite', '--no-plots', '--set',
+        'excitation.duration=8.0', '--out', str(runs / 'excite')], env=senv, cwd=runs)
     cmds.update({
         'replay': [str(bindir / 'replay'), str(out / 'loop' / 'bag'), '--rate', '0.2'],
         'pam-sim': [str(bindir / 'pam-sim'), 'physical_sin', '--out', 'sim'],
@@ -248,6 +259,8 @@ def test_colcon_workspace(venv, tmp_path, symlink):
         'pam-montecarlo': [str(bindir / 'pam-montecarlo'), '--n', '50', '--controllers',
                            'paper_sign,paper_remedy', '--out', 'mc'],
         'pam-report': [str(bindir / 'pam-report'), str(out / 'loop' / 'bag'), '--out', 'rep'],
+        'pam-identify': [str(bindir / 'pam-identify'), str(runs / 'excite'), '--out',
+                         'identified.yaml'],
     })
     procs = {n: start(c, senv, runs, runs / f'{n}.log') for n, c in cmds.items()}
     # pam-run and loop start their own three nodes: each on a domain of its own

@@ -19,7 +19,7 @@ from pam_control.bag_io import BagError, describe, loop_series, read_bag
 from pam_control.cli.sim import write_outputs
 from pam_control.core.errors import ConfigError
 from pam_control.core.metrics import compute_metrics
-from pam_control.core.scenario import load_scenario
+from pam_control.core.scenario import load_scenario, params_file_overrides
 from pam_control.core.simulator import resolved_parameters
 
 
@@ -40,7 +40,12 @@ def main(argv: list[str] | None = None) -> int:
         info, messages = read_bag(args.bag)
         data = loop_series(messages)
         name = args.scenario or info.custom_data.get('scenario', 'case1_sin')
-        overrides = json.loads(info.custom_data.get('overrides', '[]')) + args.overrides
+        # the run's params files (pam-run --params-file, e.g. an identified controller) come
+        # before its --set overrides, as in the run; a file that is gone is skipped
+        files = [f for f in json.loads(info.custom_data.get('params_files', '[]'))
+                 if Path(f).exists()]
+        overrides = ([o for f in files for o in params_file_overrides(f)]
+                     + json.loads(info.custom_data.get('overrides', '[]')) + args.overrides)
         sc = load_scenario(name, [o for o in overrides if o.split('.')[0] in
                                   ('plant', 'controller', 'reference', 'metrics', 'sim')])
     except (BagError, ConfigError) as exc:

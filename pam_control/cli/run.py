@@ -179,8 +179,11 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         extra['recorder'] = {'output': str((out / 'bag').resolve()), 'storage': storage,
                              'use_sim_time': mode == 'lockstep',
                              'qos': 'best_effort' if best_effort else 'reliable',
-                             'custom_data': json.dumps({'scenario': scenario, 'mode': mode,
-                                                        'overrides': json.dumps(overrides)})}
+                             'custom_data': json.dumps({
+                                 'scenario': scenario, 'mode': mode,
+                                 'overrides': json.dumps(overrides),
+                                 'params_files': json.dumps([str(p) for p in params_files]),
+                                 'excite': str(excite).lower()})}
     params_file.write_text(yaml.safe_dump(node_params(scenario, mode, duration, overrides,
                                                       extra), sort_keys=False))
     env = child_env(domain_id)
