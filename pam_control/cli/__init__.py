@@ -1,4 +1,4 @@
-"""Console scripts: pam-sim, pam-reproduce, pam-run, pam-report."""
+"""Console scripts: pam-sim, pam-reproduce, pam-run, pam-report, pam-montecarlo, pam-identify."""
 
 from __future__ import annotations
 

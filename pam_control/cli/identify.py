@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from pam_control.bag_io import BagError, read_bag, role, stamp_ns
+from pam_control.cli import interruptible
 from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
                                        controller_parameters, fit)
 
@@ -191,6 +192,7 @@ def figure(fit_: Any, path: Path) -> None:
     plt.close(fig)
 
 
+@interruptible('pam-identify')
 def main(argv: list[str] | None = None) -> int:
     """Entry point of pam-identify."""
     ap = argparse.ArgumentParser(prog='pam-identify', description=__doc__,
