@@ -49,20 +49,31 @@ def closed(name: str, params: dict) -> dict:
     return simulate(load_scenario(data, [f'{k}={v}' for k, v in params.items()])).metrics
 
 
-def adapt_time(sin: str, p: object, params: dict, true_d1: float) -> tuple[float, float]:
-    """Start and centre d1_hat, d2_hat at twice the fit: time for |d1_hat - d1| to halve, and
+def adapt_time(sin: str, p: object, params: dict, true: object, centres: bool
+               ) -> list[tuple[float, float, float]]:
+    """Start d1_hat, d2_hat at twice the fit (a stiffness wrong by 2x), and with ``centres``
+    centre the leakage there too: the time for |d1_hat - d1| and |d2_hat - d2| to halve, and
     the rms error; with the time constants, and with the paper's rates (eta = 1)."""
-    wrong = {'controller.adaptation.d10': 2 * p.d1, 'controller.adaptation.d20': 2 * p.d2,
-             'controller.initial.d1_hat': 2 * p.d1, 'controller.initial.d2_hat': 2 * p.d2}
+    wrong = {'controller.initial.d1_hat': 2 * p.d1, 'controller.initial.d2_hat': 2 * p.d2}
+    if centres:
+        wrong.update({'controller.adaptation.d10': 2 * p.d1,
+                      'controller.adaptation.d20': 2 * p.d2})
     out = []
     for extra in ({}, {'controller.adaptation.tau_d1': 0.0, 'controller.adaptation.tau_d2': 0.0,
                        'controller.adaptation.tau_leak': 0.0}):
         ov = [f'{k}={v}' for k, v in {**params, **wrong, **extra}.items()]
         r = simulate(load_scenario(sin, ov))
-        err = np.abs(r['d1_hat'] - true_d1)
-        below = np.nonzero(err < 0.5 * err[0])[0]
-        out.append((r['t'][below[0]] if len(below) else math.inf, r.metrics['rms_error']))
-    return out[0], out[1]
+        halves = []
+        for name, target in (('d1_hat', true.d1), ('d2_hat', true.d2)):
+            err = np.abs(r[name] - target)
+            below = np.nonzero(err < 0.5 * err[0])[0]
+            halves.append(r['t'][below[0]] if len(below) else math.inf)
+        out.append((*halves, r.metrics['rms_error']))
+    return out
+
+
+def _t(x: float) -> str:
+    return 'never' if x == math.inf else f'{x:.2f} s'
 
 
 def bringup_md() -> list[str]:
@@ -106,15 +117,18 @@ def bringup_md() -> list[str]:
                           f'{100 * m["saturation_fraction"]:.1f} % | '
                           f'{m["longest_pinned_s"]:.2f} s |')
     md += ['', 'Adaptation on a physical scale: the controller from the fit, but d1_hat, d2_hat '
-           'started *and* centred at twice the fit (a stiffness wrong by 2x); time for '
-           '|d1_hat - d1| to halve, and the rms error of the sine:', '',
-           '| muscle | time constants (tau 2 s, leak 30 s) | paper rates (eta = 1, l = 0.1) |',
-           '|---|---|---|']
+           'started at twice the fit (a stiffness wrong by 2x), and in the second row of each '
+           'muscle centred there too (the leakage pulls toward the wrong values); 20 s of the '
+           'sine. Time for |d1_hat - d1| and |d2_hat - d2| to halve (d1, d2 of (9)), and the rms '
+           'error:', '',
+           '| muscle | wrong | time constants (tau 2 s, leak 30 s): d1, d2, rms | paper rates '
+           '(eta = 1, l = 0.1): d1, d2, rms |', '|---|---|---|---|']
     for muscle, (sin, _) in MUSCLES.items():
         sc, p, params, true = results[muscle]
-        (ta, ra), (tb, rb) = adapt_time(sin, p, params, true.d1)
-        md.append(f'| {muscle} | {ta:.2f} s, rms {ra:.4f} rad | '
-                  f'{"never" if tb == math.inf else f"{tb:.2f} s"}, rms {rb:.4f} rad |')
+        for centres in (False, True):
+            (a1, a2, ra), (b1, b2, rb) = adapt_time(sin, p, params, true, centres)
+            md.append(f'| {muscle} | {"start and centres" if centres else "start"} | '
+                      f'{_t(a1)}, {_t(a2)}, {ra:.4f} rad | {_t(b1)}, {_t(b2)}, {rb:.4f} rad |')
     md += ['', f'({time.time() - t0:.0f} s)', '']
     return md
 

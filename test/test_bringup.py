@@ -184,29 +184,42 @@ def test_time_constants_set_the_rates_and_leakage_of_28():
     assert Adaptation().effective(20.0) is not None and Adaptation().effective(20.0).eta_d1 == 1.0
 
 
-def test_a_stiffness_wrong_by_2x_is_corrected_within_a_second_on_the_second_muscle():
-    # dmsp10_sin, the controller from a fit, but started and centred at twice the stiffness
-    # (d1 and d2 both 2x): with the time constants d1_hat halves its error in < 1 s (measured
-    # 0.48 s) and tracking stays within 0.02 rad; the paper's rates (eta = 1) do not.
+def _halving(res, name, target):
+    err = np.abs(res[name] - target)
+    below = np.nonzero(err < 0.5 * err[0])[0]
+    return res['t'][below[0]] if len(below) else math.inf
+
+
+@pytest.mark.parametrize('centres', [False, True], ids=['start', 'start_and_centres'])
+def test_a_stiffness_wrong_by_2x_is_corrected_within_a_second_on_the_second_muscle(centres):
+    # dmsp10_sin, the controller from a fit, but d1_hat, d2_hat started at twice the fit (and,
+    # second case, centred there: the leakage pulls toward the wrong values). With the time
+    # constants d1_hat halves its error in < 1 s (measured 0.47 s) and the sine is tracked
+    # within 0.02 rad; with a right centre d2_hat halves its error in < 5 s (3.56 s); the
+    # paper's rates (eta = 1) take > 3 s for d1_hat (5.70 s), never with the wrong centres.
     sc, _, r = run_excitation('dmsp10_sin')
     d = r.data
     p = fit(d['t'], d['x1'], d['x2'], d['u_applied'], d['v_cmd'])
     params = controller_parameters(p, 1000.0)
-    wrong = {'controller.adaptation.d10': 2 * p.d1, 'controller.adaptation.d20': 2 * p.d2,
-             'controller.initial.d1_hat': 2 * p.d1, 'controller.initial.d2_hat': 2 * p.d2}
-    true_d1 = derived_coefficients(sc.plant.physical).d1
-    results = {}
+    wrong = {'controller.initial.d1_hat': 2 * p.d1, 'controller.initial.d2_hat': 2 * p.d2}
+    if centres:
+        wrong.update({'controller.adaptation.d10': 2 * p.d1,
+                      'controller.adaptation.d20': 2 * p.d2})
+    true = derived_coefficients(sc.plant.physical)
+    out = {}
     for label, extra in (('tau', {}), ('paper', {'controller.adaptation.tau_d1': 0.0,
                                                  'controller.adaptation.tau_d2': 0.0,
                                                  'controller.adaptation.tau_leak': 0.0})):
         ov = [f'{k}={v}' for k, v in {**params, **wrong, **extra}.items()]
         res = simulate(load_scenario('dmsp10_sin', ov + ['sim.duration=20']))
-        err = np.abs(res['d1_hat'] - true_d1)
-        below = np.nonzero(err < 0.5 * err[0])[0]
-        results[label] = (res['t'][below[0]] if len(below) else math.inf,
-                          res.metrics['rms_error'])
-    assert results['tau'][0] < 1.0 and results['tau'][1] < 0.02, results
-    assert results['paper'][0] > 5.0 and results['paper'][1] > 0.02, results
+        out[label] = (_halving(res, 'd1_hat', true.d1), _halving(res, 'd2_hat', true.d2),
+                      res.metrics['rms_error'])
+    assert out['tau'][0] < 1.0 and out['tau'][2] < 0.02, out
+    assert out['paper'][0] > 3.0, out
+    if centres:
+        assert out['paper'][0] == math.inf and out['paper'][2] > 0.02, out
+    else:
+        assert out['tau'][1] < 5.0, out
 
 
 def test_the_controller_runs_the_effective_rates():

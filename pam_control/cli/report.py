@@ -18,6 +18,7 @@ from pam_control.cli import interruptible
 from pam_control.bag_io import BagError, describe, loop_series, read_bag
 from pam_control.cli.sim import write_outputs
 from pam_control.core.errors import ConfigError
+from pam_control.core.latch import longest_pinned
 from pam_control.core.metrics import compute_metrics
 from pam_control.core.scenario import load_scenario, params_file_overrides
 from pam_control.core.simulator import resolved_parameters
@@ -57,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     data['t'] = t
     m = compute_metrics(t, data['e'], data['u_applied'], data['v_cmd'],
                         t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band)
+    # the end-stop latch of core.latch, as the offline simulator reports it
+    m['longest_pinned_s'] = longest_pinned(t, data['x2'], data['e'], data['v_cmd'],
+                                           data['u_applied'], sc.controller.v_limit)
     m['parameters'] = resolved_parameters(sc)
     m['bag'] = {'path': str(args.bag), 'topics': info.counts, 'recovered': info.recovered}
     write_outputs(data, m, args.out, args.format, not args.no_plots, title=f'{sc.name} (bag)')
