@@ -223,6 +223,9 @@ def resolved_parameters(sc: Scenario) -> dict[str, Any]:
     """Every parameter of the run, with b0 resolved and, for the physical joint, (9) derived."""
     out: dict[str, Any] = to_dict(sc)
     out['controller']['b0_resolved'] = resolve_b0(sc)
+    eff = sc.controller.adaptation.effective(sc.controller.gains.c2)
+    out['controller']['adaptation_effective'] = {k: getattr(eff, k) for k in
+                                                 ('eta_d1', 'eta_d2', 'l_d1', 'l_d2')}
     if sc.plant.physical is not None:
         for conv in ('eq3', 'eq9'):
             out['plant']['physical'][f'derived_{conv}'] = \
