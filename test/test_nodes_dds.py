@@ -37,17 +37,21 @@ def series(collected, topic, name):
     return np.array([r[1] for r in recs]), np.array([r[3][i] for r in recs])
 
 
-@pytest.mark.parametrize('composed', [False, True], ids=['separate', 'composed'])
-def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, composed):
-    # case1_sin for 12 s in lockstep. The loop itself must complete every step (the plant's own
-    # count: 12001 samples, 12001 commands, no time-out), and every sample the collector
-    # received must equal the offline run (same RK4, same ZOH, same controller code) at its
-    # stamp to 1e-9. The collector is not part of the loop: on a starved machine it may miss a
-    # few samples, so it must hold 90 % of them, not all. The error after t = 10 s stays within
-    # the offline bound of test_scenarios (rms < 0.03 rad).
+@pytest.mark.parametrize('scenario, composed', [('case1_sin', False), ('case1_sin', True),
+                                                ('physical_sin', True)],
+                         ids=['separate', 'composed', 'physical_composed'])
+def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenario, composed):
+    # case1_sin (and physical_sin, composed) for 12 s in lockstep. The plant's t and the
+    # reference's sample times are the offline simulator's very floats: the psi_sgn term of (26)
+    # (slope 1/delta0^4) turns a last-bit difference into 1e-6 rad within seconds. The loop itself
+    # must complete every step (the plant's own count: 12001 samples, 12001 commands, no time-out),
+    # and every sample the collector received must equal the offline run (same RK4, same ZOH, same
+    # controller code) at its stamp to 1e-9. The collector is not part of the loop: on a starved
+    # machine it may miss a few samples, so it must hold 90 % of them, not all. The error after t =
+    # 10 s stays within the offline bound of test_scenarios (rms < 0.03 rad).
     col = dds.Collector(tmp_path, topics=['joint_states', 'controller_state'])
     try:
-        r = pam_run(tmp_path, 'case1_sin', '--duration', '12',
+        r = pam_run(tmp_path, scenario, '--duration', '12',
                     '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0',
                     *(['--composed'] if composed else []))
         assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
@@ -56,7 +60,7 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, compos
     stats = json.loads((tmp_path / 'run' / 'loop_stats.json').read_text())
     assert stats['joint_states_published'] == 12001 and stats['commands_received'] == 12001
     assert stats['lockstep_timeouts'] == 0 and stats['ignored_commands'] == 0
-    off = simulate(load_scenario('case1_sin', ['sim.duration=12.0']))
+    off = simulate(load_scenario(scenario, ['sim.duration=12.0']))
 
     def by_stamp(stamps):
         k = np.rint(np.asarray(stamps) * 1000).astype(int)

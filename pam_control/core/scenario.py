@@ -118,13 +118,18 @@ def scenario_names() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith('.yaml'))
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+def _parse_file(path: Path) -> Any:
+    """A YAML file's content; a file that cannot be read or parsed is a ConfigError."""
     try:
-        data = yaml_load(path.read_text())
+        return yaml_load(path.read_text())
     except OSError as exc:
         raise ConfigError(str(path), f'cannot read: {exc.strerror}') from exc
     except yaml.YAMLError as exc:
         raise ConfigError(str(path), f'invalid YAML: {exc}') from exc
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    data = _parse_file(path)
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -210,12 +215,7 @@ def params_file_overrides(path: str | Path, node: str = 'adaptive_controller') -
         ConfigError: a file that cannot be read or is not a params file.
     """
     p = Path(path)
-    try:
-        data = yaml_load(p.read_text())
-    except OSError as exc:
-        raise ConfigError(str(p), f'cannot read: {exc.strerror}') from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(p), f'invalid YAML: {exc}') from exc
+    data = _parse_file(p)
     if not isinstance(data, dict):
         raise ConfigError(str(p), 'a params file holds a mapping of node names')
     out: list[str] = []

@@ -339,7 +339,9 @@ class PlantSim(Node):
 
     def _lockstep_publish(self) -> None:
         """Publish /clock, valve_applied and joint_states of step k, then await its command."""
-        self.t = self._k / self.settings.control_rate
+        # k * (1 / rate), the very float of the offline simulator's t (k / rate can differ in
+        # the last bit, and the psi_sgn term of (26) amplifies a last-bit difference)
+        self.t = self._k * (1.0 / self.settings.control_rate)
         s_to_stamp(self.t, self._clock_msg.clock)
         self._step_ns = stamp_ns(self._clock_msg.clock)   # = the joint state's stamp
         self.pub_clock.publish(self._clock_msg)

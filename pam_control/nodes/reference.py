@@ -80,11 +80,20 @@ class Reference(Node):
     def _set(self, cfg: ReferenceConfig) -> None:
         self.ref = make_reference(cfg)
 
-    def _publish(self, t: float, stamp) -> None:  # noqa: ANN001 - builtin_interfaces/Time
-        """The window [t, t + (points - 1) * point_period], stamped ``stamp`` (time t)."""
+    def _publish(self, t: float, stamp, on_grid: bool = False) -> None:  # noqa: ANN001
+        """The window [t, t + (points - 1) * point_period], stamped ``stamp`` (time t).
+
+        ``on_grid`` (sim time): t is a multiple k0 of point_period, and sample i is evaluated
+        at (k0 + i) * point_period, the very float the offline simulator uses for step k0 + i
+        (t + i * h can differ from it in the last bit, and the psi_sgn term of (26), of slope
+        1/delta0^4 at 0, amplifies that into a different run).
+        """
         ref, h = self.ref, self.settings.point_period
+        k0 = round(t / h) if on_grid else 0
+        if on_grid and abs(k0 * h - t) > 1e-9:
+            on_grid = False
         for i, p in enumerate(self._msg.points):
-            y, yd, ydd = ref(t + i * h)
+            y, yd, ydd = ref((k0 + i) * h if on_grid else t + i * h)
             p.positions, p.velocities, p.accelerations = [y], [yd], [ydd]
         self._msg.header.stamp = stamp
         self.pub.publish(self._msg)
@@ -94,7 +103,7 @@ class Reference(Node):
         ns = stamp_ns(msg.clock)
         if self._next_ns is None or ns >= self._next_ns - 1000:     # 1 us: stamps are rounded
             self._next_ns = ns + self._period_ns
-            self._publish(stamp_to_s(msg.clock), msg.clock)
+            self._publish(stamp_to_s(msg.clock), msg.clock, on_grid=True)
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()
