@@ -431,13 +431,14 @@ class AdaptiveController(Node):
         self._command(msg, sig.v_cmd)
         if u is not None and self._last_sig is not None:
             self._sat_window.append(abs(u - self._last_sig.v_cmd) > 1e-9 * max(1.0, abs(u)))
-        if self._last_sig is not None:
+        la = self._latch
+        # a moving joint cannot be pinned: only a still one (or a stretch to end) is checked
+        if self._last_sig is not None and (abs(x2) < la.velocity or la.since is not None):
             # u answers the command of the last step
-            was = self._latch.latched
-            if self._latch.update(ns * 1e-9, x2, sig.e, self._last_sig.v_cmd, u,
-                                  self.cfg.v_limit):
+            was = la.latched
+            if la.update(ns * 1e-9, x2, sig.e, self._last_sig.v_cmd, u, self.cfg.v_limit):
                 self._latched(x1, x2, sig.e, self._last_sig.v_cmd, u)
-            elif was and not self._latch.latched:
+            elif was and not la.latched:
                 self.get_logger().info(f'end-stop latch cleared: the joint moves or the valve '
                                        f'is no longer saturated (x1={x1:.4g}, x2={x2:.4g})')
         self._last_sig = sig
