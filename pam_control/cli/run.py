@@ -223,7 +223,9 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
                           f'see {log_of["plant_sim"]}', file=sys.stderr)
                     code = 1
                 break
-            dead = [n for n, p in procs.items() if p.poll() is not None]
+            # the plant (or the composed loop) ending is the normal end, seen above on the next
+            # pass: it may exit between the two polls, and then it has not died
+            dead = [n for n, p in procs.items() if n != 'plant_sim' and p.poll() is not None]
             if dead:
                 print(f'pam-run: {dead[0]} died (exit {procs[dead[0]].returncode}); stopping; '
                       f'see {log_of[dead[0]]}', file=sys.stderr)
