@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -281,8 +280,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _json(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
+    """numpy scalars for json.dumps (Fit.summary already turns non-finite floats to None)."""
     if isinstance(x, np.generic):
         return x.item()
     raise TypeError(type(x).__name__)
