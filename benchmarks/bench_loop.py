@@ -37,18 +37,20 @@ def cpu_seconds(pid: int) -> float:
 
 
 def run_loop(rate: float = 1000.0, duration: float = 60.0, lockstep: bool = False,
-             scenario: str = 'physical_sin', composed: bool = False) -> dict:
-    """Run one loop (separate processes, or one composed process); its figures as a dict,
-    with the machine's load during the run (``machine``)."""
+             scenario: str = 'physical_sin', composed: bool = False,
+             dds_delivery: bool = False) -> dict:
+    """Run one loop (separate processes, or one composed process, whose nodes deliver to each
+    other intra-process unless ``dds_delivery``); its figures as a dict, with the machine's load
+    during the run (``machine``)."""
     with LoadWatch() as watch:
-        r = _run_loop(rate, duration, lockstep, scenario, composed)
+        r = _run_loop(rate, duration, lockstep, scenario, composed, dds_delivery)
     r['machine'] = watch.result
     r['machine_line'] = watch.line()
     return r
 
 
 def _run_loop(rate: float, duration: float, lockstep: bool, scenario: str,
-              composed: bool) -> dict:
+              composed: bool, dds_delivery: bool) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix='pam_bench_'))
     stats = tmp / 'stats.json'
     mode = 'lockstep' if lockstep else 'wall'
@@ -62,7 +64,8 @@ def _run_loop(rate: float, duration: float, lockstep: bool, scenario: str,
     c1: dict = {}
     try:
         if composed:       # one process; its CPU is the loop's, under plant_sim's key
-            procs['loop'] = start_node('loop', params, tmp / 'loop.log', env)
+            procs['loop'] = start_node('loop', params, tmp / 'loop.log', env,
+                                       args=['--dds-delivery'] if dds_delivery else [])
         else:
             for name in ('adaptive_controller', 'reference', 'plant_sim'):
                 procs[name] = start_node(name, params, tmp / f'{name}.log', env)
@@ -89,7 +92,7 @@ def _run_loop(rate: float, duration: float, lockstep: bool, scenario: str,
         elif n in ('plant_sim', 'loop'):
             cpu[n] = 100 * s['cpu_fraction']        # its own count (the process has ended)
     return {'mode': mode, 'composed': composed, 'rate': rate, 'duration': duration,
-            'scenario': scenario,
+            'scenario': scenario, 'delivery': s.get('delivery', 'dds'),
             'published': s['joint_states_published'], 'received': s['commands_received'],
             'lost': s['commands_lost'], 'ignored': s['ignored_commands'],
             'lockstep_timeouts': s['lockstep_timeouts'], 'p50_ms': s['latency_p50_ms'],
@@ -108,9 +111,13 @@ def main() -> None:
     ap.add_argument('--lockstep', action='store_true')
     ap.add_argument('--scenario', default='physical_sin')
     ap.add_argument('--composed', action='store_true', help='the loop executable: one process')
+    ap.add_argument('--dds-delivery', action='store_true',
+                    help='composed: its nodes deliver through DDS, not intra-process')
     args = ap.parse_args()
-    r = run_loop(args.rate, args.duration, args.lockstep, args.scenario, args.composed)
-    print(f'mode {r["mode"]}{" composed" if args.composed else ", separate processes"}, '
+    r = run_loop(args.rate, args.duration, args.lockstep, args.scenario, args.composed,
+                 args.dds_delivery)
+    how = f' composed (delivery {r["delivery"]})' if args.composed else ', separate processes'
+    print(f'mode {r["mode"]}{how}, '
           f'{args.rate:g} Hz, {args.duration:g} s simulated, scenario {args.scenario}; machine '
           f'{os.cpu_count()} cores, Python {sys.version.split()[0]}')
     print(f'  {r["machine_line"]}')

@@ -37,11 +37,13 @@ def series(collected, topic, name):
     return np.array([r[1] for r in recs]), np.array([r[3][i] for r in recs])
 
 
-@pytest.mark.parametrize('scenario, composed', [('case1_sin', False), ('case1_sin', True),
-                                                ('physical_sin', True)],
-                         ids=['separate', 'composed', 'physical_composed'])
+@pytest.mark.parametrize('scenario, composed', [
+    ('case1_sin', []), ('case1_sin', ['--composed']), ('physical_sin', ['--composed']),
+    ('physical_sin', ['--composed', '--dds-delivery'])],
+    ids=['separate', 'composed', 'physical_composed', 'physical_composed_dds'])
 def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenario, composed):
-    # case1_sin (and physical_sin, composed) for 12 s in lockstep. The plant's t and the
+    # case1_sin (and physical_sin, composed: intra-process, and through DDS between its nodes)
+    # for 12 s in lockstep. The plant's t and the
     # reference's sample times are the offline simulator's very floats: the psi_sgn term of (26)
     # (slope 1/delta0^4) turns a last-bit difference into 1e-6 rad within seconds. The loop itself
     # must complete every step (the plant's own count: 12001 samples, 12001 commands, no time-out),
@@ -53,11 +55,12 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenar
     try:
         r = pam_run(tmp_path, scenario, '--duration', '12',
                     '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0',
-                    *(['--composed'] if composed else []))
+                    *composed)
         assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
     finally:
         data = col.stop()
     stats = json.loads((tmp_path / 'run' / 'loop_stats.json').read_text())
+    assert stats['delivery'] == ('intra-process' if composed[-1:] == ['--composed'] else 'dds')
     assert stats['joint_states_published'] == 12001 and stats['commands_received'] == 12001
     assert stats['lockstep_timeouts'] == 0 and stats['ignored_commands'] == 0
     off = simulate(load_scenario(scenario, ['sim.duration=12.0']))

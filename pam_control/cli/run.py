@@ -147,7 +147,8 @@ class _Stop(Exception):
 def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[str],
         timeout: float | None = None, extra: dict[str, dict[str, Any]] | None = None,
         domain_id: int | None = None, record: bool = False, storage: str = 'mcap',
-        composed: bool = False, excite: bool = False, params_files: tuple[Path, ...] = ()
+        composed: bool = False, excite: bool = False, params_files: tuple[Path, ...] = (),
+        dds_delivery: bool = False
         ) -> int:
     """Run the loop; return 0 when the plant finished its duration, non-zero otherwise.
 
@@ -199,9 +200,10 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     code = 0
     try:
         if composed:        # one process; it ends itself with the plant's duration
-            procs['plant_sim'] = start_node('loop', params_file, out / 'loop.log', env,
-                                            args=['--record'] if record else [],
-                                            more_params=params_files)
+            procs['plant_sim'] = start_node(
+                'loop', params_file, out / 'loop.log', env, more_params=params_files,
+                args=(['--record'] if record else []) + (['--dds-delivery'] if dds_delivery
+                                                          else []))
             record = False
         else:
             # controller and reference first, so the plant's first sample finds them listening
@@ -271,6 +273,9 @@ def main(argv: list[str] | None = None) -> int:
                     help='with --record: render figures and metrics from the bag to OUT/report')
     ap.add_argument('--composed', action='store_true',
                     help='every node in one process (the loop executable), on one executor')
+    ap.add_argument('--dds-delivery', action='store_true',
+                    help='with --composed: the nodes deliver to each other through DDS, not '
+                         'intra-process (slower; for comparison)')
     ap.add_argument('--excite', action='store_true',
                     help='the excitation experiment (excitation.*) instead of the controller: '
                          'record it with --record, then pam-identify OUT/bag')
@@ -279,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
                     help='a ROS params file for the nodes, after the scenario (e.g. the '
                          'controller file pam-identify writes); repeatable')
     args = ap.parse_args(argv)
+    if args.dds_delivery and not args.composed:
+        ap.error('--dds-delivery is an option of --composed')
     if args.excite and args.report:
         ap.error('--report renders a controller run; for an excitation run use pam-identify')
     try:
@@ -291,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         code = run(args.scenario, args.out, duration, args.mode, args.overrides,
                    record=args.record or args.report, storage=args.storage,
                    composed=args.composed, excite=args.excite,
-                   params_files=tuple(args.params_files))
+                   params_files=tuple(args.params_files), dds_delivery=args.dds_delivery)
     except ConfigError as exc:
         print(f'pam-run: configuration error: {exc}', file=sys.stderr)
         return 2

@@ -57,6 +57,7 @@ from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_
                                       declare_record, known_parameter_names, load_node_scenario,
                                       parameter_overrides, rebuild, spin, stream_qos, usage,
                                       validated_updates, warn_unknown_parameters)
+from pam_control.nodes.intra import reuses_message
 
 _B0, _B0_SOURCE = 'controller.b0', 'controller.b0_source'
 
@@ -160,22 +161,31 @@ class AdaptiveController(Node):
         qos = stream_qos(self._lockstep, self.settings.loop_qos)
         self.pub_cmd = (self.create_publisher(Float64, 'valve_command', qos)
                         if self.settings.plain_command else None)
-        self._cmd_msg = Float64()
         self.pub_cmd_stamped = self.create_publisher(JointState, 'valve_command_stamped', qos)
-        self._cmd_stamped = JointState(name=[JOINT])
-        self.pub_state = self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS)
+        self._joint_names = [JOINT]
+        # filled in place (below): a subscriber of this process gets a copy (intra-process)
+        self.pub_state = reuses_message(
+            self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
         self.create_subscription(Float64, 'valve_applied', self._on_applied, qos)
         self.create_subscription(JointTrajectory, 'reference', self._on_reference, qos)
         # controller_state: one message whose points are filled in place (publish serializes
-        # at once, so reuse is safe, and building message objects is most of a step's cost)
+        # at once, so reuse is safe, and building message objects is most of a step's cost;
+        # marked above, so a message subscriber in a composed process gets a copy)
         self._state_msg = JointTrajectory(joint_names=list(SIGNAL_NAMES), points=[
             JointTrajectoryPoint() for _ in range(self.settings.state_batch)])
         self._n_batch = 0
         self._batch_ns = 0
         self._diag_prev = (time.monotonic(), 0)
-        self.create_timer(1.0, self._diagnostics)
+        if self.drives_own_clock:
+            # lockstep on sim time: /diagnostics at every whole second of sim time, from the
+            # step (deterministic; rclpy's events executor misfires a sim-time timer whose clock
+            # is set from callbacks: in a composed run it fired every few ms)
+            self._next_diag_ns: int | None = 1_000_000_000
+        else:
+            self._next_diag_ns = None
+            self.create_timer(1.0, self._diagnostics)
         if not self._lockstep:
             self.create_timer(0.01, self._watch_gap)
         self.get_logger().info(f'adaptive_controller: b0 = {self.ctrl.b0:.6g}, v_form '
@@ -397,6 +407,9 @@ class AdaptiveController(Node):
                     self._clamped += 1
                     dt = min(max(dt, s.dt_min), s.dt_max)
         self._last_stamp = ns
+        if self._next_diag_ns is not None and ns >= self._next_diag_ns:
+            self._next_diag_ns = (ns // 1_000_000_000 + 1) * 1_000_000_000
+            self._diagnostics()
         self._n_steps += 1
         if self._hold or (self._hold_until and time.monotonic() < self._hold_until):
             self._hold = max(self._hold - 1, 0)
@@ -455,13 +468,14 @@ class AdaptiveController(Node):
 
     def _command(self, answered: JointState, v: float) -> None:
         """Publish v, stamped with the joint state it answers (and plain, if asked)."""
-        m = self._cmd_stamped               # one message each, filled in place (publish copies)
+        # new messages: in a composed process the plant gets them as they are (intra-process)
+        m = JointState()
         m.header.stamp = answered.header.stamp
+        m.name = self._joint_names
         m.effort = array('d', (v,))
         self.pub_cmd_stamped.publish(m)
         if self.pub_cmd is not None:
-            self._cmd_msg.data = v
-            self.pub_cmd.publish(self._cmd_msg)
+            self.pub_cmd.publish(Float64(data=v))
 
     def _watch_gap(self) -> None:
         """Wall mode, 100 Hz: the start of an input gap is logged when it starts, not after."""

@@ -319,7 +319,8 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
 
 def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
                help_text: Callable[[], str] | None = None,
-               composed: Callable[[list[Node]], None] | None = None) -> int:
+               composed: Callable[[list[Node]], Callable[[], None] | None] | None = None
+               ) -> int:
     """Init, make the nodes, spin them all on one events executor, shut down cleanly.
 
     One node is a node executable; several are a composed process (``loop``): the same node
@@ -333,7 +334,8 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
     with Jazzy's wheels); so can EventsExecutor.spin(), hence spin_once in a loop.
 
     ``help_text`` answers ``--help`` (printed, exit 0, no ROS started). ``composed`` is called
-    with the nodes once they all exist, before spinning.
+    with the nodes once they all exist, before spinning; what it returns (if callable) runs
+    after every node has closed, before they are destroyed.
 
     Returns:
         0 after a normal end, a signal or --help, 2 on a configuration error, 1 when a
@@ -346,6 +348,7 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor = None
+    after = None
     code = 0
     try:
         for factory in factories:
@@ -353,7 +356,7 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
             node.stop_event = stop
             nodes.append(node)
         if composed is not None:
-            composed(nodes)
+            after = composed(nodes)
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
@@ -396,6 +399,8 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
                 break
         for node in keepers:
             _close(node)
+        if callable(after):
+            after()
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -14,20 +14,32 @@ node name, ``/**`` for all, ``-p`` for all); remapping applies to every node. Th
 (``node.sync: lockstep``) and the controller, reference and recorder run on /clock
 (``use_sim_time``); in wall mode none of them does.
 
+Between its own nodes the process delivers intra-process (``pam_control.nodes.intra``): the
+participant ignores its own endpoints (Fast DDS), each message is handed to the other nodes'
+callbacks directly, and DDS carries only what outside processes subscribe. ``--dds-delivery``
+keeps delivery through DDS between the nodes too (the way to compare; also the fallback, said
+in the log, with another middleware or a profile file of your own that does not ignore local
+endpoints).
+
 In lockstep the plant's step is driven by the arrival of the command, in its callback, so one
 step is a chain of callbacks on one thread: /clock, valve_applied and joint_states out, the
-controller's step, the command back, the next period integrated. The run ends with the plant's
-``node.duration``, on Ctrl-C or SIGTERM, or when a callback raises (exit 1, traceback logged);
-every node is closed in order (plant, controller, reference, recorder last) either way.
+controller's step, the command back, the next period integrated; delivered intra-process it
+runs as a loop over the delivery queue, which hands back to the executor every 5 ms. The run
+ends with the plant's ``node.duration``, on Ctrl-C or SIGTERM, or when a callback raises (exit
+1, traceback logged); every node is closed in order (plant, controller, reference, recorder
+last) either way.
 """
 
 from __future__ import annotations
 
 import argparse
-from typing import Any
+import os
+from typing import Any, Callable
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from pam_control.nodes import intra
 
 from pam_control.nodes.adaptive_controller import AdaptiveController
 from pam_control.nodes.common import spin_nodes, split_ros_args
@@ -44,8 +56,13 @@ def main(args: list[str] | None = None) -> int:
     ap.add_argument('--record', nargs='?', const='', default=None, metavar='DIR',
                     help='a recorder node joins the loop (DIR: its output parameter; without '
                          'DIR, the params file must give recorder: output)')
+    ap.add_argument('--dds-delivery', action='store_true',
+                    help='deliver between the nodes of the process through DDS, not '
+                         'intra-process (slower; for comparison)')
     opts = ap.parse_args(own)
     mode: dict[str, str] = {}
+    profile, why = (None, 'asked (--dds-delivery)') if opts.dds_delivery else \
+        intra.ignore_local_endpoints_profile()
 
     def plant() -> Node:
         node = PlantSim()
@@ -66,7 +83,45 @@ def main(args: list[str] | None = None) -> int:
     if opts.record is not None:
         factories.append(follow(Recorder, *([Parameter('output', value=opts.record)]
                                             if opts.record else [])))
-    return spin_nodes(factories, ['loop', *ros], composed=share_sim_clock)
+
+    def compose(nodes: list[Node]) -> Callable[[], None] | None:
+        if profile is not None:
+            os.unlink(profile)            # read when the participant was made, at init
+        share_sim_clock(nodes)
+        return wire(nodes, why)
+    try:
+        return spin_nodes(factories, ['loop', *ros], composed=compose)
+    finally:
+        if profile is not None and os.path.exists(profile):
+            os.unlink(profile)
+
+
+def wire(nodes: list[Node], why: str) -> Callable[[], None] | None:
+    """Intra-process delivery between ``nodes`` when their participant ignores its own
+    endpoints; else DDS's, said in the log with the reason. Returns what to run at the end (the
+    drops of keep-last histories, if any, are logged)."""
+    log = nodes[0].get_logger()
+    plant = next((n for n in nodes if isinstance(n, PlantSim)), None)
+    if not intra.local_endpoints_ignored(nodes[0]):
+        log.info('loop: delivery between the nodes through DDS'
+                 + (f' ({why})' if why else ' (the participant does not ignore its own '
+                    f'endpoints: a profile file that does not set {intra.IGNORE_LOCAL})'))
+        if plant is not None:
+            plant.delivery = 'dds'
+        return None
+    ip = intra.IntraProcess(nodes, nodes[0].stop_event)
+    topics = ip.wire().topics
+    log.info('loop: intra-process delivery on ' + ', '.join(
+        f'{t} ({"+".join(p)} -> {"+".join(s)})' for t, (p, s) in sorted(topics.items())))
+    if plant is not None:
+        plant.delivery = 'intra-process'
+
+    def done() -> None:
+        lost = ip.dropped()
+        if lost:
+            log.warn('loop: dropped by keep-last histories (intra-process): ' + ', '.join(
+                f'{t} {n}' for t, n in sorted(lost.items())))
+    return done
 
 
 def share_sim_clock(nodes: list[Node]) -> None:

@@ -46,6 +46,7 @@ from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_
                                       declare_record, known_parameter_names, load_node_scenario,
                                       rebuild, s_to_stamp, spin, stream_qos, usage,
                                       validated_updates, warn_unknown_parameters)
+from pam_control.nodes.intra import publisher_count, subscription_count
 
 
 class PlantSim(Node):
@@ -97,6 +98,9 @@ class PlantSim(Node):
         self._step_ns = 0                  # lockstep: stamp of the step awaited
         self._cmd_k = -1                   # lockstep: the step whose command has come
         self._running = True
+        #: how the messages between this node and the others of its process travel: 'dds'
+        #: (separate processes, or loop --dds-delivery) or 'intra-process' (set by loop)
+        self.delivery = 'dds'
         s = self.settings
         lockstep = s.mode == 'lockstep'
         self._period = 1.0 / (s.control_rate if lockstep else s.publish_rate)
@@ -117,14 +121,11 @@ class PlantSim(Node):
                                                      self._on_command, qos)
         self._diag_prev = (time.monotonic(), 0)
         self.create_timer(1.0, self._diagnostics)
-        self._js = JointState()
-        self._applied_msg = Float64()
-        self._js.name = [JOINT]
+        self._names = [JOINT]
         self._thread: threading.Thread | None = None
         self._k = 0                       # lockstep: the step whose command is awaited
         self._awaiting = False
         self._step_sent = 0.0             # lockstep: when step k was published (monotonic)
-        self._clock_msg = Clock()
         if self.settings.mode == 'lockstep':
             # no thread: the arrival of the command of step k integrates the period and
             # publishes step k + 1, in the subscription's callback (one process or several,
@@ -236,17 +237,20 @@ class PlantSim(Node):
 
     # -- outputs -----------------------------------------------------------------------------
     def _publish(self, stamp_s: float | None) -> None:
-        js = self._js
+        """valve_applied (u of the last period), then joint_states. New messages each time: in a
+        composed process they are handed to the other nodes as they are (intra-process), so a
+        published message is never changed afterwards."""
+        js = JointState()
         if stamp_s is None:
             js.header.stamp = self.get_clock().now().to_msg()
         else:
             s_to_stamp(stamp_s, js.header.stamp)
         x1, x2, u = self.x1, self.x2, self.u
+        js.name = self._names
         js.position = [x1]
         js.velocity = [x2]
         js.effort = [self.plant.effort(self.t, x1, x2, u)]
-        self._applied_msg.data = u          # one message, filled in place (publish copies)
-        self.pub_applied.publish(self._applied_msg)
+        self.pub_applied.publish(Float64(data=u))
         self._published_mono = time.monotonic()
         if self._published == 0:
             self._first_mono = self._published_mono
@@ -282,7 +286,7 @@ class PlantSim(Node):
         if s.wall_wait_subscribers:
             end = time.monotonic() + s.startup_timeout
             while self._running and time.monotonic() < end and \
-                    self.pub_js.get_subscription_count() < s.wall_wait_subscribers:
+                    subscription_count(self.pub_js) < s.wall_wait_subscribers:
                 time.sleep(0.02)
             time.sleep(0.5)          # let the matching settle on the subscribers' side too
         h = 1.0 / s.physics_rate
@@ -324,9 +328,9 @@ class PlantSim(Node):
         the matching to settle on the other side and between the other nodes."""
         s = self.settings
         now = time.monotonic()
-        ready = (self._sub_cmd.get_publisher_count() > 0
-                 and self.pub_js.get_subscription_count() >= s.wait_for_subscribers
-                 and self.pub_clock.get_subscription_count() > 0)
+        ready = (publisher_count(self._sub_cmd) > 0
+                 and subscription_count(self.pub_js) >= s.wait_for_subscribers
+                 and subscription_count(self.pub_clock) > 0)
         if ready and self._peers_since is None:
             self._peers_since = now
         late = now > self._peers_deadline
@@ -342,9 +346,10 @@ class PlantSim(Node):
         # k * (1 / rate), the very float of the offline simulator's t (k / rate can differ in
         # the last bit, and the psi_sgn term of (26) amplifies a last-bit difference)
         self.t = self._k * (1.0 / self.settings.control_rate)
-        s_to_stamp(self.t, self._clock_msg.clock)
-        self._step_ns = stamp_ns(self._clock_msg.clock)   # = the joint state's stamp
-        self.pub_clock.publish(self._clock_msg)
+        clock = Clock()
+        s_to_stamp(self.t, clock.clock)
+        self._step_ns = stamp_ns(clock.clock)   # = the joint state's stamp
+        self.pub_clock.publish(clock)
         self._step_sent = time.monotonic()
         self._awaiting = True
         self._publish(self.t)
@@ -488,6 +493,7 @@ class PlantSim(Node):
                 'latency_p50_ms': pct(0.5), 'latency_p99_ms': pct(0.99),
                 'latency_max_ms': pct(1.0), 'sim_time_s': self.t,
                 'loop_wall_s': self._published_mono - self._first_mono,
+                'delivery': self.delivery,
                 'cpu_fraction': ((time.process_time() - self._first_cpu)
                                  / max(self._published_mono - self._first_mono, 1e-9)),
                 'ignored_commands': self._bad_cmd, 'lockstep_timeouts': self._lockstep_timeouts,

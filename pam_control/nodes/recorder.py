@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -82,7 +83,9 @@ class Recorder(Node):
             self.writer.add_topic(name, msgtype, qos)
             self.create_subscription(msg_class(msgtype), name, self._writer_for(name), sub_qos,
                                      raw=True)
-        self.create_timer(period, self.writer.flush)
+        # on the steady clock: the flush protects data against a crash in wall time (and a
+        # sim-time timer misfires under rclpy's events executor in a composed lockstep run)
+        self.create_timer(period, self.writer.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {", ".join(self.writer.counts)} to {output} '
                                f'({storage})')
 

@@ -57,12 +57,10 @@ class Reference(Node):
             self.get_logger().warn(f'a window of {st.points} x {st.point_period} s does not cover '
                                    f'the {1.0 / st.rate:.4g} s between messages: the controller '
                                    'will extrapolate or wait')
-        self._msg = JointTrajectory()
-        self._msg.joint_names = [JOINT]
-        self._msg.points = [JointTrajectoryPoint() for _ in range(st.points)]
-        for i, p in enumerate(self._msg.points):
-            ns = int(round(i * st.point_period * 1e9))
-            p.time_from_start = Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        self._joint_names = [JOINT]
+        self._from_start = [Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+                            for ns in (int(round(i * st.point_period * 1e9))
+                                       for i in range(st.points))]
         self._period_ns = int(round(1e9 / st.rate))
         self._next_ns: int | None = None
         #: the sim-time source of this node's clock (and, in a composed process, of the other
@@ -92,11 +90,20 @@ class Reference(Node):
         k0 = round(t / h) if on_grid else 0
         if on_grid and abs(k0 * h - t) > 1e-9:
             on_grid = False
-        for i, p in enumerate(self._msg.points):
+        # a new message each time: in a composed process the controller gets it as it is
+        # (intra-process); the time_from_start values are shared, never changed
+        msg = JointTrajectory()
+        msg.joint_names = self._joint_names
+        points = []
+        for i, tfs in enumerate(self._from_start):
             y, yd, ydd = ref((k0 + i) * h if on_grid else t + i * h)
+            p = JointTrajectoryPoint()
             p.positions, p.velocities, p.accelerations = [y], [yd], [ydd]
-        self._msg.header.stamp = stamp
-        self.pub.publish(self._msg)
+            p.time_from_start = tfs
+            points.append(p)
+        msg.points = points
+        msg.header.stamp = stamp
+        self.pub.publish(msg)
 
     def _on_clock(self, msg: Clock) -> None:
         self.time_source.clock_callback(msg)
