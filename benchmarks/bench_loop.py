@@ -38,26 +38,27 @@ def cpu_seconds(pid: int) -> float:
 
 def run_loop(rate: float = 1000.0, duration: float = 60.0, lockstep: bool = False,
              scenario: str = 'physical_sin', composed: bool = False,
-             dds_delivery: bool = False) -> dict:
+             dds_delivery: bool = False, overrides: list[str] | None = None) -> dict:
     """Run one loop (separate processes, or one composed process, whose nodes deliver to each
     other intra-process unless ``dds_delivery``); its figures as a dict, with the machine's load
     during the run (``machine``)."""
     with LoadWatch() as watch:
-        r = _run_loop(rate, duration, lockstep, scenario, composed, dds_delivery)
+        r = _run_loop(rate, duration, lockstep, scenario, composed, dds_delivery,
+                      overrides or [])
     r['machine'] = watch.result
     r['machine_line'] = watch.line()
     return r
 
 
 def _run_loop(rate: float, duration: float, lockstep: bool, scenario: str,
-              composed: bool, dds_delivery: bool) -> dict:
+              composed: bool, dds_delivery: bool, overrides: list[str]) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix='pam_bench_'))
     stats = tmp / 'stats.json'
     mode = 'lockstep' if lockstep else 'wall'
     extra = {'plant_sim': {'node.physics_rate': rate, 'node.publish_rate': rate,
                            'node.control_rate': rate, 'node.stats_file': str(stats)}}
     params = tmp / 'params.yaml'
-    params.write_text(yaml.safe_dump(node_params(scenario, mode, duration, [], extra)))
+    params.write_text(yaml.safe_dump(node_params(scenario, mode, duration, overrides, extra)))
     env = child_env()
     procs = {}
     c0: dict = {}
@@ -113,10 +114,13 @@ def main() -> None:
     ap.add_argument('--composed', action='store_true', help='the loop executable: one process')
     ap.add_argument('--dds-delivery', action='store_true',
                     help='composed: its nodes deliver through DDS, not intra-process')
+    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
+                    help='a parameter for every node, as pam-run --set')
     args = ap.parse_args()
     r = run_loop(args.rate, args.duration, args.lockstep, args.scenario, args.composed,
-                 args.dds_delivery)
+                 args.dds_delivery, args.overrides)
     how = f' composed (delivery {r["delivery"]})' if args.composed else ', separate processes'
+    how += ''.join(f', {o}' for o in args.overrides)
     print(f'mode {r["mode"]}{how}, '
           f'{args.rate:g} Hz, {args.duration:g} s simulated, scenario {args.scenario}; machine '
           f'{os.cpu_count()} cores, Python {sys.version.split()[0]}')
