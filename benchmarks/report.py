@@ -215,9 +215,16 @@ def sim_speed() -> tuple[float, float, float]:
     """(steps/s of the simulator, steps/s of per-sample solve_ivp, max |x1| difference)."""
     rk4 = 20_001 / bench_sim('case1_sin', repeat=3)     # 20 s at 1 kHz, as bench_core
     sc = load_scenario('case1_sin')
-    t0 = time.perf_counter()
+    # best of 3 after a warm-up, as the simulator's figure: the first call of solve_ivp pays
+    # one-time costs (a cold single call, as this report timed it until 2026-12-15, ran 3.6x
+    # slower than the warm ones and showed 37-78x instead of about 11x)
     b = compare.solve_ivp_loop(sc, 2.0)
-    ivp = 2_001 / (time.perf_counter() - t0)
+    best = float('inf')
+    for _ in range(3):
+        t0 = time.perf_counter()
+        compare.solve_ivp_loop(sc, 2.0)
+        best = min(best, time.perf_counter() - t0)
+    ivp = 2_001 / best
     a = simulate(load_scenario('case1_sin', ['sim.duration=2.0']))
     return rk4, ivp, float(np.max(np.abs(a['x1'] - b['x1'])))
 
@@ -249,18 +256,32 @@ def speed_md(dds_duration: float, skip_dds: bool) -> tuple[list[str], dict]:
                   f'{r["command_rate_hz"]:.1f} commands/s; latency p50 {r["p50_ms"]:.2f} ms, '
                   f'p99 {r["p99_ms"]:.2f} ms; {r["lost"]} lost; {r["published"]} joint_states '
                   f'| CPU of one core: {cpu}{flag(r)} | |')
-    comp = run_loop(1000.0, dds_duration, False, 'physical_sin', composed=True)
-    total_sep, total_comp = sum(loops[1000.0]['cpu'].values()), sum(comp['cpu'].values())
-    md.append(f'| DDS loop, wall clock, 1 kHz, {dds_duration:g} s, composed (one process) | '
-              f'{comp["command_rate_hz"]:.1f} commands/s; latency p50 {comp["p50_ms"]:.2f} ms, '
-              f'p99 {comp["p99_ms"]:.2f} ms; {comp["lost"]} lost; {comp["published"]} '
-              f'joint_states | total CPU {total_comp:.0f} % of one core against {total_sep:.0f} '
-              f'% for the 3 processes{flag(comp)} | {total_sep / total_comp:.2f}x less |')
+    rel = ['node.loop_qos=reliable']
+    loops['reliable'] = r = run_loop(1000.0, dds_duration, False, 'physical_sin', overrides=rel)
+    cpu = ', '.join(f'{n} {c:.0f} %' for n, c in r['cpu'].items())
+    md.append(f'| DDS loop, wall clock, 1 kHz, {dds_duration:g} s, 3 processes, reliable QoS | '
+              f'{r["command_rate_hz"]:.1f} commands/s; latency p50 {r["p50_ms"]:.2f} ms, '
+              f'p99 {r["p99_ms"]:.2f} ms; {r["lost"]} lost; {r["published"]} joint_states '
+              f'| CPU of one core: {cpu}{flag(r)} | |')
+    comps = {}
+    for qos, sep in (('best effort', loops[1000.0]), ('reliable', loops['reliable'])):
+        comps[qos] = comp = run_loop(1000.0, dds_duration, False, 'physical_sin', composed=True,
+                                     overrides=rel if qos == 'reliable' else [])
+        total_sep, total_comp = sum(sep['cpu'].values()), sum(comp['cpu'].values())
+        md.append(f'| DDS loop, wall clock, 1 kHz, {dds_duration:g} s, composed (one process, '
+                  f'intra-process), {qos} | {comp["command_rate_hz"]:.1f} commands/s; latency '
+                  f'p50 {comp["p50_ms"]:.2f} ms, p99 {comp["p99_ms"]:.2f} ms; {comp["lost"]} '
+                  f'lost; {comp["published"]} joint_states | total CPU {total_comp:.0f} % of '
+                  f'one core against {total_sep:.0f} % for the 3 processes ({qos})'
+                  f'{flag(comp)} | {total_sep / total_comp:.2f}x less |')
+    comp = comps['best effort']
     lock = {}
-    for label, composed, scenario in (('separate', False, 'case1_sin'),
-                                      ('composed', True, 'case1_sin'),
-                                      ('composed', True, 'physical_sin')):
-        runs = [run_loop(1000.0, min(dds_duration, 20.0), True, scenario, composed)
+    for label, composed, scenario, dds in (('separate', False, 'case1_sin', False),
+                                           ('composed', True, 'case1_sin', False),
+                                           ('composed', True, 'physical_sin', False),
+                                           ('composed, DDS between its nodes', True,
+                                            'case1_sin', True)):
+        runs = [run_loop(1000.0, min(dds_duration, 20.0), True, scenario, composed, dds)
                 for _ in range(3)]
         rtf = sorted(r['rtf'] for r in runs)
         lock[label, scenario] = {'rtf': rtf, 'runs': runs}
@@ -273,7 +294,7 @@ def speed_md(dds_duration: float, skip_dds: bool) -> tuple[list[str], dict]:
               f'messages/s, {rec["cpu"]:.0f} % of one core, {rec["mb_per_min"]:.0f} MB/min '
               f'| {rec["missing_joint_states"]} of {rec["published"]} joint_states not in the '
               'bag | |')
-    fig.update(loops=loops, comp=comp, lock=lock, rec=rec)
+    fig.update(loops=loops, comp=comp, comps=comps, lock=lock, rec=rec)
     return md, fig
 
 
@@ -309,21 +330,24 @@ def targets_md(rows: dict, fig: dict) -> list[str]:
     md.append(f'- Offline simulation >= 40x faster than per-sample solve_ivp: {r:.0f}x, '
               f'{"met" if r >= 40 else "**NOT met**"}.')
     if 'loops' in fig:
-        lp = fig['loops'][1000.0]
-        ctrl = lp['cpu'].get('adaptive_controller', float('nan'))
-        ok = (lp['published'] >= 59940 * lp['duration'] / 60.0 and lp['lost'] == 0
-              and lp['p50_ms'] <= 0.5 and lp['p99_ms'] <= 2.0 and ctrl <= 35.0)
-        md.append(f'- Wall clock, 1 kHz, 3 processes: >= 59 940 joint states per 60 s, 0 lost, '
-                  f'p50 <= 0.5 ms, p99 <= 2 ms, controller <= 35 % of a core: '
-                  f'{lp["published"]} joint states, {lp["lost"]} lost, p50 '
-                  f'{lp["p50_ms"]:.2f} ms, p99 {lp["p99_ms"]:.2f} ms, controller {ctrl:.0f} %: '
-                  f'{"met" if ok else "**NOT met**"}.')
-        c = fig['comp']
-        ok = c['lost'] == 0 and sum(c['cpu'].values()) < sum(lp['cpu'].values())
-        md.append(f'- Wall clock, 1 kHz, composed: the same rate, 0 lost, less total CPU than '
-                  f'the 3 processes: {c["command_rate_hz"]:.1f} commands/s, {c["lost"]} lost, '
-                  f'{sum(c["cpu"].values()):.0f} % against {sum(lp["cpu"].values()):.0f} %: '
-                  f'{"met" if ok else "**NOT met**"}.')
+        for qos, key in (('best effort (the default)', 1000.0), ('reliable', 'reliable')):
+            lp = fig['loops'][key]
+            ctrl = lp['cpu'].get('adaptive_controller', float('nan'))
+            ok = (lp['published'] >= 59940 * lp['duration'] / 60.0 and lp['lost'] == 0
+                  and lp['p50_ms'] <= 0.5 and lp['p99_ms'] <= 2.0 and ctrl <= 35.0)
+            md.append(f'- Wall clock, 1 kHz, 3 processes, {qos}: >= 59 940 joint states per '
+                      f'60 s, 0 lost, p50 <= 0.5 ms, p99 <= 2 ms, controller <= 35 % of a core: '
+                      f'{lp["published"]} joint states, {lp["lost"]} lost, p50 '
+                      f'{lp["p50_ms"]:.2f} ms, p99 {lp["p99_ms"]:.2f} ms, controller '
+                      f'{ctrl:.0f} %: {"met" if ok else "**NOT met**"}.')
+            c = fig['comps']['best effort' if key == 1000.0 else 'reliable']
+            ok = c['lost'] == 0 and sum(c['cpu'].values()) < sum(lp['cpu'].values())
+            md.append(f'- Wall clock, 1 kHz, composed, {qos}: the same rate, 0 lost, less '
+                      f'total CPU than the 3 processes: {c["command_rate_hz"]:.1f} commands/s, '
+                      f'{c["lost"]} lost, {sum(c["cpu"].values()):.0f} % against '
+                      f'{sum(lp["cpu"].values()):.0f} % (ratio '
+                      f'{sum(lp["cpu"].values()) / sum(c["cpu"].values()):.2f}): '
+                      f'{"met" if ok else "**NOT met**"}.')
         for (label, scenario), want in ((('composed', 'case1_sin'), 10.0),
                                         (('composed', 'physical_sin'), 10.0),
                                         (('separate', 'case1_sin'), 3.0)):
