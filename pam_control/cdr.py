@@ -82,9 +82,7 @@ def _writer(t: Any) -> Writer:
         st = struct.Struct('<' + code)
 
         def basic(v: Any, out: bytearray) -> None:
-            r = (len(out) - 4) % size
-            if r:
-                out += _ZEROS[:size - r]
+            _pad(out, size)
             out += st.pack(v)
         return basic
     if isinstance(t, AbstractWString):

@@ -146,7 +146,7 @@ def test_a_ping_pong_runs_as_a_loop_in_order_not_as_a_recursion():
     ctrl.sub('/joint_states', JointState, RELIABLE, on_js)
     plant.sub('/valve_command_stamped', JointState, RELIABLE, on_cmd)
     ip = intra.IntraProcess([plant, ctrl], stop, budget=1e9)
-    topics = ip.wire().topics
+    topics = ip.wire()
     assert topics == {'/joint_states': (['plant_sim'], ['adaptive_controller']),
                       '/valve_command_stamped': (['adaptive_controller'], ['plant_sim'])}
     assert intra.subscription_count(js) == 1 and intra.publisher_count(plant.subscriptions[0]) == 1
@@ -215,7 +215,7 @@ def test_only_what_dds_would_match_is_wired_and_a_reused_message_is_copied():
     b.sub('/x', Float64, latched, got['x'].append)         # transient local asked
     b.sub('/z', JointState, RELIABLE, got['z'].append)
     ip = intra.IntraProcess([a, b], stop)
-    assert set(ip.wire().topics) == {'/z'}
+    assert set(ip.wire()) == {'/z'}
     assert p_best.publish.__self__ is p_best and p_type.publish.__self__ is p_type  # untouched
     m = JointState(position=[1.0])
     p_reused.publish(m)

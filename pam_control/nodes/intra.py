@@ -46,7 +46,7 @@ import tempfile
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
@@ -164,12 +164,6 @@ class _Sink:
     dropped: int = 0
 
 
-@dataclass
-class Wiring:
-    """What :meth:`IntraProcess.wire` did: topic -> (publishing nodes, subscribing nodes)."""
-    topics: dict[str, tuple[list[str], list[str]]] = field(default_factory=dict)
-
-
 class IntraProcess:
     """Direct delivery between the nodes of one process; see the module's docstring.
 
@@ -195,10 +189,11 @@ class IntraProcess:
         self._wake = nodes[0].create_timer(1e-6, self._on_wake,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._wake.cancel()
-        self.wiring = Wiring()
 
-    def wire(self) -> Wiring:
-        """Hand every publisher's messages to the process's matching subscriptions."""
+    def wire(self) -> dict[str, tuple[list[str], list[str]]]:
+        """Hand every publisher's messages to the process's matching subscriptions. Returns
+        what was wired: topic -> (publishing nodes, subscribing nodes)."""
+        topics: dict[str, tuple[list[str], list[str]]] = {}
         subs = [(node, sub) for node in self._nodes for sub in node.subscriptions]
         for node in self._nodes:
             for pub in node.publishers:
@@ -210,10 +205,10 @@ class IntraProcess:
                     s._pam_intra_pubs = getattr(s, '_pam_intra_pubs', 0) + 1
                 pub._pam_intra_subs = len(sinks)
                 pub.publish = self._publisher(pub, sinks)
-                names = self.wiring.topics.setdefault(pub.topic_name, ([], []))
+                names = topics.setdefault(pub.topic_name, ([], []))
                 names[0].append(node.get_name())
                 names[1].extend(n.get_name() for n, _ in peers if n.get_name() not in names[1])
-        return self.wiring
+        return topics
 
     def _sink(self, sub: Subscription) -> _Sink:
         for k in self._sinks:

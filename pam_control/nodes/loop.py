@@ -40,7 +40,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pam_control.nodes import intra
-
 from pam_control.nodes.adaptive_controller import AdaptiveController
 from pam_control.nodes.common import spin_nodes, split_ros_args
 from pam_control.nodes.plant_sim import PlantSim
@@ -110,7 +109,7 @@ def wire(nodes: list[Node], why: str) -> Callable[[], None] | None:
             plant.delivery = 'dds'
         return None
     ip = intra.IntraProcess(nodes, nodes[0].stop_event)
-    topics = ip.wire().topics
+    topics = ip.wire()
     log.info('loop: intra-process delivery on ' + ', '.join(
         f'{t} ({"+".join(p)} -> {"+".join(s)})' for t, (p, s) in sorted(topics.items())))
     if plant is not None:
