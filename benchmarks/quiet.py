@@ -8,9 +8,10 @@ than ``LIMIT`` of a core are marked as taken under load.
 Not from ``/proc/stat`` (the machine's busy time minus the benchmark's): it is sampled at the
 kernel's ticks, and on this VM, during a 1 kHz loop, it was off by up to 60 % of a core either
 way against the scheduler's exact per-task times (``/proc/PID/schedstat``, which the processes'
-utime + stime matched): 105-109 % busy with the loop's processes at 61-65 % and nothing else
-running, and once 2 % busy with the loop at 28 %. The earlier version counted that error as
-other processes' load and marked quiet runs "under load".
+utime + stime matched; one-off samples with a throwaway script reading /proc): 105-109 % busy
+with the loop's processes at 61-65 % and nothing else running, and once 2 % busy with the loop
+at 28 %. The earlier version counted that error as other processes' load and marked quiet runs
+"under load".
 """
 
 from __future__ import annotations
