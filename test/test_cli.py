@@ -1,6 +1,7 @@
 """pam-sim end to end: files, metrics keys, clear errors."""
 
 import json
+import signal
 import subprocess
 import sys
 
@@ -43,9 +44,12 @@ def test_pam_sim_config_error(tmp_path):
 
 def test_ctrl_c_inside_a_finalizer_is_not_swallowed():
     # a SIGINT that lands in a weakref callback (matplotlib has many) would be reported as
-    # "Exception ignored" and lost; the batch commands deliver it again: exit 130, one line
+    # "Exception ignored" and lost; the batch commands deliver it again: exit 130, one line.
+    # The child is started with SIGINT ignored, as a background job or a CI runner may start
+    # this test, and gives itself Python's handler: the test does not depend on what it inherits
     code = """
-import sys, time, weakref
+import signal, sys, time, weakref
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from pam_control.cli import interruptible
 
 @interruptible('t')
@@ -65,7 +69,7 @@ def main():
 sys.exit(main())
 """
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                       timeout=60)
+                       timeout=60, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     assert r.returncode == 130, r
     assert 'not interrupted' not in r.stdout and 'Exception ignored' not in r.stderr, r
     assert r.stderr.strip() == 't: interrupted', r.stderr

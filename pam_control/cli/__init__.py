@@ -4,29 +4,33 @@ from __future__ import annotations
 
 import _thread
 import functools
-import signal
 import sys
 import time
 from collections.abc import Callable
+
+from pam_control.process import ignore_sigint_at_exit
 
 
 def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
     """Ctrl-C (SIGINT) ends a batch command with one line and exit code 130, not a traceback.
     A Ctrl-C that lands inside a finalizer (a weakref callback of matplotlib, say) is not
-    swallowed with an "Exception ignored" report: it is delivered again to the main flow. Once
-    the work is done, a late SIGINT no longer interrupts the exit (the outputs are written:
-    exit 0)."""
+    swallowed with an "Exception ignored" report: it is delivered again to the main flow. The
+    command leaves the process as it found it (SIGINT handler, unraisable hook): called
+    in-process, Ctrl-C works afterwards; a SIGINT during the interpreter's exit is ignored (the
+    outputs are written: exit 0), see :func:`pam_control.process.ignore_sigint_at_exit`."""
     def wrap(main: Callable[..., int]) -> Callable[..., int]:
         @functools.wraps(main)
         def run(*args: object, **kwargs: object) -> int:
+            hook = sys.unraisablehook
             sys.unraisablehook = _redeliver_interrupt
+            ignore_sigint_at_exit()
             try:
-                code = main(*args, **kwargs)
+                return main(*args, **kwargs)
             except KeyboardInterrupt:
-                code = 130
                 print(f'{prog}: interrupted', file=sys.stderr)
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            return code
+                return 130
+            finally:
+                sys.unraisablehook = hook
         return run
     return wrap
 

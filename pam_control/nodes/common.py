@@ -11,6 +11,7 @@ keeps its old record.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import os
 import signal
@@ -34,6 +35,7 @@ from pam_control.bag_io import BagError
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import build, set_dotted, to_dict, walk
 from pam_control.core.scenario import Scenario, load_scenario, yaml_load
+from pam_control.process import ignore_sigint_at_exit, restore_after
 
 #: The loop's topics: reliable, keep-last 1000. The depth is also the writer's history: a reader
 #: (a recorder) that falls more than `depth` samples behind loses the oldest, so 1000 lets it
@@ -404,6 +406,12 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
+        # the handlers go back only once no rclpy object is left: a KeyboardInterrupt raised
+        # inside one's C++ destructor aborts the process
+        node = executor = after = None
+        nodes.clear()
+        gc.collect()
+        stop.restore()
     return code
 
 
@@ -445,6 +453,10 @@ def _profiler(node: Node) -> Callable[[], None] | None:
     return done
 
 
+#: after a stop by a signal, further SIGINTs are ignored this long [s]: they belong to that stop
+SIGINT_GRACE = 2.0
+
+
 class StopEvent(threading.Event):
     """A threading.Event that also completes a Future, so that a spinning executor returns
     at once when a node (the plant at the end of its duration) sets it."""
@@ -453,21 +465,40 @@ class StopEvent(threading.Event):
         super().__init__()
         from rclpy.task import Future
         self.future = Future()
+        self.signalled = False
+        self._previous: dict[int, Any] = {}
 
     def set(self) -> None:
         super().set()
         if not self.future.done():
             self.future.set_result(True)
 
+    def restore(self) -> None:
+        """Put back the SIGINT and SIGTERM handlers that were there before; after a stop by a
+        signal, SIGINT only once the shutdown is surely over (:func:`restore_after`)."""
+        for sig, handler in self._previous.items():
+            if sig == signal.SIGINT and self.signalled:
+                restore_after(sig, handler, SIGINT_GRACE)
+            else:
+                signal.signal(sig, handler)
+        self._previous = {}
+
 
 def install_stop_handlers() -> StopEvent:
-    """SIGINT and SIGTERM set the returned event instead of raising or killing."""
+    """SIGINT and SIGTERM set the returned event instead of raising or killing, until its
+    ``restore()``; at the interpreter's exit SIGINT is ignored (a second Ctrl-C, or the one
+    ``ros2 launch`` forwards, must not kill a node that is shutting down)."""
     stop = StopEvent()
 
     def handler(signum: int, frame: Any) -> None:
-        stop.set()
+        # a burst of signals interrupts this handler with itself: only the first one sets the
+        # event (Event.set takes a lock the interrupted frame may hold)
+        if not stop.signalled:
+            stop.signalled = True
+            stop.set()
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
+        stop._previous[sig] = signal.signal(sig, handler)
+    ignore_sigint_at_exit()
     return stop
 
 

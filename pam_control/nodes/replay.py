@@ -14,6 +14,7 @@ profile recorded in the bag when there is one, else reliable keep-last 1000.
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 from pathlib import Path
@@ -89,17 +90,29 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f'--remap {r!r}: expected FROM:=TO')
         a, b = r.split(':=', 1)
         remap[a] = b
+    # before the bag is read (it can take seconds): a Ctrl-C meanwhile is a clean stop
+    stop = install_stop_handlers()
+    try:
+        return _replay(args, ros_args, remap, stop)
+    finally:
+        gc.collect()            # no rclpy object left when the handlers go back
+        stop.restore()
+
+
+def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str],
+            stop: Any) -> int:
     try:
         msgs, qos = read_raw(args.bag, args.topics)
     except BagError as exc:
         print(f'replay: {exc}', file=sys.stderr)
         return 2
+    if stop.is_set():
+        return 0
     if not msgs:
         print(f'replay: {args.bag}: no messages', file=sys.stderr)
         return 2
     t_first = msgs[0][2]
     msgs = [m for m in msgs if m[2] >= t_first + int(args.start * 1e9)]
-    stop = install_stop_handlers()
     rclpy.init(args=['--ros-args', *ros_args[1:]] if ros_args else None,
                signal_handler_options=SignalHandlerOptions.NO)
     node = Node('replay')
