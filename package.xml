@@ -21,12 +21,14 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- rosbags is on PyPI only: pip install rosbags -->
+  <exec_depend>python3-scipy</exec_depend>
+  <!-- rosbags is on PyPI only: rosdep installs it with pip -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <test_depend>python3-distributed</test_depend>
+  <!-- dask and distributed (pam-montecarlo's optional cluster, the [dask] extra) have no rosdep
+       key: pip install "pam_control[dask]"; the tests that need them skip without them -->
 
   <export>
     <build_type>ament_python</build_type>

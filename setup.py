@@ -22,7 +22,7 @@ setup(
                       'tqdm'],
     extras_require={
         'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support', 'scipy',
-                 'colcon-common-extensions', 'dask', 'distributed'],
+                 'colcon-common-extensions', 'dask', 'distributed', 'rosdep'],
         'bench': ['scipy', 'dask', 'distributed'],
         'dask': ['dask', 'distributed'],
     },

@@ -73,3 +73,20 @@ sys.exit(main())
     assert r.returncode == 130, r
     assert 'not interrupted' not in r.stdout and 'Exception ignored' not in r.stderr, r
     assert r.stderr.strip() == 't: interrupted', r.stderr
+
+
+def test_a_missing_optional_dependency_is_one_line_and_exit_2(tmp_path):
+    # without the [dask] extra (distributed made unimportable), --workers names the extra
+    code = f"""
+import sys
+sys.modules['distributed'] = None
+from pam_control.cli import montecarlo
+sys.exit(montecarlo.main(['case1_sin', '--workers', '2', '--n', '1', '--no-plots',
+                          '--controllers', 'paper_sign', '--out', {str(tmp_path / 'mc')!r}]))
+"""
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r
+    assert 'Traceback' not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        'pam-montecarlo: configuration error: scheduler: a Dask cluster needs dask.distributed: '
+        'pip install "pam_control[dask]"'], r.stderr

@@ -8,11 +8,13 @@ import sys
 import time
 from collections.abc import Callable
 
+from pam_control.core.errors import ConfigError
 from pam_control.process import ignore_sigint_at_exit
 
 
 def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
-    """Ctrl-C (SIGINT) ends a batch command with one line and exit code 130, not a traceback.
+    """Ctrl-C (SIGINT) ends a batch command with one line and exit code 130, not a traceback;
+    a :class:`ConfigError` from anywhere in it, with one line and exit code 2.
     A Ctrl-C that lands inside a finalizer (a weakref callback of matplotlib, say) is not
     swallowed with an "Exception ignored" report: it is delivered again to the main flow. The
     command leaves the process as it found it (SIGINT handler, unraisable hook): called
@@ -26,6 +28,11 @@ def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int
             ignore_sigint_at_exit()
             try:
                 return main(*args, **kwargs)
+            except ConfigError as exc:
+                # wherever it is raised (an option, a file, a missing optional dependency):
+                # one line and exit 2, never a traceback
+                print(f'{prog}: configuration error: {exc}', file=sys.stderr)
+                return 2
             except KeyboardInterrupt:
                 print(f'{prog}: interrupted', file=sys.stderr)
                 return 130
