@@ -68,7 +68,9 @@ def test_arguments_are_described(launch_file):
     assert set(args) == {'scenario', 'mode', 'params_file', 'composed'}
     assert all(a.get('description') for a in args.values())
     assert all(name in args['scenario']['description'] for name in scenario_names())
-    assert args['mode']['choices'] == ['wall', 'lockstep']
+    assert args['mode']['choices'] == ['', 'wall', 'lockstep']
+    # left out, an argument does not override the params file
+    assert args['scenario']['default_value'] == '' and args['mode']['default_value'] == ''
 
 
 def test_nodes_and_exit_handlers(launch_file):
@@ -108,3 +110,41 @@ def test_composed_is_one_loop_process(launch_file):
     assert node.kwargs['executable'] == 'loop' and 'name' not in node.kwargs
     assert {'node.mode': 'lockstep'} in node.kwargs['parameters']
     assert len(actions) == 2
+
+
+def test_an_argument_left_out_does_not_override_the_params_file(launch_file, tmp_path):
+    # seen with ros2 launch: params_file:=config/physical_sin.yaml ran case1_sin, because the
+    # launch file appended scenario:=<its default> after the file
+    module, _ = launch_file
+    f = tmp_path / 'physical_sin.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    scenario: physical_sin\n'
+                 'plant_sim:\n  ros__parameters:\n    node.mode: lockstep\n')
+    actions = module._nodes({'scenario': '', 'mode': '', 'params_file': str(f),
+                             'composed': 'false'})
+    plant, ctrl, ref = [a for a in actions if type(a).__name__ == 'Node']
+    assert plant.kwargs['parameters'] == [str(f)]          # the file's scenario and mode
+    # the mode rule follows the file's node.mode
+    assert ctrl.kwargs['parameters'] == [str(f), {'node.sync': 'lockstep', 'use_sim_time': True}]
+    assert ref.kwargs['parameters'] == [str(f), {'use_sim_time': True}]
+    # typed by the user, they win over the file
+    actions = module._nodes({'scenario': 'case2_sin', 'mode': 'wall', 'params_file': str(f),
+                             'composed': 'true'})
+    assert actions[0].kwargs['parameters'] == [str(f), {'scenario': 'case2_sin'},
+                                               {'node.mode': 'wall'}]
+    # neither the file nor the user: the default scenario, wall mode
+    actions = module._nodes({'scenario': '', 'mode': '', 'params_file': '', 'composed': 'false'})
+    plant, ctrl, _ = [a for a in actions if type(a).__name__ == 'Node']
+    assert plant.kwargs['parameters'][1:] == [{'scenario': 'case1_sin'}]
+    assert {'node.sync': 'latest', 'use_sim_time': False} in ctrl.kwargs['parameters']
+
+
+def test_a_launch_that_is_shutting_down_logs_no_exit(launch_file):
+    # every clean Ctrl-C logged "exited with code 0; shutting the loop down" once per node
+    module, _ = launch_file
+    (_, handler, *_) = [a for a in module._nodes({'scenario': 'case1_sin', 'mode': 'wall',
+                                                  'params_file': '', 'composed': 'false'})
+                        if type(a).__name__ == 'RegisterEventHandler']
+    event = types.SimpleNamespace(process_name='reference-3', returncode=0)
+    on_exit = handler.args[0].kwargs['on_exit']
+    assert on_exit(event, types.SimpleNamespace(is_shutdown=True)) is None
+    assert len(on_exit(event, types.SimpleNamespace(is_shutdown=False))) == 2

@@ -112,6 +112,10 @@ def yaml_load(text: str) -> Any:
     return yaml.load(text, Loader=YamlLoader)  # noqa: S506 - a SafeLoader subclass
 
 
+#: what a node, the launch file and pam-run run when no scenario is given
+DEFAULT_SCENARIO = 'case1_sin'
+
+
 def scenario_names() -> list[str]:
     """Names of the shipped, runnable scenarios."""
     root = resources.files('pam_control') / SCENARIO_DIR

@@ -34,7 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 from pam_control.bag_io import BagError
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import build, set_dotted, to_dict, walk
-from pam_control.core.scenario import Scenario, load_scenario, yaml_load
+from pam_control.core.scenario import DEFAULT_SCENARIO, Scenario, load_scenario, yaml_load
 from pam_control.process import ignore_sigint_at_exit, restore_after
 
 #: The loop's topics: reliable, keep-last 1000. The depth is also the writer's history: a reader
@@ -57,7 +57,6 @@ def stream_qos(lockstep: bool, loop_qos: str) -> QoSProfile:
     (reliable, LOOP_QOS) whatever ``loop_qos`` says; wall mode takes ``loop_qos``."""
     return LOOP_QOS if lockstep or loop_qos == 'reliable' else CONTROL_QOS
 JOINT = 'pam_joint'
-DEFAULT_SCENARIO = 'case1_sin'
 
 
 def _ros_value(value: Any, typ: Any) -> Any:
