@@ -104,7 +104,7 @@ def generate_launch_description():
             'scenario', default_value='',
             description='scenario whose values are the defaults of every parameter: one of '
                         f'{", ".join(scenario_names())}, or a path to a scenario YAML file; '
-                        f'empty: the params file\'s, else {DEFAULT_SCENARIO}'),
+                        f"empty: the params file's, else {DEFAULT_SCENARIO}"),
         DeclareLaunchArgument(
             'mode', default_value='', choices=['', 'wall', 'lockstep'],
             description='wall: the plant runs against the wall clock at node.publish_rate; '
