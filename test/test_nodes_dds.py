@@ -388,3 +388,22 @@ def test_recoverable_margin_on_diagnostics(tmp_path, action):
         assert margin.min() > 0.0
         cmds = [c[2] for c in data['valve_command']]
         assert len(cmds) > 2000 and all(c == 0.0 for c in cmds[-1000:])
+
+
+def test_composed_lockstep_plant_reports_diagnostics_every_sim_second(tmp_path):
+    # seen: with mode:=lockstep composed:=true, plant_sim's status came once in 15 s (its
+    # sim-time timer starved on the events executor); now both nodes report per sim second
+    col = dds.Collector(tmp_path, topics=['diagnostics', 'joint_states'])
+    proc, log = loop_process(tmp_path, '-p', 'node.mode:=lockstep', '-p', 'node.duration:=8.0',
+                             '-p', 'node.wait_for_subscribers:=2')
+    try:
+        assert proc.wait(timeout=180) == 0, dds.explain(log)
+        time.sleep(1.0)
+    finally:
+        dds.stop(proc)
+    data = col.stop()
+    names = [d[2] for d in data['diagnostics']]
+    plant = [n for n in names if n.startswith('plant_sim')]
+    ctrl = [n for n in names if n.startswith('adaptive_controller')]
+    # 8 whole sim seconds: one report each (a margin of 2 for the collector's best effort)
+    assert len(plant) >= 6 and len(ctrl) >= 6, (len(plant), len(ctrl), dds.explain(log))

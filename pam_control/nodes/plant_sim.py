@@ -120,7 +120,12 @@ class PlantSim(Node):
             self._sub_cmd = self.create_subscription(Float64, 'valve_command',
                                                      self._on_command, qos)
         self._diag_prev = (time.monotonic(), 0)
-        self.create_timer(1.0, self._diagnostics)
+        if not lockstep:
+            self.create_timer(1.0, self._diagnostics)
+        # lockstep: /diagnostics at every whole second of sim time, from the step, as the
+        # controller does (a sim-time timer starves on the events executor of a composed loop:
+        # once in 15 s seen)
+        self._next_diag_k = int(round(s.control_rate)) if lockstep else 0
         self._names = [JOINT]
         self._thread: threading.Thread | None = None
         self._k = 0                       # lockstep: the step whose command is awaited
@@ -373,6 +378,9 @@ class PlantSim(Node):
                 self._n_cmd = max(self._n_cmd, self._k + 1)   # a late command is not re-used
         self._integrate(1.0 / s.control_rate / s.substeps, s.substeps)
         self._k += 1
+        if self._k >= self._next_diag_k:
+            self._next_diag_k += int(round(s.control_rate))
+            self._diagnostics()
         if not self._running:
             return
         if s.duration > 0.0 and self._k / s.control_rate > s.duration + 1e-12:
