@@ -81,13 +81,18 @@ class PlantSimSettings:
                                                     'rejected and counted; 0: 5 publish '
                                                     'periods (wall), the awaited step only '
                                                     '(lockstep)', unit='s', low=0.0, high=10.0)
-    delay_warn_periods: float = param(3.0, description='WARN when the loop delay (stamp of the '
-                                                       'joint state to the command applied) '
-                                                       'exceeds this many publish periods',
+    delay_warn_periods: float = param(3.0, description='WARN when the median loop delay of a '
+                                                       'report (stamp of the joint state to the '
+                                                       'command applied) exceeds this many '
+                                                       'publish periods',
                                       low=0.0, low_open=True)
-    delay_error_periods: float = param(10.0, description='ERROR when the loop delay exceeds '
-                                                         'this many publish periods',
-                                       low=0.0, low_open=True)
+    delay_error_periods: float = param(10.0, description='ERROR when the median loop delay of a '
+                                                         'report exceeds this many publish '
+                                                         'periods', low=0.0, low_open=True)
+    reject_warn_fraction: float = param(0.1, description='WARN when more than this share of '
+                                                         "a report's commands was rejected "
+                                                         '(too old or out of order)',
+                                        low=0.0, high=1.0)
 
 
 @dataclass(frozen=True)
@@ -193,3 +198,48 @@ class ExcitationNodeSettings:
     plain_command: bool = param(True, description='also publish valve_command '
                                                   '(std_msgs/Float64) beside '
                                                   'valve_command_stamped', read_only=True)
+
+
+#: diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them
+OK, WARN, ERROR = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class PlantWindow:
+    """What plant_sim saw since its last report, in plain numbers."""
+
+    commanded: bool             #: a command has ever been applied
+    watchdog_engaged: bool
+    trips_window: int           #: watchdog trips since the last report
+    trips_total: int
+    received: int               #: commands that arrived in the window
+    rejected: int               #: of them, rejected (too old or out of order)
+    delay_p50: float            #: median loop delay [s] of the applied commands
+    ignored_total: int          #: non-finite or malformed commands, ever
+
+
+def plant_health(w: PlantWindow, s: PlantSimSettings, period: float) -> tuple[int, str]:
+    """plant_sim's diagnostic level and message for one report.
+
+    The thresholds judge the typical sample, not the worst: on a loaded 2-core machine a healthy
+    1 kHz loop has single commands as late as max_command_age and a few percent rejected in
+    most seconds (README, *Stamped commands*); a warning that is always on is soon ignored.
+    """
+    if not w.commanded:
+        return OK, 'waiting for the first command'
+    if w.delay_p50 > s.delay_error_periods * period:
+        return ERROR, (f'loop delay {1e3 * w.delay_p50:.1f} ms (median) > '
+                       f'{s.delay_error_periods:g} control periods')
+    if w.watchdog_engaged or w.trips_window:
+        state = 'engaged' if w.watchdog_engaged else 'tripped'
+        return WARN, (f'watchdog {state}: safe voltage applied ({w.trips_window} trips since '
+                      f'the last report, {w.trips_total} in all)')
+    if w.rejected > s.reject_warn_fraction * max(w.received, 1):
+        return WARN, (f'{w.rejected} of {w.received} commands rejected (too old or out of '
+                      'order)')
+    if w.delay_p50 > s.delay_warn_periods * period:
+        return WARN, (f'loop delay {1e3 * w.delay_p50:.1f} ms (median) > '
+                      f'{s.delay_warn_periods:g} control periods')
+    if w.ignored_total:
+        return WARN, 'non-finite commands were ignored'
+    return OK, 'running'

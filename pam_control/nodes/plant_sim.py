@@ -39,7 +39,7 @@ from std_msgs.msg import Float64
 
 from pam_control.core.integrators import rk4_step2
 from pam_control.core.model import PlantConfig, make_plant, sat
-from pam_control.core.runtime import PlantSimSettings
+from pam_control.core.runtime import PlantSimSettings, PlantWindow, plant_health
 from pam_control.core.scenario import load_scenario
 from pam_control.bag_io import stamp_ns
 from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
@@ -89,6 +89,7 @@ class PlantSim(Node):
         self._stale_cmd = 0
         self._order_cmd = 0
         self._rejected_window = 0
+        self._n_cmd_reported = 0           # commands received up to the last report
         self._watchdog_trips = 0
         #: each trip: [engaged, released or None] (CLOCK_MONOTONIC, the same in every process of
         #: the machine) and how long after the last accepted command it engaged [s]
@@ -441,32 +442,19 @@ class PlantSim(Node):
             delays = sorted(self._delay_window)
             self._delay_window = []
             rejected, self._rejected_window = self._rejected_window, 0
+            received, self._n_cmd_reported = self._n_cmd - self._n_cmd_reported, self._n_cmd
+            if self.settings.mode == 'lockstep':    # there _n_cmd counts accepted ones only
+                received += rejected
             trips, self._trips_window = self._trips_window, 0
         s = self.settings
         d_max = delays[-1] if delays else 0.0
         d_p50 = delays[len(delays) // 2] if delays else 0.0
         st = DiagnosticStatus(name='plant_sim: valve and joint', hardware_id='pam_joint_sim')
-        if self._v is None:
-            st.level, st.message = DiagnosticStatus.OK, 'waiting for the first command'
-        elif d_max > s.delay_error_periods * self._period:
-            st.level = DiagnosticStatus.ERROR
-            st.message = (f'loop delay {1e3 * d_max:.1f} ms > {s.delay_error_periods:g} '
-                          'control periods')
-        elif self._safe or trips:
-            st.level = DiagnosticStatus.WARN
-            st.message = (f'watchdog engaged: safe voltage applied ({trips} trips in the last '
-                          'report)')
-        elif rejected:
-            st.level = DiagnosticStatus.WARN
-            st.message = f'{rejected} commands rejected (too old or out of order)'
-        elif d_max > s.delay_warn_periods * self._period:
-            st.level = DiagnosticStatus.WARN
-            st.message = (f'loop delay {1e3 * d_max:.1f} ms > {s.delay_warn_periods:g} '
-                          'control periods')
-        elif self._bad_cmd:
-            st.level, st.message = DiagnosticStatus.WARN, 'non-finite commands were ignored'
-        else:
-            st.level, st.message = DiagnosticStatus.OK, 'running'
+        level, st.message = plant_health(PlantWindow(
+            commanded=self._v is not None, watchdog_engaged=self._safe, trips_window=trips,
+            trips_total=self._watchdog_trips, received=received, rejected=rejected,
+            delay_p50=d_p50, ignored_total=self._bad_cmd), s, self._period)
+        st.level = bytes([level])
         st.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ('mode', s.mode), ('watchdog', 'engaged' if self._safe else 'ok'),
             ('publish_rate_hz', f'{rate:.1f}'), ('sim_time_s', f'{self.t:.3f}'),
