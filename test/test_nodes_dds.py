@@ -407,3 +407,43 @@ def test_composed_lockstep_plant_reports_diagnostics_every_sim_second(tmp_path):
     ctrl = [n for n in names if n.startswith('adaptive_controller')]
     # 8 whole sim seconds: one report each (a margin of 2 for the collector's best effort)
     assert len(plant) >= 6 and len(ctrl) >= 6, (len(plant), len(ctrl), dds.explain(log))
+
+
+@pytest.mark.parametrize('scenario, order', [
+    ('case1_sin', ('plant_sim', 'reference', 'adaptive_controller')),
+    ('case2_sin', ('adaptive_controller', 'reference', 'plant_sim')),
+    ('case2_sin', ('reference', 'adaptive_controller', 'plant_sim'))],
+    ids=['case1_plant_first', 'case2_controller_first', 'case2_reference_first'])
+def test_nodes_started_in_any_order_seconds_apart_close_the_loop(tmp_path, scenario, order):
+    # seen with ros2 run: plant_sim first, the others 1 s later, and case1's open-loop unstable
+    # plant had run away at the safe voltage before the first command (the controller latched
+    # "diverged" within 3 s); a reference started 5 s early made case2_sin diverge offline too.
+    # Now the plant rests at x0 and the reference plays y_r(0) until the first command, so the
+    # loop starts as the offline run does, at t = 0, whatever the order
+    params = {'/**': {'scenario': scenario},
+              'plant_sim': {'node.publish_rate': 200.0, 'node.physics_rate': 1000.0,
+                            'node.stats_file': str(tmp_path / 'stats.json')}}
+    col = dds.Collector(tmp_path, topics=['controller_state', 'diagnostics'])
+    procs = []
+    try:
+        for name in order:
+            procs.append(dds.start_node(name, params, tmp_path))
+            time.sleep(3.0)
+        time.sleep(8.0)          # the loop runs from the first command on
+        assert all(p.poll() is None for p in procs), dds.explain(tmp_path)
+    finally:
+        dds.stop(*procs)
+        data = col.stop()
+    stats = json.loads((tmp_path / 'stats.json').read_text())
+    assert stats['watchdog_trips'] == 0, stats
+    assert 6.0 < stats['sim_time_s'] < 12.0, stats        # from the first command, not the start
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    assert not any('diverged' in d[4] for d in ctrl), [d[4] for d in ctrl]
+    t, e = series(data, 'controller_state', 'e')
+    assert len(t) > 1000 and np.all(np.abs(e) < 4.0), float(np.max(np.abs(e)))
+    # the offline run's error over the same seconds, with a margin for wall-clock timing
+    off = simulate(load_scenario(scenario, ['sim.duration=8.0', 'sim.control_rate=200.0']))
+    last = t >= t[-1] - 3.0
+    rms = float(np.sqrt(np.mean(e[last] ** 2)))
+    rms_off = float(np.sqrt(np.mean(off['e'][off['t'] >= 5.0] ** 2)))
+    assert rms < 3.0 * rms_off + 0.02, (rms, rms_off)

@@ -59,6 +59,14 @@ class PlantSimSettings:
                                                       'gets it; 0 = start at once, as a valve '
                                                       'driver does', low=0, high=100,
                                        read_only=True)
+    hold_until_command: bool = param(True, description='wall mode: the joint rests at x0 '
+                                                       '(sim time stopped, joint_states still '
+                                                       'published) until the first accepted '
+                                                       'command, as a rig is at rest until its '
+                                                       'controller starts; so the nodes can '
+                                                       'start in any order, seconds apart. '
+                                                       'false: integrate from the start at '
+                                                       'safe_voltage', read_only=True)
     wait_for_subscribers: int = param(1, description='lockstep: joint_states subscribers to '
                                                      'wait for before the first step (the '
                                                      'controller, plus a recorder)',
@@ -184,6 +192,13 @@ class ReferenceNodeSettings:
                                         "message's stamp; points * point_period should cover "
                                         '1 / rate so a window is always current',
                         low=1, high=10_000, read_only=True)
+    start: str = param('first_command', description='wall mode: when t = 0 of y_r is. '
+                                                    "first_command: at the loop's first "
+                                                    'command (the stamp it answers), the '
+                                                    "moment plant_sim's joint leaves x0; "
+                                                    'y_r(0) is published until then. now: at '
+                                                    "this node's start",
+                       choices=('first_command', 'now'), read_only=True)
     point_period: float = param(0.001, description='time between the samples of a window (the '
                                                    'control period, for exact samples at each '
                                                    'step)', unit='s', low=1e-6, high=10.0,

@@ -9,7 +9,10 @@ the voltage actually applied after the saturation (12), V), ``/diagnostics`` (1 
 lockstep mode, ``/clock``.
 
 - wall mode: a thread integrates at ``physics_rate`` against absolute deadlines (rclpy timers
-  skip late ticks) and publishes at ``publish_rate``.
+  skip late ticks) and publishes at ``publish_rate``. The simulation starts with the first
+  accepted command (``hold_until_command``): until then the joint rests at x0 and sim time
+  stands at 0, so plant_sim, the controller and the reference can start in any order, seconds
+  apart (the reference's t = 0 is that command too).
 - lockstep mode: publishes /clock(t_k), valve_applied (u of the last period), joint_states(t_k);
   the arrival of the command of step k (in its callback: no thread, nothing handed over) applies
   it, integrates one control period and publishes step k + 1; a command that does not come
@@ -299,6 +302,7 @@ class PlantSim(Node):
         every = max(1, int(round(s.physics_rate / s.publish_rate)))
         k = 0
         deadline = time.monotonic()
+        hold = s.hold_until_command
         while self._running:
             now = time.monotonic()
             with self._lock:
@@ -312,10 +316,12 @@ class PlantSim(Node):
                 else:
                     self._release_safe()
                     self.u = sat(self._v, self.plant.u_M)
+                resting = hold and self._v is None
             if k % every == 0:
                 self._publish(None)
-            self._integrate(h, 1)
-            self.t += h
+            if not resting:         # the joint rests at x0 until the first accepted command
+                self._integrate(h, 1)
+                self.t += h
             k += 1
             if s.duration > 0.0 and self.t >= s.duration:
                 break
@@ -411,8 +417,11 @@ class PlantSim(Node):
         if self._v is None:      # never had a command: waiting is not a watchdog event
             if not self._waiting_logged:
                 self._waiting_logged = True
-                self.get_logger().info('waiting for the first command; applying the safe '
-                                       f'voltage {self.settings.safe_voltage} V until then')
+                s = self.settings
+                rest = (s.mode == 'wall' and s.hold_until_command)
+                self.get_logger().info('waiting for the first command; ' + (
+                    'the joint rests at x0 until then' if rest else
+                    f'applying the safe voltage {s.safe_voltage} V until then'))
             return
         if because_stale and not self._safe:
             self._safe = True

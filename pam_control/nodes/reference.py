@@ -8,7 +8,10 @@ trajectory with its derivatives. Sending 12 samples 100 times a second instead o
 1000 times cuts the publishing cost (0.1-0.2 ms of CPU per message here) tenfold; the controller
 still gets the exact y_r at each control step.
 
-Wall clock: ``rate`` messages per second, t counted from the node's start. With use_sim_time: a
+Wall clock: ``rate`` messages per second, t counted from the loop's first command
+(``node.start: first_command``: the stamp of the first valve_command_stamped, the moment
+plant_sim's joint leaves x0; windows of y_r(0) until then), or from the node's start
+(``node.start: now``). With use_sim_time: a
 window on the first /clock tick and then every 1 / rate of sim time, each starting at its tick
 (t = sim time), so a lockstep loop is deterministic; a window longer than 1 / rate keeps the
 reference off the lockstep critical path.
@@ -22,16 +25,17 @@ from builtin_interfaces.msg import Duration
 from rclpy.node import Node
 from rclpy.time_source import TimeSource
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.bag_io import stamp_ns
 from pam_control.core.reference import ReferenceConfig, make_reference
 from pam_control.core.runtime import ReferenceNodeSettings
 from pam_control.core.scenario import load_scenario
-from pam_control.nodes.common import (DEFAULT_SCENARIO, JOINT, LOOP_QOS, accept_ros_typing,
-                                      declare_record, known_parameter_names, load_node_scenario,
-                                      rebuild, spin, stamp_to_s, stream_qos, usage,
-                                      validated_updates, warn_unknown_parameters)
+from pam_control.nodes.common import (CONTROL_QOS, DEFAULT_SCENARIO, JOINT, LOOP_QOS,
+                                      accept_ros_typing, declare_record, known_parameter_names,
+                                      load_node_scenario, rebuild, spin, stamp_to_s, stream_qos,
+                                      usage, validated_updates, warn_unknown_parameters)
 
 
 class Reference(Node):
@@ -72,7 +76,14 @@ class Reference(Node):
             self.time_source.detach_node()        # drops its subscription, keeps its clocks
             self.create_subscription(Clock, '/clock', self._on_clock, LOOP_QOS)
         else:
-            self._t0 = self.get_clock().now().nanoseconds
+            # t = 0 at the loop's first command, or now; until that command y_r(0) is played
+            self._t0: int | None = None
+            self._sub_first = None
+            if st.start == 'now':
+                self._t0 = self.get_clock().now().nanoseconds
+            else:
+                self._sub_first = self.create_subscription(
+                    JointState, 'valve_command_stamped', self._on_first_command, CONTROL_QOS)
             self.create_timer(1.0 / st.rate, self._on_timer)
 
     def _set(self, cfg: ReferenceConfig) -> None:
@@ -112,9 +123,21 @@ class Reference(Node):
             self._next_ns = ns + self._period_ns
             self._publish(stamp_to_s(msg.clock), msg.clock, on_grid=True)
 
+    def _on_first_command(self, msg: JointState) -> None:
+        """The loop's first command: its stamp (the joint state it answers, the moment the
+        plant's joint leaves x0) is t = 0. Then the subscription is dropped: it costs nothing
+        while the loop runs."""
+        if self._t0 is None:
+            self._t0 = stamp_ns(msg.header.stamp)
+            self.get_logger().info('the loop started: y_r from t = 0 at its first command')
+        if self._sub_first is not None:
+            self.destroy_subscription(self._sub_first)
+            self._sub_first = None
+
     def _on_timer(self) -> None:
         now = self.get_clock().now()
-        self._publish((now.nanoseconds - self._t0) * 1e-9, now.to_msg())
+        t = 0.0 if self._t0 is None else max(0.0, (now.nanoseconds - self._t0) * 1e-9)
+        self._publish(t, now.to_msg())
 
 
 def _help() -> str:
