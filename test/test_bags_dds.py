@@ -214,3 +214,28 @@ def test_composed_recording_holds_every_step(tmp_path):
     off = simulate(load_scenario('case1_sin', ['sim.duration=6.0']))
     np.testing.assert_allclose(series['x1'], off['x1'], rtol=0, atol=1e-9)
     np.testing.assert_allclose(series['v'], off['v'], rtol=0, atol=1e-9)
+
+
+def test_the_recorder_stores_the_qos_its_matched_publishers_offer(tmp_path):
+    # seen: a recorder started before the loop looked publishers up before discovery and
+    # stored /controller_state and /diagnostics as best effort, so replay (and ros2 bag play)
+    # offered best effort and a default reliable subscriber got "incompatible QoS"
+    from rosbags.highlevel import AnyReader
+    params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 200.0},
+              'recorder': {'output': str(tmp_path / 'bag')}}
+    procs = [dds.start_node('recorder', params, tmp_path)]
+    try:
+        assert dds.wait_for(lambda: 'recording' in (tmp_path / 'recorder.log').read_text(), 60)
+        procs += [dds.start_node(n, params, tmp_path)
+                  for n in ('adaptive_controller', 'reference', 'plant_sim')]
+        time.sleep(6.0)
+        procs[0].send_signal(signal.SIGINT)
+        assert procs[0].wait(timeout=30) == 0, dds.explain(tmp_path)
+    finally:
+        dds.stop(*procs)
+    with AnyReader([tmp_path / 'bag']) as reader:
+        offered = {c.topic: c.ext.offered_qos_profiles[0].reliability.name
+                   for c in reader.connections}
+    assert offered['/controller_state'] == 'RELIABLE', offered
+    assert offered['/diagnostics'] == 'RELIABLE', offered
+    assert offered['/joint_states'] == 'BEST_EFFORT', offered    # control QoS in wall mode

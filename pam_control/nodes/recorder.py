@@ -5,16 +5,16 @@
         -p "topics:=[joint_states, valve_command]"
 
 Subscribes with ``raw=True`` and hands the serialized bytes to the writer (no conversion). Each
-topic's QoS is taken from its publisher when one is known (``qos: auto``; best effort when none
-is yet, which matches a publisher of either kind), written into metadata.yaml as the offered
-profile, so ``ros2 bag play`` replays with it. Time stamps are receive times on the
+topic is subscribed with its publishers' QoS when they are known (``qos: auto``; best effort when
+none is yet, which matches a publisher of either kind), and enters the bag with its first
+message, with the QoS its matched publishers offer (reliable only if all are): that is what
+metadata.yaml stores, so ``ros2 bag play`` replays with it. Time stamps are receive times on the
 node's clock (sim time with use_sim_time). The bag is flushed every ``flush_period`` seconds (a
 SIGKILL loses at most that much) and closed on SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -63,6 +63,11 @@ class Recorder(Node):
         except (ValueError, AttributeError) as exc:
             raise BagError(f'custom_data must be a JSON object: {exc}') from exc
         self.writer = BagWriter(Path(output), storage, custom_data)
+        #: qos: reliable / best_effort force the subscriptions' reliability; auto takes the
+        #: publishers' (the bag stores what the publishers offered in every case)
+        self._forced = None if qos_choice == 'auto' else qos_choice == 'reliable'
+        #: topics subscribed to that have no message yet: (type, the QoS known at start)
+        self._unadded: dict[str, tuple[str, QosSpec]] = {}
         self._closed = False
         self._last = time.monotonic()
         for topic in topics:
@@ -72,21 +77,22 @@ class Recorder(Node):
             if msgtype is None:
                 self.get_logger().warn(f'{name}: type unknown (no publisher yet); skipped')
                 continue
-            qos = self._offered_qos(name)
-            if qos_choice != 'auto':
-                qos = dataclasses.replace(qos, reliable=qos_choice == 'reliable')
+            # best effort, while no publisher is known, matches a publisher of either kind
+            qos = self._offered_qos(name) or QosSpec(reliable=False, depth=LOOP_QOS.depth)
+            reliable = qos.reliable if self._forced is None else self._forced
             sub_qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE
-                                 if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
+                                 if reliable else ReliabilityPolicy.BEST_EFFORT,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL
                                  if qos.transient_local else DurabilityPolicy.VOLATILE)
-            # stored as rosbag2 stores it: the fully qualified name subscribed to
-            self.writer.add_topic(name, msgtype, qos)
+            # stored as rosbag2 stores it: the fully qualified name subscribed to; added to the
+            # bag with its first message, when the publishers it came from are matched
+            self._unadded[name] = (msgtype, qos)
             self.create_subscription(msg_class(msgtype), name, self._writer_for(name), sub_qos,
                                      raw=True)
         # on the steady clock: the flush protects data against a crash in wall time (and a
         # sim-time timer misfires under rclpy's events executor in a composed lockstep run)
         self.create_timer(period, self.writer.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'recording {", ".join(self.writer.counts)} to {output} '
+        self.get_logger().info(f'recording {", ".join(self._unadded)} to {output} '
                                f'({storage})')
 
     def _discover(self, topic: str) -> str | None:
@@ -95,15 +101,27 @@ class Recorder(Node):
                 return types[0]
         return None
 
-    def _offered_qos(self, topic: str) -> QosSpec:
-        infos = self.get_publishers_info_by_topic(topic)
-        if not infos:       # best effort matches a publisher of either kind that comes later
-            return QosSpec(reliable=False, depth=LOOP_QOS.depth)
-        q = infos[0].qos_profile
+    def _offered_qos(self, topic: str) -> QosSpec | None:
+        """What the topic's publishers offer (None: none is known): reliable (transient local)
+        only if all of them do, as ros2 bag play's subscribers must match every one."""
+        infos = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)
+                 if i.node_name != self.get_name()]
+        if not infos:
+            return None
         # discovery does not carry the history depth (it reads 0): keep the loop's
-        return QosSpec(reliable=q.reliability == ReliabilityPolicy.RELIABLE,
-                       depth=q.depth if q.depth > 0 else LOOP_QOS.depth,
-                       transient_local=q.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+        depth = max(q.depth for q in infos)
+        return QosSpec(reliable=all(q.reliability == ReliabilityPolicy.RELIABLE for q in infos),
+                       depth=depth if depth > 0 else LOOP_QOS.depth,
+                       transient_local=all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                           for q in infos))
+
+    def _add(self, topic: str) -> None:
+        """Add a topic to the bag, with the QoS its publishers offer now that they are matched
+        (looked up at start, before discovery, a reliable publisher read as best effort and
+        ros2 bag play then offered best effort to reliable subscribers)."""
+        msgtype, known = self._unadded.pop(topic)
+        # what was offered, whatever the subscription asked for (qos: best_effort)
+        self.writer.add_topic(topic, msgtype, self._offered_qos(topic) or known)
 
     def _writer_for(self, topic: str) -> Any:
         write = self.writer.write
@@ -117,6 +135,8 @@ class Recorder(Node):
 
         def on_message(data: bytes) -> None:
             self._last = time.monotonic()
+            if topic in self._unadded:
+                self._add(topic)
             write(topic, now_ns(), data)
         return on_message
 
@@ -128,6 +148,8 @@ class Recorder(Node):
         """Flush and close the bag (called once the spin loop ends)."""
         if not self._closed:
             self._closed = True
+            for topic in list(self._unadded):      # no message: stored all the same, empty
+                self._add(topic)
             self.writer.close()
             counts = ', '.join(f'{t}: {n}' for t, n in self.writer.counts.items())
             self.get_logger().info(f'bag closed: {counts}')
