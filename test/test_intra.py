@@ -113,6 +113,10 @@ class FakeNode:
         self.subscriptions.append(FakeSub(*a, **k))
         return self.subscriptions[-1]
 
+    def destroy_subscription(self, sub):
+        self.subscriptions.remove(sub)
+        return True
+
 
 def spin_wakes(nodes, ip, limit=1000):
     """What the executor would do: run the wake timer while it is armed."""
@@ -220,3 +224,18 @@ def test_only_what_dds_would_match_is_wired_and_a_reused_message_is_copied():
     m = JointState(position=[1.0])
     p_reused.publish(m)
     assert got['z'] == [m] and got['z'][0] is not m
+
+
+def test_a_subscription_destroyed_while_the_loop_runs_gets_nothing_more():
+    # the reference drops its subscription to the commands once it has the loop's first one
+    ctrl, ref = FakeNode('adaptive_controller'), FakeNode('reference')
+    cmd = ctrl.pub('/valve_command_stamped', JointState, RELIABLE)
+    got = []
+    sub = ref.sub('/valve_command_stamped', JointState, RELIABLE, got.append)
+    ip = intra.IntraProcess([ctrl, ref], threading.Event(), budget=1e9)
+    ip.wire()
+    cmd.publish(JointState(position=[1.0]))
+    assert ref.destroy_subscription(sub)
+    cmd.publish(JointState(position=[2.0]))
+    assert [m.position[0] for m in got] == [1.0]
+    assert ip.dropped() == {}                  # and the report at the end still works

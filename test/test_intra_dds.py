@@ -69,6 +69,7 @@ PROBE = textwrap.dedent("""
     import json, sys, time
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     rclpy.init()
     n = rclpy.create_node('graph_probe')
@@ -78,6 +79,13 @@ PROBE = textwrap.dedent("""
         return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
     n.create_subscription(JointState, '/joint_states', lambda m: js.append(ns(m)), be)
     n.create_subscription(JointState, '/valve_command_stamped', lambda m: cmd.append(ns(m)), be)
+    order = [0]
+    def on_diag(m):
+        for st in m.status:
+            if st.name.startswith('plant_sim'):
+                kv = {k.key: k.value for k in st.values}
+                order[0] = int(kv.get('rejected_out_of_order', 0))
+    n.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     stale = n.create_publisher(JointState, '/valve_command_stamped', 10)
     ex = rclpy.executors.SingleThreadedExecutor()
     ex.add_node(n)
@@ -92,9 +100,14 @@ PROBE = textwrap.dedent("""
     while time.monotonic() < t:
         ex.spin_once(timeout_sec=0.05)
     got = (list(js), list(cmd))
-    for _ in range(10):       # stamped at 0: far older than max_command_age, to be rejected
+    # stamped at 0, older than any applied one: rejected as out of order, which a healthy loop
+    # on one host never is (its own late commands are rejected as too old). Sent until the
+    # plant's /diagnostics count 5 such rejections: a best-effort reader queue of 5 behind a
+    # 1 kHz stream drops some of them (4 of 10 arrived once), so a fixed number proves nothing
+    t = time.monotonic() + 60.0
+    while time.monotonic() < t and order[0] < 5:
         stale.publish(JointState(name=['pam_joint'], effort=[0.3]))
-        ex.spin_once(timeout_sec=0.05)
+        ex.spin_once(timeout_sec=0.02)
     graph = {}
     for topic in ('/joint_states', '/valve_applied', '/valve_command_stamped', '/reference',
                   '/controller_state', '/diagnostics', '/rosout', '/parameter_events'):
@@ -150,11 +163,13 @@ def test_an_outside_process_sees_the_composed_loop_as_three_processes(tmp_path):
         # 3 s at 1 kHz, through best effort on a loaded machine: most of them
         assert len(probe['js']) > 1500, (composed, len(probe['js']), text[-3000:])
         assert len(probe['cmd']) > 1500, (composed, len(probe['cmd']))
-        # every command answers a joint state the probe saw too (the same stream)
+        # the commands answer joint states the probe saw too (the same stream: a stamp from
+        # elsewhere would match none). The probe, a Python executor on a loaded machine, loses
+        # some of each best-effort stream (89 % matched once): half is the margin
         js = set(probe['js'])
-        assert sum(c in js for c in probe['cmd']) > 0.9 * len(probe['cmd'])
-        # what the probe published reached the plant: rejected as too old
-        assert stats['rejected_stale'] + stats['rejected_out_of_order'] >= 5, stats
+        assert sum(c in js for c in probe['cmd']) > 0.5 * len(probe['cmd'])
+        # what the probe published reached the plant: rejected as out of order
+        assert stats['rejected_out_of_order'] >= 5, stats
         assert stats['delivery'] == ('intra-process' if composed else 'dds'), stats
         seen[composed] = probe
         if composed:

@@ -157,11 +157,13 @@ def _matches(pub: Any, sub: Subscription) -> bool:
 class _Sink:
     """One local subscription as a receiver."""
     sub: Subscription
+    topic: str
     depth: int                      # keep last depth (0: keep all)
     with_info: bool
     keeper: bool                    # its node must not lose what is queued (the recorder)
     seq: int = 0                    # messages queued for it so far
     dropped: int = 0
+    gone: bool = False              # its node destroyed it: nothing more is delivered
 
 
 class IntraProcess:
@@ -217,9 +219,21 @@ class IntraProcess:
         q = sub.qos_profile
         depth = q.depth if q.history == HistoryPolicy.KEEP_LAST else 0
         node = next(n for n in self._nodes if sub in n.subscriptions)
-        k = _Sink(sub, depth, sub._callback_type == Subscription.CallbackType.WithMessageInfo,
+        k = _Sink(sub, sub.topic_name, depth,
+                  sub._callback_type == Subscription.CallbackType.WithMessageInfo,
                   hasattr(node, 'idle_for'))
         self._sinks.append(k)
+        if not hasattr(node, '_pam_destroy_subscription'):
+            # a node may drop a subscription while the loop runs (the reference, once it has
+            # the loop's first command): its sink must stop receiving then
+            node._pam_destroy_subscription = node.destroy_subscription
+
+            def destroy_subscription(s: Subscription, node: Node = node) -> bool:
+                for sink in self._sinks:
+                    if sink.sub is s:
+                        sink.gone = True
+                return node._pam_destroy_subscription(s)
+            node.destroy_subscription = destroy_subscription
         return k
 
     def _publisher(self, pub: Any, sinks: list[_Sink]) -> Any:
@@ -239,6 +253,8 @@ class IntraProcess:
                 data = msg if isinstance(msg, bytes) else _serialize(msg)
             with lock:
                 for k in sinks:                 # in the order of the subscriptions
+                    if k.gone:
+                        continue
                     k.seq += 1
                     if k.sub.raw:
                         queue.append((k, data, k.seq))
@@ -266,7 +282,7 @@ class IntraProcess:
                 if k.depth and seq <= k.seq - k.depth:
                     k.dropped += 1           # depth newer ones have come: keep last depth
                     continue
-                if not k.keeper and stop.is_set():
+                if (not k.keeper and stop.is_set()) or k.gone:
                     continue
                 if k.with_info:
                     now = time.time_ns()
@@ -291,5 +307,5 @@ class IntraProcess:
         out: dict[str, int] = {}
         for k in self._sinks:
             if k.dropped:
-                out[k.sub.topic_name] = out.get(k.sub.topic_name, 0) + k.dropped
+                out[k.topic] = out.get(k.topic, 0) + k.dropped
         return out
