@@ -35,7 +35,8 @@ def test_the_watchdog_message_counts_what_it_says():
     # seen: "(0 trips in the last report)" while watchdog_trips=1: engaged since an earlier one
     level, msg = plant_health(window(watchdog_engaged=True, trips_window=0, trips_total=1), S, P)
     assert level == WARN
-    assert msg == 'watchdog engaged: safe voltage applied (0 trips since the last report, 1 in all)'
+    assert msg == ('watchdog engaged: safe voltage applied (0 trips since the last report, '
+                   '1 in all)')
     assert 'tripped' in plant_health(window(trips_window=2, trips_total=3), S, P)[1]
 
 

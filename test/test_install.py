@@ -50,10 +50,18 @@ def sh(cmd: list[str], *, env: dict[str, str], cwd: Path, timeout: float = 600.0
 
 
 def copy_of_repo(dest: Path) -> Path:
-    """What a clean clone holds: git's tracked and untracked-but-not-ignored files."""
-    files = subprocess.run(['git', 'ls-files', '-z', '--cached', '--others',
-                            '--exclude-standard'], cwd=REPO, capture_output=True, check=True
-                           ).stdout.decode().split('\0')
+    """What a clean clone holds: git's tracked and untracked-but-not-ignored files. Outside a
+    git checkout (a source tarball, a copied tree) only git knows that: the test skips."""
+    try:
+        r = subprocess.run(['git', 'ls-files', '-z', '--cached', '--others',
+                            '--exclude-standard'], cwd=REPO, capture_output=True)
+    except FileNotFoundError:
+        pytest.skip('git is not installed: the install tests copy what a clean clone holds')
+    if r.returncode != 0:
+        pytest.skip(f'{REPO} is not a git checkout (git ls-files: '
+                    f'{r.stderr.decode(errors="replace").strip()}): the install tests copy '
+                    'what a clean clone holds, which only git knows')
+    files = r.stdout.decode().split('\0')
     for f in filter(None, files):
         src = REPO / f
         if src.is_file():

@@ -447,3 +447,22 @@ def test_nodes_started_in_any_order_seconds_apart_close_the_loop(tmp_path, scena
     rms = float(np.sqrt(np.mean(e[last] ** 2)))
     rms_off = float(np.sqrt(np.mean(off['e'][off['t'] >= 5.0] ** 2)))
     assert rms < 3.0 * rms_off + 0.02, (rms, rms_off)
+
+
+def test_a_gap_of_the_reference_is_not_called_a_gap_of_joint_states(tmp_path):
+    # seen: with the reference gone, the controller logged "input gap: no joint_states"
+    params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 200.0}}
+    procs = [dds.start_node(n, params, tmp_path)
+             for n in ('adaptive_controller', 'reference', 'plant_sim')]
+    log = tmp_path / 'adaptive_controller.log'
+    try:
+        assert dds.wait_for(lambda: 'the loop started' in
+                            (tmp_path / 'reference.log').read_text(), 60), dds.explain(tmp_path)
+        time.sleep(2.0)
+        procs[1].kill()
+        assert dds.wait_for(lambda: 'input gap' in log.read_text(), 30), dds.explain(log)
+    finally:
+        dds.stop(*procs)
+    text = log.read_text()
+    assert 'input gap: no current reference (joint_states arrive)' in text, text
+    assert 'no joint_states' not in text, text

@@ -152,7 +152,8 @@ class AdaptiveController(Node):
         self._period: float | None = None     # the control period, from the stamps
         self._hold = 0                        # steps left with delta_u = 0 after a gap
         self._hold_until = 0.0                # ... and until this time (monotonic)
-        self._last_rx = time.monotonic()      # when the last joint state arrived
+        self._last_rx = time.monotonic()      # when the last step ran (a joint state was used)
+        self._last_js = self._last_rx         # when the last joint state arrived
         self._in_gap = False
         self._gaps = 0
         self._gaps_window = 0
@@ -305,6 +306,7 @@ class AdaptiveController(Node):
             self._drain()
 
     def _on_joint_state(self, msg: JointState) -> None:
+        self._last_js = time.monotonic()
         if self.settings.sync == 'lockstep':
             self._pending.append(msg)
             self._drain()
@@ -383,7 +385,7 @@ class AdaptiveController(Node):
         if self._in_gap:
             self._in_gap = False
             quiet = time.monotonic() - self._last_rx
-            self.get_logger().info(f'joint_states back after {quiet:.3f} s; resuming with r1, '
+            self.get_logger().info(f'inputs back after {quiet:.3f} s; resuming with r1, '
                                    'r2 and the estimates of before the gap')
         self._last_rx = time.monotonic()
         if self._last_stamp is None:
@@ -486,9 +488,15 @@ class AdaptiveController(Node):
             self._in_gap = True
             self._gaps += 1
             self._gaps_window += 1
-            self.get_logger().warn(f'input gap: no joint_states for {quiet:.3f} s (last stamp '
-                                   f"{(self._last_stamp or 0) * 1e-9:.3f} s); the plant's "
-                                   'watchdog will apply its safe voltage')
+            self.get_logger().warn(f'input gap: {self._missing()} for {quiet:.3f} s (last '
+                                   f'step at stamp {(self._last_stamp or 0) * 1e-9:.3f} s); '
+                                   "the plant's watchdog will apply its safe voltage")
+
+    def _missing(self) -> str:
+        """What a gap lacks: the joint states, or (they arrive, no step runs) the reference."""
+        fresh = time.monotonic() - self._last_js < max(self.settings.gap_periods
+                                                       * (self._period or 0.0), 0.02)
+        return 'no current reference (joint_states arrive)' if fresh else 'no joint_states'
 
     def flush_state(self) -> None:
         """Publish the steps batched so far as one controller_state message."""
@@ -617,7 +625,7 @@ class AdaptiveController(Node):
                           'within u_M brings the state back for sure')
         elif self._in_gap:
             st.level = DiagnosticStatus.WARN
-            st.message = (f'input gap: no joint_states for '
+            st.message = (f'input gap: {self._missing()} for '
                           f'{time.monotonic() - self._last_rx:.2f} s')
         elif self._rejected_window:
             st.level = DiagnosticStatus.WARN
