@@ -28,6 +28,7 @@ LOOP_TYPES = {
     'valve_command': 'std_msgs/msg/Float64',
     'valve_command_stamped': 'sensor_msgs/msg/JointState',
     'valve_applied': 'std_msgs/msg/Float64',
+    'valve_applied_stamped': 'sensor_msgs/msg/JointState',
     'reference': 'trajectory_msgs/msg/JointTrajectory',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     '/clock': 'rosgraph_msgs/msg/Clock',
@@ -252,8 +253,9 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     One row per controller step (each point of each ``controller_state`` message, at header.stamp
     + time_from_start): t is its time; every signal of the controller by name; x1, x2 from the
     joint state with that stamp; y_r from the reference sample with that time when recorded,
-    else x1 - e; u_applied[k], the input applied over [t_k, t_k+1), is
-    the u that the controller measured at step k+1 (the last one: the last valve_applied).
+    else x1 - e; u_applied[k], the input applied over [t_k, t_k+1), is what the valve applied of
+    the command of step k (valve_applied_stamped, paired by the stamp), else the u that the
+    controller measured at step k+1 (the last one: the last valve_applied).
 
     Raises:
         BagError: the bag has no controller_state.
@@ -299,6 +301,18 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
         u = np.empty(len(stamps))
         u[:-1] = data['u'][1:]
         u[-1] = applied[-1] if applied else data['u'][-1]
+        # where the plant said which command each applied value answers (its stamp): what the
+        # valve applied of the command of step k. In lockstep the same values; in wall mode the
+        # controller's u is its estimate, and the plain valve_applied of a period belongs to an
+        # earlier command (a loop that never saturated read as 87 % saturated)
+        pairs = {stamp_ns(m.msg.header.stamp): m.msg.effort[0] for m in messages
+                 if role(m.topic) == 'valve_applied_stamped' and len(m.msg.effort) == 1}
+        pairs.pop(0, None)                 # the safe voltage answers no command
+        if pairs:
+            for k, st in enumerate(stamps):
+                val = pairs.get(int(st))
+                if val is not None:
+                    u[k] = val
         data['u_applied'] = u
     return data
 

@@ -195,7 +195,7 @@ def test_the_recorder_stores_the_names_it_subscribed_to(tmp_path):
     assert sorted(info.topics) == ['/clock', '/diagnostics', '/driver/command',
                                    '/rig/controller_state', '/rig/joint_states',
                                    '/rig/reference', '/rig/valve_applied',
-                                   '/rig/valve_command_stamped']
+                                   '/rig/valve_applied_stamped', '/rig/valve_command_stamped']
 
 
 def test_composed_recording_holds_every_step(tmp_path):

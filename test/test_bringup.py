@@ -271,7 +271,10 @@ def test_pam_sim_excite_then_pam_identify_then_the_loop_from_the_file(tmp_path):
     assert text.startswith('# adaptive_controller parameters identified')
     params = yaml.safe_load(text)['/**/adaptive_controller']['ros__parameters']
     assert set(params) >= {'controller.b0', 'controller.gains.c1', 'controller.adaptation.d10',
-                           'controller.initial.d1_hat', 'controller.saturation.u_M'}
+                           'controller.initial.d1_hat'}
+    # the excitation never saturated the valve: only a lower bound of u_M, so none is written
+    assert 'controller.saturation.u_M' not in params
+    assert 'u_M: not written: the valve never saturated' in r.stdout, r.stdout
     assert (tmp_path / 'report' / 'validation.png').stat().st_size > 10_000
     import json
     rep = json.loads((tmp_path / 'report' / 'fit.json').read_text())
@@ -318,3 +321,18 @@ def test_pam_identify_names_the_missing_topic_of_a_bag(tmp_path):
     assert r.returncode == 2, r.stderr
     assert 'no valve_applied messages' in r.stderr and 'joint_states' in r.stderr, r.stderr
     assert 'Traceback' not in r.stderr and not (tmp_path / 'x.yaml').exists()
+
+
+def test_a_loop_delay_is_not_saturation_and_no_unseen_bound_is_written():
+    # seen: pam-identify on a 0.3 V excitation bag of a wall-mode loop said "the valve saturated
+    # 2.2 % of the time" (each applied value belongs to an earlier command) and wrote u_M 0.3
+    t, x1, x2, u, v = _excited()
+    late = np.concatenate([v[1:], v[-1:]])     # the command of the next period beside each u
+    p = fit(t, x1, x2, u, late)
+    assert p.saturated_fraction == 0.0
+    assert 'controller.saturation.u_M' not in controller_parameters(p, 1000.0)
+    # a valve that clips: seen, and its level written
+    lim = 0.8 * float(np.max(np.abs(u)))
+    q = fit(t, x1, x2, np.clip(u, -lim, lim), v, FitOptions(max_saturated=0.9))
+    assert q.saturated_fraction > 0.0
+    assert controller_parameters(q, 1000.0)['controller.saturation.u_M'] == pytest.approx(lim)

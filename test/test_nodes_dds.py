@@ -466,3 +466,27 @@ def test_a_gap_of_the_reference_is_not_called_a_gap_of_joint_states(tmp_path):
     text = log.read_text()
     assert 'input gap: no current reference (joint_states arrive)' in text, text
     assert 'no joint_states' not in text, text
+
+
+def test_wall_mode_saturation_counts_only_real_saturation(tmp_path):
+    # seen: a loop that never saturated (largest command 1.76 V of u_M 5 V) reported
+    # saturation_fraction 0.094: each command was compared with a valve_applied value of
+    # another command. Now each applied value is paired with its command by the stamp
+    params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 500.0}}
+    col = dds.Collector(tmp_path, topics=['diagnostics', 'controller_state'])
+    procs = [dds.start_node(n, params, tmp_path)
+             for n in ('adaptive_controller', 'reference', 'plant_sim')]
+    try:
+        assert dds.wait_for(lambda: 'the loop started' in
+                            (tmp_path / 'reference.log').read_text(), 60), dds.explain(tmp_path)
+        time.sleep(8.0)
+    finally:
+        dds.stop(*procs)
+        data = col.stop()
+    _, v_cmd = series(data, 'controller_state', 'v_cmd')
+    assert len(v_cmd) > 1000 and float(np.max(np.abs(v_cmd))) < 5.0    # never saturated
+    fractions = [float(d[5]['saturation_fraction']) for d in data['diagnostics']
+                 if d[2].startswith('adaptive_controller') and 'saturation_fraction' in d[5]]
+    assert len(fractions) >= 4 and max(fractions) == 0.0, fractions
+    _, du = series(data, 'controller_state', 'delta_u')
+    assert float(np.max(np.abs(du))) < 1e-6, float(np.max(np.abs(du)))   # (14) sees no deficit

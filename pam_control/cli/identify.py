@@ -12,7 +12,8 @@ valve saturated. Fits x2' = d1 x1 + d2 x2 + b0 u + c by filtered derivatives and
 (core.identify), validates on the last 30 % of the data, and writes an adaptive_controller
 params file (section ``/**/adaptive_controller``: any namespace) with controller.b0, the leakage
 centres and initial estimates at the fit, the adaptation as time constants, the valve bound
-u_M from the recorded valve range, and gains by the README's rule. ``--report DIR`` writes
+u_M from the recorded valve range (only when the valve saturated), and gains by the README's
+rule. ``--report DIR`` writes
 fit.json and validation.png.
 
 A bag that cannot identify the model gets a refusal that names what is missing (exit 3);
@@ -213,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--holdout', type=float, default=0.3,
                     help='share of the data, at the end, kept for validation')
     ap.add_argument('--u-M', dest='u_M', type=float, default=None,
-                    help='the valve bound u_M [V] when known (default: the largest |u| recorded)')
+                    help='the valve bound u_M [V] when known (default: the largest |u| '
+                         'recorded, if the valve saturated; else none is written)')
     ap.add_argument('--tau-adapt', type=float, default=GainRule.tau_adapt,
                     help='time constant of d1_hat, d2_hat at the operating scale [s]')
     ap.add_argument('--bandwidth-ratio', type=float, default=GainRule.bandwidth_ratio,
@@ -242,13 +244,16 @@ def main(argv: list[str] | None = None) -> int:
     rate = a.control_rate or 1.0 / p.period
     params = controller_parameters(p, rate, GainRule(bandwidth_ratio=a.bandwidth_ratio,
                                                      tau_adapt=a.tau_adapt))
-    u_M_note = 'the largest |u| recorded (a lower bound unless the valve saturated)'
+    u_max = max(abs(p.u_range[0]), abs(p.u_range[1]))
     if a.u_M is not None:
         params['controller.saturation.u_M'] = float(a.u_M)
         u_M_note = 'given with --u-M'
     elif p.saturated_fraction > 0.0:
         u_M_note = (f'the largest |u| recorded; the valve saturated '
                     f'{100 * p.saturated_fraction:.1f} % of the time')
+    else:
+        u_M_note = (f'not written: the valve never saturated (it applied every command, up to '
+                    f'{u_max:.4g} V), so the data show only u_M >= {u_max:.4g} V; give --u-M')
     se = p.se
     header = [
         f'adaptive_controller parameters identified by pam-identify from {a.bag}',

@@ -29,7 +29,8 @@ the data cannot determine (relative standard errors above their limits), a low R
 :func:`controller_parameters` turns a fit into adaptive_controller parameters by the rule of the
 README (bring-up): c1 = c2 = clip(bandwidth_ratio * omega_n, c_min, control_rate / rate_ratio),
 ck1 = ck2 = c / 4, leakage centres and initial estimates at the fit, the adaptation stated as
-time constants (controller.adaptation.tau_*), u_M from the recorded valve range. No ROS import.
+time constants (controller.adaptation.tau_*), u_M from the recorded valve range when the valve
+was seen to saturate. No ROS import.
 """
 
 from __future__ import annotations
@@ -238,7 +239,12 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
                                   'excitation; run the excitation experiment')
     sat_frac = 0.0
     if v is not None:
-        sat_frac = float(np.mean(np.abs(v - u) > 1e-6 * np.maximum(1.0, np.abs(v))))
+        # commands beyond anything the valve was seen to apply: clipped, surely. Not the
+        # element-wise u != v, which counts a wall-mode loop's delay (the applied value of a
+        # period belongs to an earlier command) as saturation: 2.2 % on a loop that never
+        # saturated
+        tol = 1e-6 * max(1.0, float(np.max(np.abs(u))))
+        sat_frac = float(np.mean((v > np.max(u) + tol) | (v < np.min(u) - tol)))
         if sat_frac > o.max_saturated:
             raise IdentificationError(f'the valve applied less than commanded {100 * sat_frac:.0f}'
                                       f' % of the time (at most {100 * o.max_saturated:.0f} %): '
@@ -331,8 +337,7 @@ def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule
     """
     c = min(max(rule.bandwidth_ratio * p.omega_n, rule.c_min), control_rate / rule.rate_ratio)
     c = float(round(c, 3))
-    u_M = max(abs(p.u_range[0]), abs(p.u_range[1]))
-    return {
+    params = {
         'controller.b0': float(p.b0),
         'controller.gains.c1': c,
         'controller.gains.c2': c,
@@ -347,7 +352,6 @@ def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule
         'controller.adaptation.x2_scale': round(max(p.x2_rms, 1e-3), 6),
         'controller.initial.d1_hat': float(p.d1),
         'controller.initial.d2_hat': float(p.d2),
-        'controller.saturation.u_M': float(u_M),
         # the rest of a complete controller, fixed by the rule: a smooth D term (a real valve
         # must not chatter) and the uncertainty terms of the shipped physical joints
         'controller.robust.d_term': 'tanh',
@@ -358,3 +362,8 @@ def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule
         'controller.adaptation.l_D': 0.1,
         'controller.initial.D_hat': 1.0,
     }
+    if p.saturated_fraction > 0.0:
+        # the valve was seen to clip: its bound is the largest |u| it applied. Unsaturated
+        # data show only a lower bound, and a bound the data did not show is not written
+        params['controller.saturation.u_M'] = float(max(abs(p.u_range[0]), abs(p.u_range[1])))
+    return params

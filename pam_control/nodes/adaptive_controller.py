@@ -129,6 +129,14 @@ class AdaptiveController(Node):
         self._windows: deque[tuple[list[int], list[tuple[float, float, float]]]] = deque(
             maxlen=8)
         self._u: float | None = None
+        #: wall mode: the commands sent, by the stamp they answer, for pairing the applied ones
+        self._sent: dict[int, float] = {}
+        self._sent_order: deque[int] = deque()
+        #: the levels the valve was last seen to clip at (from paired values), [V]
+        self._clip = (-math.inf, math.inf)
+        self._pair: tuple[float, float] | None = None   # (command, applied): the newest pair
+        self._paired = False                  # applied values come stamped: pairs are used
+        self._n_plain = 0                     # plain valve_applied values received
         self._n_applied = 0
         self._n_steps = 0
         self._pending: deque[JointState] = deque()
@@ -169,7 +177,13 @@ class AdaptiveController(Node):
             self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
-        self.create_subscription(Float64, 'valve_applied', self._on_applied, qos)
+        self._sub_applied = self.create_subscription(Float64, 'valve_applied', self._on_applied,
+                                                     qos)
+        if not self._lockstep:
+            # wall mode: each applied value paired with the command it answers, by its stamp
+            # (the plain one belongs to whichever command the valve had: mostly an earlier one)
+            self.create_subscription(JointState, 'valve_applied_stamped',
+                                     self._on_applied_stamped, qos)
         self.create_subscription(JointTrajectory, 'reference', self._on_reference, qos)
         # controller_state: one message whose points are filled in place (publish serializes
         # at once, so reuse is safe, and building message objects is most of a step's cost;
@@ -274,7 +288,48 @@ class AdaptiveController(Node):
         la.timeout, la.velocity, la.error = s.latch_timeout, s.latch_velocity, s.latch_error
 
     # -- inputs ------------------------------------------------------------------------------
+    def _on_applied_stamped(self, msg: JointState) -> None:
+        """The valve's applied voltage and the stamp of the command it answers: paired with
+        that command, it says whether the valve saturated and at which level."""
+        if not self._paired:
+            self._paired = True
+            self.destroy_subscription(self._sub_applied)    # the plain one is not needed now
+            self._u = None
+        ns = stamp_ns(msg.header.stamp)
+        v = self._sent.get(ns)
+        if v is None or len(msg.effort) != 1:
+            return            # the safe voltage, or not a command of ours (or forgotten)
+        u = msg.effort[0]
+        if not math.isfinite(u):
+            self._reject('non-finite valve_applied_stamped')
+            return
+        tol = 1e-9 * max(1.0, abs(u))
+        lo, hi = self._clip
+        if u < v - tol:
+            hi = u                        # the valve applied less: it clips from above at u
+        elif u > v + tol:
+            lo = u
+        else:                             # applied as asked: no clip within |v|
+            hi, lo = max(hi, v), min(lo, v)
+        self._clip = (lo, hi)
+        self._pair = (v, u)
+        self._sat_window.append(abs(u - v) > tol)
+
+    def _applied_estimate(self) -> float | None:
+        """Wall mode, paired: what the valve applies of the last command, at the levels it was
+        last seen to clip at (None before any command)."""
+        if self._last_sig is None:
+            return None
+        lo, hi = self._clip
+        return min(max(self._last_sig.v_cmd, lo), hi)
+
     def _on_applied(self, msg: Float64) -> None:
+        self._n_plain += 1
+        if self._n_plain == 2000 and not self._lockstep:
+            self.get_logger().warn(
+                'valve_applied comes without valve_applied_stamped: delta_u of (14) pairs each '
+                'applied value with the last command, which the valve may not have applied yet '
+                '(a driver should publish the stamped one: README, valve-driver contract)')
         if math.isfinite(msg.data):
             self._u = msg.data
         else:
@@ -311,7 +366,8 @@ class AdaptiveController(Node):
             self._pending.append(msg)
             self._drain()
         else:
-            self._process(msg, self._held_reference(msg), self._u)
+            self._process(msg, self._held_reference(msg),
+                          self._applied_estimate() if self._paired else self._u)
 
     def _held_reference(self, msg: JointState) -> tuple[float, float, float] | None:
         """Wall mode: the newest reference sample at or before the joint state's stamp, carried
@@ -444,15 +500,19 @@ class AdaptiveController(Node):
             self.flush_state()
             return
         self._command(msg, sig.v_cmd)
-        if u is not None and self._last_sig is not None:
+        if u is not None and self._last_sig is not None and not self._paired:
+            # lockstep, or a driver without stamps: u answers the last step's command
             self._sat_window.append(abs(u - self._last_sig.v_cmd) > 1e-9 * max(1.0, abs(u)))
         la = self._latch
         # a moving joint cannot be pinned: only a still one (or a stretch to end) is checked
         if self._last_sig is not None and (abs(x2) < la.velocity or la.since is not None):
-            # u answers the command of the last step
+            # a command and what the valve applied of it: the newest pair (wall mode), or u
+            # and the last step's command
+            cmd, app = (self._pair if self._paired and self._pair is not None
+                        else (self._last_sig.v_cmd, u))
             was = la.latched
-            if la.update(ns * 1e-9, x2, sig.e, self._last_sig.v_cmd, u, self.cfg.v_limit):
-                self._latched(x1, x2, sig.e, self._last_sig.v_cmd, u)
+            if la.update(ns * 1e-9, x2, sig.e, cmd, app, self.cfg.v_limit):
+                self._latched(x1, x2, sig.e, cmd, app)
             elif was and not la.latched:
                 self.get_logger().info(f'end-stop latch cleared: the joint moves or the valve '
                                        f'is no longer saturated (x1={x1:.4g}, x2={x2:.4g})')
@@ -476,6 +536,12 @@ class AdaptiveController(Node):
         m.name = self._joint_names
         m.effort = array('d', (v,))
         self.pub_cmd_stamped.publish(m)
+        if not self._lockstep:           # for pairing the applied values (a second's worth)
+            ns = stamp_ns(answered.header.stamp)
+            self._sent[ns] = v
+            self._sent_order.append(ns)
+            if len(self._sent_order) > 1000:
+                self._sent.pop(self._sent_order.popleft(), None)
         if self.pub_cmd is not None:
             self.pub_cmd.publish(Float64(data=v))
 

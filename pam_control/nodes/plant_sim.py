@@ -5,7 +5,9 @@ Subscribes ``valve_command_stamped`` (sensor_msgs/JointState, ``pam_joint``, the
 ``max_command_age`` or out of order is rejected and counted), or with ``node.command_input:
 plain`` ``valve_command`` (std_msgs/Float64, V, no age check). Publishes ``joint_states``
 (sensor_msgs/JointState, ``pam_joint``: rad, rad/s, N m), ``valve_applied`` (std_msgs/Float64,
-the voltage actually applied after the saturation (12), V), ``/diagnostics`` (1 Hz) and, in
+the voltage actually applied after the saturation (12), V), ``valve_applied_stamped``
+(sensor_msgs/JointState, the same voltage in ``effort``, stamped with the joint state its command
+answered: 0 while the safe voltage is applied), ``/diagnostics`` (1 Hz) and, in
 lockstep mode, ``/clock``.
 
 - wall mode: a thread integrates at ``physics_rate`` against absolute deadlines (rclpy timers
@@ -71,6 +73,9 @@ class PlantSim(Node):
         self.x1, self.x2 = self.plant_cfg.x0
         self.t = 0.0
         self.u = 0.0                       # applied (after saturation / watchdog)
+        #: the stamp the command applied as u answered (0: the safe voltage, or a plain one)
+        self.u_stamp = 0
+        self._v_stamp = 0                  # ... of the command in _v
         self._lock = threading.Lock()       # wall mode: the physics thread reads _v
         self._v: float | None = None       # last valid command
         self._n_cmd = 0
@@ -114,6 +119,8 @@ class PlantSim(Node):
 
         self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
         self.pub_applied = self.create_publisher(Float64, 'valve_applied', qos)
+        self.pub_applied_stamped = self.create_publisher(JointState, 'valve_applied_stamped',
+                                                         qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_clock = (self.create_publisher(Clock, '/clock', LOOP_QOS)
                           if self.settings.mode == 'lockstep' else None)
@@ -219,7 +226,7 @@ class PlantSim(Node):
             self._stale_cmd += 1
             self._rejected_window += 1
             return
-        self._v = v
+        self._v, self._v_stamp = v, ns
         self._last_cmd_wall = now
         self._delays.append(age * 1e-9)
         self._delay_window.append(age * 1e-9)
@@ -232,7 +239,7 @@ class PlantSim(Node):
             return
         if abs(ns - self._step_ns) <= 1000 and self._cmd_k < self._k:
             self._n_cmd += 1
-            self._v = v
+            self._v, self._v_stamp = v, ns
             self._cmd_k = self._k
             if self._first_cmd_sample is None:
                 self._first_cmd_sample = self._published
@@ -259,13 +266,24 @@ class PlantSim(Node):
         js.position = [x1]
         js.velocity = [x2]
         js.effort = [self.plant.effort(self.t, x1, x2, u)]
-        self.pub_applied.publish(Float64(data=u))
+        self._publish_applied(u, self.u_stamp)
         self._published_mono = time.monotonic()
         if self._published == 0:
             self._first_mono = self._published_mono
             self._first_cpu = time.process_time()
         self.pub_js.publish(js)
         self._published += 1
+
+    def _publish_applied(self, u: float, stamp: int) -> None:
+        """valve_applied, and valve_applied_stamped: the same u with the stamp of the joint
+        state its command answered (0 for the safe voltage), so a controller pairs each applied
+        value with its own command, whatever the loop's delay."""
+        self.pub_applied.publish(Float64(data=u))
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        m.name = self._names
+        m.effort = [u]
+        self.pub_applied_stamped.publish(m)
 
     def _integrate(self, h: float, n: int) -> None:
         deriv = getattr(self.plant, '_deriv', self.plant.deriv)
@@ -312,10 +330,10 @@ class PlantSim(Node):
                 stale = now + h - self._last_cmd_wall > self.settings.watchdog_timeout
                 if stale or self._v is None:
                     self._engage_safe(stale)
-                    self.u = self.settings.safe_voltage
+                    self.u, self.u_stamp = self.settings.safe_voltage, 0
                 else:
                     self._release_safe()
-                    self.u = sat(self._v, self.plant.u_M)
+                    self.u, self.u_stamp = sat(self._v, self.plant.u_M), self._v_stamp
                 resting = hold and self._v is None
             if k % every == 0:
                 self._publish(None)
@@ -376,11 +394,11 @@ class PlantSim(Node):
         self._awaiting = False
         if not timed_out and self._v is not None:
             self._release_safe()
-            self.u = sat(self._v, self.plant.u_M)
+            self.u, self.u_stamp = sat(self._v, self.plant.u_M), self._v_stamp
         else:
             self._lockstep_timeouts += timed_out
             self._engage_safe(True)
-            self.u = s.safe_voltage
+            self.u, self.u_stamp = s.safe_voltage, 0
             if s.command_input == 'plain':
                 self._n_cmd = max(self._n_cmd, self._k + 1)   # a late command is not re-used
         self._integrate(1.0 / s.control_rate / s.substeps, s.substeps)
@@ -391,7 +409,7 @@ class PlantSim(Node):
         if not self._running:
             return
         if s.duration > 0.0 and self._k / s.control_rate > s.duration + 1e-12:
-            self.pub_applied.publish(Float64(data=self.u))   # the last period's, for recorders
+            self._publish_applied(self.u, self.u_stamp)   # the last period's, for recorders
             self._finish()
             return
         self._lockstep_publish()
