@@ -336,3 +336,29 @@ def test_a_loop_delay_is_not_saturation_and_no_unseen_bound_is_written():
     q = fit(t, x1, x2, np.clip(u, -lim, lim), v, FitOptions(max_saturated=0.9))
     assert q.saturated_fraction > 0.0
     assert controller_parameters(q, 1000.0)['controller.saturation.u_M'] == pytest.approx(lim)
+
+
+def test_only_the_experiment_is_fitted_and_a_poor_held_out_fit_is_refused():
+    # seen: a hardware recording with idle time before and after the experiment gave b0 -18 %
+    # and a held-out fit of 35.5 %, not refused
+    t, x1, x2, u, v = _excited()
+    ref = fit(t, x1, x2, u, v)
+    T = float(np.median(np.diff(t)))
+    n = int(round(10.0 / T))
+    pre = t[0] - T * np.arange(n, 0, -1)
+    post = t[-1] + T * np.arange(1, n + 1)
+    padded = fit(np.concatenate([pre, t, post]),
+                 np.concatenate([np.full(n, x1[0]), x1, np.full(n, x1[-1])]),
+                 np.concatenate([np.zeros(n), x2, np.zeros(n)]),
+                 np.concatenate([np.full(n, u[0]), u, np.full(n, u[-1])]),
+                 np.concatenate([np.full(n, v[0]), v, np.full(n, v[-1])]))
+    assert padded.idle_trimmed == pytest.approx(20.0, abs=0.1)
+    assert padded.b0 == pytest.approx(ref.b0, rel=0.01)
+    assert abs(padded.validation_fit - ref.validation_fit) < 1.0
+    # the last part from another joint (half the input gain): the fit of the first part does
+    # not predict it
+    k = int(0.75 * len(t))
+    x1b = x1.copy()
+    x1b[k:] = x1[k] + 0.5 * (x1[k:] - x1[k]) + 0.2 * np.sin(7.0 * (t[k:] - t[k]))
+    with pytest.raises(IdentificationError, match='held-out'):
+        fit(t, x1b, x2, u, v, FitOptions(min_r2=0.0, max_rel_se_b0=1.0, max_rel_se_d1=1.0))

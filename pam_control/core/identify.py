@@ -70,6 +70,7 @@ class FitOptions:
     max_rel_se_b0: float = 0.05   # relative standard error of b0 above this: refuse
     max_rel_se_d1: float = 0.10
     min_r2: float = 0.8
+    min_validation_fit: float = 60.0   # % on the held-out data (good fits here: 90-94 %)
 
 
 @dataclass
@@ -94,6 +95,7 @@ class Fit:
     x1_rms: float
     x2_rms: float
     validation_fit: float         # % (100 = perfect), on the held-out part
+    idle_trimmed: float = 0.0     # s of idle input cut from the ends before the fit
     validation: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
@@ -112,7 +114,8 @@ class Fit:
         out = {k: getattr(self, k) for k in ('d1', 'd2', 'b0', 'c', 'b2', 'delay', 'r2',
                                             'residual_std', 'n_samples', 'n_effective',
                                             'period', 'duration', 'saturated_fraction',
-                                            'x1_rms', 'x2_rms', 'validation_fit')}
+                                            'x1_rms', 'x2_rms', 'validation_fit',
+                                            'idle_trimmed')}
         out['se'] = dict(self.se)
         out['u_range'] = list(self.u_range)
         out['omega_n'] = self.omega_n
@@ -228,6 +231,16 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
     t, x1, x2, u, *rest = uniform(t, x1, x2, u, v)
     T = rest[-1]
     v = rest[0] if len(rest) == 2 else None
+    # only the experiment: a recording that starts before it and ends after it holds idle
+    # input at both ends, which identifies nothing and made the held-out part (the end) idle
+    # (a weak fit, b0 -18 %, held-out 35.5 %, was not refused)
+    t_all = float(t[-1] - t[0])
+    moving = np.flatnonzero(np.abs(u - u[0]) > 1e-9 * max(1.0, abs(float(u[0]))))
+    if len(moving):
+        still = np.flatnonzero(np.abs(u - u[-1]) > 1e-9 * max(1.0, abs(float(u[-1]))))
+        i0, i1 = max(int(moving[0]) - 1, 0), min(int(still[-1]) + 2, len(t))
+        t, x1, x2, u = t[i0:i1], x1[i0:i1], x2[i0:i1], u[i0:i1]
+        v = v[i0:i1] if v is not None else None
     n = len(t)
     duration = float(t[-1] - t[0])
     if n < o.min_samples or duration < o.min_duration:
@@ -303,7 +316,7 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
             n_effective=n_eff, period=T, duration=duration,
             u_range=(float(np.min(u)), float(np.max(u))), saturated_fraction=sat_frac,
             x1_rms=float(np.sqrt(np.mean(x1 ** 2))), x2_rms=float(np.sqrt(np.mean(x2 ** 2))),
-            validation_fit=float('nan'))
+            validation_fit=float('nan'), idle_trimmed=t_all - float(t[-1] - t[0]))
     if n - n_fit > 10:
         sim = simulate_48(p, x1[n_fit], x2[n_fit], u[n_fit:], T)
         meas = x1[n_fit:]
@@ -312,6 +325,12 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
         p.validation_fit = (100.0 * (1.0 - float(np.linalg.norm(meas - sim)) / den)
                             if ok and den > 0.0 else -math.inf)
         p.validation = {'t': t[n_fit:], 'x1': meas, 'x1_sim': sim, 'u': u[n_fit:]}
+        if not p.validation_fit >= o.min_validation_fit:
+            raise IdentificationError(
+                f'the fit predicts the held-out data poorly: {p.validation_fit:.1f} % (at least '
+                f'{o.min_validation_fit:.0f} %; b0 = {p.b0:.4g}, R^2 {p.r2:.3f}): the joint is '
+                'not (48) over this range, or the experiment changed part-way; excite longer '
+                'or within a smaller range')
     return p
 
 
