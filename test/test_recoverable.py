@@ -71,7 +71,8 @@ def test_the_other_cases():
     r = region(0.1, 0.65, 2.0, 0.75, eta_max=2.0)                    # disturbance beats u_M
     assert r.kind == 'empty' and margin(r, 0.0, 0.0) == -math.inf
     # case1_exp starts inside the strip, x(0) = (2.5, 0); it diverges because the paper's law
-    # overshoots out of it (x2 about -2.5 rad/s near x1 = 0.5 at t = 1.5 s; README, Section V)
+    # overshoots out of it (x2 about -2.5 rad/s near x1 = 0.5 at t = 1.5 s; docs/paper.md,
+    # Section V)
     case1 = region(0.1, 0.65, 2.0, 0.75)
     assert margin(case1, 2.5, 0.0) > 0.8 and margin(case1, 0.5, -2.5) < 0.0
     with pytest.raises(ValueError):

@@ -1,7 +1,7 @@
 """The four cases of Section V and the physical joint, each with its bound stated here.
 
-Bounds are what this implementation measures (README table) with a margin; a run the paper calls
-stable but that diverges is asserted to diverge, cleanly.
+Bounds are what this implementation measures (docs/paper.md, Section V table) with a margin; a
+run the paper calls stable but that diverges is asserted to diverge, cleanly.
 """
 
 import numpy as np

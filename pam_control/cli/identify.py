@@ -12,8 +12,8 @@ valve saturated. Fits x2' = d1 x1 + d2 x2 + b0 u + c by filtered derivatives and
 (core.identify), validates on the last 30 % of the data, and writes an adaptive_controller
 params file (section ``/**/adaptive_controller``: any namespace) with controller.b0, the leakage
 centres and initial estimates at the fit, the adaptation as time constants, the valve bound
-u_M from the recorded valve range (only when the valve saturated), and gains by the README's
-rule. ``--report DIR`` writes
+u_M from the recorded valve range (only when the valve saturated), and gains by the rule of
+docs/bringup.md. ``--report DIR`` writes
 fit.json and validation.png.
 
 A bag that cannot identify the model gets a refusal that names what is missing (exit 3);
@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--tau-adapt', type=float, default=GainRule.tau_adapt,
                     help='time constant of d1_hat, d2_hat at the operating scale [s]')
     ap.add_argument('--bandwidth-ratio', type=float, default=GainRule.bandwidth_ratio,
-                    help='c1 = c2 = ratio * omega_n (bounded, README)')
+                    help='c1 = c2 = ratio * omega_n (bounded, docs/bringup.md)')
     a = ap.parse_args(argv)
     if not 0.0 <= a.holdout < 0.9:
         ap.error('--holdout must be in [0, 0.9)')
@@ -257,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     se = p.se
     header = [
         f'adaptive_controller parameters identified by pam-identify from {a.bag}',
-        f'on {time.strftime("%Y-%m-%d %H:%M:%S")}; the rule of each value: README, bring-up.',
+        f'on {time.strftime("%Y-%m-%d %H:%M:%S")}; the rule of each value: docs/bringup.md.',
         f'fit of (48): d1 = {p.d1:.6g} +- {se["d1"]:.2g} 1/s^2, d2 = {p.d2:.6g} +- '
         f'{se["d2"]:.2g} 1/s, b0 = {p.b0:.6g} +- {se["b0"]:.2g} rad/(s^2 V), c = {p.c:.4g}'
         + (f', b2 = {p.b2:.4g} +- {se["b2"]:.2g}' if p.b2 is not None else '')

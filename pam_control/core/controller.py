@@ -27,7 +27,7 @@ psi_sgn        smooth approximation of sign, parameter delta0               (27)
 epsilon        scaling of the argument of psi_sgn                           (26)
 =============  ==========================================================  ======
 
-Options that resolve what the paper leaves open (each documented in the README's errata):
+Options that resolve what the paper leaves open (each documented in docs/paper.md, errata):
 
 - ``v_form``: ``inverse_b0`` (default) sends v = alpha_bar / b0. (22) multiplies v by b0, so the
   cancellation in (33) and with it Theorem 1 need v = alpha_bar / b0; ``literal`` sends v =
@@ -95,9 +95,10 @@ class Adaptation:
         _INF, description='not in the paper: |d1_hat|, |d2_hat| and D_hat are projected onto '
                           '[-bound, bound] (D_hat onto [0, bound]); inf = off',
         low=0.0, low_open=True, allow_inf=True)
-    # Not in the paper: the rates of (28) stated on a physical scale (README, adaptation on a
-    # physical scale). With exact cancellation elsewhere, z2 ~ (d1_err x1 + d2_err x2) / c2,
-    # so (28) gives d1_err' ~ -eta_d1 x1^2 d1_err / c2: a time constant c2 / (eta_d1 x1^2).
+    # Not in the paper: the rates of (28) stated on a physical scale (docs/bringup.md,
+    # adaptation on a physical scale). With exact cancellation elsewhere,
+    # z2 ~ (d1_err x1 + d2_err x2) / c2, so (28) gives d1_err' ~ -eta_d1 x1^2 d1_err / c2:
+    # a time constant c2 / (eta_d1 x1^2).
     tau_d1: float = param(0.0, description='not in the paper: time constant of d1_hat at '
                                            '|x1| = x1_scale; sets eta_d1 = c2 / (tau_d1 '
                                            'x1_scale^2); 0 = use eta_d1 as given',
@@ -193,8 +194,9 @@ class Saturation:
     eta_max: float = param(0.0, description='the disturbance bound for eta "value"',
                            unit='rad/s^2', low=0.0)
     remedy: str = param('none', description="none: the paper's law; filter: a safety filter on "
-                                            'v that keeps the margin >= keep_margin (README, '
-                                            'remedy)', choices=('none', 'filter'))
+                                            'v that keeps the margin >= keep_margin '
+                                            '(docs/saturation.md, remedy)',
+                        choices=('none', 'filter'))
     keep_margin: float = param(0.3, description='filter: the margin it keeps, 0..1 of the '
                                                 "strip's half-width",
                                low=0.0, high=1.0, high_open=True)

@@ -1,4 +1,4 @@
-"""A safe excitation experiment for identifying (48) on a real muscle (README, bring-up).
+"""A safe excitation experiment for identifying (48) on a real muscle (docs/bringup.md).
 
 The experiment replaces the controller on the valve command. It sends
 

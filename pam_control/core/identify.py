@@ -27,7 +27,7 @@ samples or seconds, an input that barely moves, a valve saturated most of the ti
 the data cannot determine (relative standard errors above their limits), a low R^2, or b0 <= 0.
 
 :func:`controller_parameters` turns a fit into adaptive_controller parameters by the rule of the
-README (bring-up): c1 = c2 = clip(bandwidth_ratio * omega_n, c_min, control_rate / rate_ratio),
+docs/bringup.md: c1 = c2 = clip(bandwidth_ratio * omega_n, c_min, control_rate / rate_ratio),
 ck1 = ck2 = c / 4, leakage centres and initial estimates at the fit, the adaptation stated as
 time constants (controller.adaptation.tau_*), u_M from the recorded valve range when the valve
 was seen to saturate. No ROS import.
@@ -336,7 +336,7 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
 
 @dataclass(frozen=True)
 class GainRule:
-    """The rule that picks the gains from a fit (README, bring-up)."""
+    """The rule that picks the gains from a fit (docs/bringup.md)."""
 
     bandwidth_ratio: float = 1.2   # c = ratio * omega_n: error dynamics faster than the joint
     c_min: float = 5.0             # rad/s, for a joint with little stiffness

@@ -97,7 +97,7 @@ def region_or_plane(d1: float, d2: float, b0: float, u_M: float, eta_max: float)
 
 def safe_limit(r: Region, x1: float, x2: float, b0: float, eta_max: float, keep: float,
                gamma: float) -> float:
-    """The largest admissible sign(xi) u of the remedy's safety filter (README, remedy).
+    """The largest admissible sign(xi) u of the remedy's safety filter (docs/saturation.md).
 
     With xi = w x, the unstable mode of a 'strip' obeys xi' = lambda_u xi + b0 u + eta, so
 

@@ -11,7 +11,7 @@ from pam_control.core.params import param
 
 
 def _loop_qos(topics: str) -> str:
-    """The ``loop_qos`` parameter of a node, for the streams it names (README, QoS)."""
+    """The ``loop_qos`` parameter of a node, for the streams it names (docs/networking.md)."""
     return param('control', description=f'wall mode: QoS of {topics}: control (best effort, '
                                         'keep last 5: nothing old is queued or resent) or '
                                         'reliable (keep last 1000: every sample, but a lost '
@@ -238,7 +238,7 @@ def plant_health(w: PlantWindow, s: PlantSimSettings, period: float) -> tuple[in
 
     The thresholds judge the typical sample, not the worst: on a loaded 2-core machine a healthy
     1 kHz loop has single commands as late as max_command_age and a few percent rejected in
-    most seconds (README, *Stamped commands*); a warning that is always on is soon ignored.
+    most seconds (docs/networking.md); a warning that is always on is soon ignored.
     """
     if not w.commanded:
         return OK, 'waiting for the first command'

@@ -189,7 +189,7 @@ VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
                     'centres d10, d20',
                     ('controller.initial.d1_hat=1.0', 'controller.initial.d2_hat=1.0')),
     'remedy': ('the saturation remedy (not in the paper): a safety filter on v that keeps the '
-               'state inside the recoverable region of (48) (README, remedy); needs '
+               'state inside the recoverable region of (48) (docs/saturation.md, remedy); needs '
                'controller.saturation.u_M, which the paper scenarios set',
                ('controller.saturation.remedy=filter',)),
 }

@@ -329,7 +329,8 @@ class AdaptiveController(Node):
             self.get_logger().warn(
                 'valve_applied comes without valve_applied_stamped: delta_u of (14) pairs each '
                 'applied value with the last command, which the valve may not have applied yet '
-                '(a driver should publish the stamped one: README, valve-driver contract)')
+                '(a driver should publish the stamped one: docs/nodes.md, valve-driver '
+                'contract)')
         if math.isfinite(msg.data):
             self._u = msg.data
         else:

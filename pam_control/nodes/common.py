@@ -45,9 +45,9 @@ LOOP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 #: Wall mode's measurement and command streams (``node.loop_qos: control``, the default): the
 #: ROS 2 sensor-data convention, rclpy's qos_profile_sensor_data: best effort, keep last 5,
 #: volatile. A lost sample is not resent and nothing queues behind it: a control loop wants the
-#: newest sample, and a late one is worse than none (README, QoS). The reader's 5 absorb a few
-#: ms of scheduling jitter (depth 1 lost 1.8 % of the steps at 1 kHz on 2 busy cores). A
-#: best-effort subscription also matches a reliable publisher.
+#: newest sample, and a late one is worse than none (docs/networking.md). The reader's 5
+#: absorb a few ms of scheduling jitter (depth 1 lost 1.8 % of the steps at 1 kHz on 2 busy
+#: cores). A best-effort subscription also matches a reliable publisher.
 CONTROL_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
                          history=HistoryPolicy.KEEP_LAST)
 
