@@ -90,3 +90,14 @@ sys.exit(montecarlo.main(['case1_sin', '--workers', '2', '--n', '1', '--no-plots
     assert r.stderr.strip().splitlines() == [
         'pam-montecarlo: configuration error: scheduler: a Dask cluster needs dask.distributed: '
         'pip install "pam_control[dask]"'], r.stderr
+
+
+def test_the_install_tests_skip_outside_a_git_checkout(tmp_path, monkeypatch):
+    # seen: colcon test in a source tree that is not a git checkout errored in test_install
+    # (git ls-files exits 128)
+    import pytest
+
+    import test_install
+    monkeypatch.setattr(test_install, 'REPO', tmp_path)
+    with pytest.raises(pytest.skip.Exception, match='not a git checkout'):
+        test_install.copy_of_repo(tmp_path / 'copy')

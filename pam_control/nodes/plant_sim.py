@@ -7,7 +7,7 @@ plain`` ``valve_command`` (std_msgs/Float64, V, no age check). Publishes ``joint
 (sensor_msgs/JointState, ``pam_joint``: rad, rad/s, N m), ``valve_applied`` (std_msgs/Float64,
 the voltage actually applied after the saturation (12), V), ``valve_applied_stamped``
 (sensor_msgs/JointState, the same voltage in ``effort``, stamped with the joint state its command
-answered: 0 while the safe voltage is applied), ``/diagnostics`` (1 Hz) and, in
+answered: 0 while the safe voltage is applied; wall mode), ``/diagnostics`` (1 Hz) and, in
 lockstep mode, ``/clock``.
 
 - wall mode: a thread integrates at ``physics_rate`` against absolute deadlines (rclpy timers
@@ -119,8 +119,9 @@ class PlantSim(Node):
 
         self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
         self.pub_applied = self.create_publisher(Float64, 'valve_applied', qos)
-        self.pub_applied_stamped = self.create_publisher(JointState, 'valve_applied_stamped',
-                                                         qos)
+        # wall mode only: in lockstep each valve_applied answers the step before, by sequence
+        self.pub_applied_stamped = (None if s.mode == 'lockstep' else self.create_publisher(
+            JointState, 'valve_applied_stamped', qos))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_clock = (self.create_publisher(Clock, '/clock', LOOP_QOS)
                           if self.settings.mode == 'lockstep' else None)
@@ -279,6 +280,8 @@ class PlantSim(Node):
         state its command answered (0 for the safe voltage), so a controller pairs each applied
         value with its own command, whatever the loop's delay."""
         self.pub_applied.publish(Float64(data=u))
+        if self.pub_applied_stamped is None:
+            return
         m = JointState()
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         m.name = self._names
