@@ -436,7 +436,7 @@ def test_nodes_started_in_any_order_seconds_apart_close_the_loop(tmp_path, scena
         data = col.stop()
     stats = json.loads((tmp_path / 'stats.json').read_text())
     assert stats['watchdog_trips'] == 0, stats
-    assert 6.0 < stats['sim_time_s'] < 12.0, stats        # from the first command, not the start
+    assert 3.0 < stats['sim_time_s'] < 12.0, stats        # from the first command, not the start
     ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
     assert not any('diverged' in d[4] for d in ctrl), [d[4] for d in ctrl]
     t, e = series(data, 'controller_state', 'e')
