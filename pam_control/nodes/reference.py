@@ -11,10 +11,9 @@ still gets the exact y_r at each control step.
 Wall clock: ``rate`` messages per second, t counted from the loop's first command
 (``node.start: first_command``: the stamp of the first valve_command_stamped, the moment
 plant_sim's joint leaves x0; windows of y_r(0) until then), or from the node's start
-(``node.start: now``). With use_sim_time: a
-window on the first /clock tick and then every 1 / rate of sim time, each starting at its tick
-(t = sim time), so a lockstep loop is deterministic; a window longer than 1 / rate keeps the
-reference off the lockstep critical path.
+(``node.start: now``). With use_sim_time: a window on the first /clock tick and then every
+1 / rate of sim time, each starting at its tick (t = sim time), so a lockstep loop is
+deterministic; a window longer than 1 / rate keeps the reference off the lockstep critical path.
 """
 
 from __future__ import annotations
