@@ -6,11 +6,13 @@ and rig_step, for rig_sin's effects as shipped and with each effect doubled.
     python benchmarks/rig_bringup.py --only alone          (each effect alone)
 
 For each rig it prints the identified valve against the true one, then the loop on rig_sin
-and rig_step: RMS (t >= 10 s), saturation, TV(u), the oscillation above 1 Hz and whether it
+and rig_step: RMS (t >= 10 s), saturation, TV(u), the oscillation above 2 Hz and whether it
 is a limit cycle (core.metrics.oscillation), and the end-stop latch. The alternatives on the
-same rig: the shipped gains (the paper's law as rig_sin ships it, tanh) and the identified file
-without the friction compensation; on the rig as shipped also the paper as printed (sign), the
-remedy, and a PID tuned on rig_sin as docs/benchmarks.md tunes its PIDs. A refusal of
+same rig: the shipped gains (the paper's law as rig_sin ships it, tanh); the identified file
+without the valve lead (pam-identify --valve-lead 1: c bounded by 1 / (tau + delay) instead),
+without the hysteresis compensation, and without the friction compensation; on the rig as
+shipped and each effect alone also the paper as printed (sign), the remedy, and a PID tuned on
+rig_sin as docs/benchmarks.md tunes its PIDs. A refusal of
 pam-identify is printed as such: the chain then writes no gains, which is what it must do for a
 rig it cannot describe.
 """
@@ -45,6 +47,10 @@ _OFF = {'lag': 'plant.valve.tau=0', 'delay': 'plant.valve.delay=0',
         'deadband': 'plant.valve.deadband=0', 'hysteresis': 'plant.physical.hysteresis=0',
         'coulomb': 'plant.friction.coulomb=0', 'static': 'plant.friction.static=0',
         'encoder': 'plant.sensor.counts_per_rev=0'}
+
+
+_NO_HYSTERESIS = ['controller.compensation.hysteresis_thresholds=[0.0]',
+                  'controller.compensation.hysteresis_weights=[0.0]']
 
 
 def _alone(*keep: str) -> list[str]:
@@ -130,17 +136,24 @@ def main() -> None:
         if r.returncode != 0:
             print(f'pam-identify refused (exit {r.returncode}): {r.stderr.strip()}')
             continue
+        no_lead = d / 'identified_no_lead.yaml'
+        _cli('identify', str(d / 'excite'), '--valve', '--friction', '--hysteresis',
+             '--valve-lead', '1', '--out', str(no_lead))
         fit = json.loads((d / 'report' / 'fit.json').read_text())['fit']
         fc = 'none' if fit['fc'] is None else f"{fit['fc']:.2f} rad/s^2"
         print(f"identified: tau {1e3 * fit['tau']:.1f} ± {1e3 * fit['se']['tau']:.1f} ms, delay "
               f"{1e3 * fit['valve_delay']:.2f} ± {1e3 * fit['se']['valve_delay']:.2f} ms, b0 "
               f"{fit['b0']:.1f}, f_c {fc}, held-out fit "
               f"{fit['validation_fit']:.1f} %\n")
-        print('| loop | RMS [rad] | saturation | TV(u) [V] | oscillation > 1 Hz | limit cycle '
+        print('| loop | RMS [rad] | saturation | TV(u) [V] | oscillation > 2 Hz | limit cycle '
               '| longest pinned |')
         print('|---|---|---|---|---|---|---|')
         for sc in ('rig_sin', 'rig_step'):
             print(_row(f'{sc}, identified file', _loop(sc, d / f'{sc}_id', sets, ident)))
+            print(_row(f'{sc}, identified, no valve lead', _loop(sc, d / f'{sc}_nolead', sets,
+                                                                 no_lead)))
+            print(_row(f'{sc}, identified, no hysteresis compensation', _loop(
+                sc, d / f'{sc}_nohys', [*sets, *_NO_HYSTERESIS], ident)))
             print(_row(f'{sc}, identified, no friction compensation',
                        _loop(sc, d / f'{sc}_nocomp', [*sets, 'controller.compensation.coulomb=0'],
                              ident)))

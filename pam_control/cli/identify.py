@@ -254,11 +254,17 @@ def main(argv: list[str] | None = None) -> int:
                     help='time constant of d1_hat, d2_hat at the operating scale [s]')
     ap.add_argument('--bandwidth-ratio', type=float, default=GainRule.bandwidth_ratio,
                     help='c1 = c2 = ratio * omega_n (bounded, docs/bringup.md)')
+    ap.add_argument('--valve-lead', type=float, default=GainRule.valve_lead,
+                    help="with --valve: write the controller's lead that makes the fitted lag "
+                         'tau this many times faster (controller.compensation.valve_tau, '
+                         'docs/rig.md); 1 = no lead, c bounded by 1 / (tau + delay) alone')
     a = ap.parse_args(argv)
     if not 0.0 <= a.holdout < 0.9:
         ap.error('--holdout must be in [0, 0.9)')
     if a.cutoff <= 0 or a.max_delay < 0 or a.tau_adapt <= 0 or a.bandwidth_ratio <= 0:
         ap.error('--cutoff, --tau-adapt and --bandwidth-ratio must be > 0, --max-delay >= 0')
+    if not a.valve_lead >= 1.0:
+        ap.error('--valve-lead must be >= 1 (1 = no lead)')
     if not (a.max_tau > 0 and a.max_valve_delay >= 0):
         ap.error('--max-tau must be > 0 and --max-valve-delay >= 0')
     highpass = a.highpass if a.highpass is not None else (1.0 if a.valve else 0.0)
@@ -286,8 +292,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f'pam-identify: {a.bag}: {exc}', file=sys.stderr)
         return 3
     rate = a.control_rate or 1.0 / p.period
-    params = controller_parameters(p, rate, GainRule(bandwidth_ratio=a.bandwidth_ratio,
-                                                     tau_adapt=a.tau_adapt))
+    rule = GainRule(bandwidth_ratio=a.bandwidth_ratio, tau_adapt=a.tau_adapt,
+                    valve_lead=a.valve_lead)
+    params = controller_parameters(p, rate, rule)
     u_max = max(abs(p.u_range[0]), abs(p.u_range[1]))
     if a.u_M is not None:
         params['controller.saturation.u_M'] = float(a.u_M)
@@ -328,15 +335,23 @@ def main(argv: list[str] | None = None) -> int:
     write_params(a.out, params, header)
     print('\n'.join(header[2:]))
     if p.tau is not None:
-        rule = GainRule(bandwidth_ratio=a.bandwidth_ratio, tau_adapt=a.tau_adapt)
         c_joint = min(max(rule.bandwidth_ratio * p.omega_n, rule.c_min), rate / rule.rate_ratio)
         c_valve = params['controller.gains.c1']
+        lead = params.get('controller.compensation.valve_lead')
+        if lead is not None:
+            print(f'pam-identify: the valve lead makes the lag {lead:g}x faster '
+                  f'(controller.compensation.valve_tau = {1e3 * p.tau:.1f} ms); it multiplies '
+                  "the command's noise by as much (docs/rig.md)")
         if c_valve < 0.75 * c_joint:
-            print(f'pam-identify: warning: the valve (tau + delay = '
-                  f'{1e3 * (p.tau + p.valve_delay):.1f} ms) bounds c1 = c2 to {c_valve:.3g}, '
+            why = (f'with the lead, tau / {lead:g} + delay = '
+                   f'{1e3 * (p.tau / lead + p.valve_delay):.1f} ms' if lead is not None else
+                   f'tau + delay = {1e3 * (p.tau + p.valve_delay):.1f} ms, no lead'
+                   + ('' if p.valve_split else ': the excitation did not reach the lag corner, '
+                      'so the lag is not known apart from the delay'))
+            print(f'pam-identify: warning: the valve ({why}) bounds c1 = c2 to {c_valve:.3g}, '
                   f'below the {c_joint:.3g} the joint asks for: the loop stays clear of the '
-                  "valve's limit cycle but tracks that much slower (docs/rig.md: 0.09 rad on "
-                  'rig_sin with its lag doubled); the lag is not compensated', file=sys.stderr)
+                  "valve's limit cycle but tracks that much slower (docs/rig.md)",
+                  file=sys.stderr)
     if st['direction_share'] > 0.1 or st['split_to_drive'] > 0.02:
         print('pam-identify: warning: the residual follows the direction of motion '
               f'({100 * st["direction_share"]:.0f} % of its variance, a split of '

@@ -170,6 +170,40 @@ class Compensation:
     coulomb_velocity: float = param(0.05, description="width of the compensation's smooth "
                                                       'sign', unit='rad/s', low=0.0,
                                     low_open=True)
+    valve_tau: float = param(0.0, description="the valve's first-order lag tau "
+                                              '(pam-identify --valve), cancelled by the lead '
+                                              '(tau s + 1) / (tau / valve_lead s + 1) between '
+                                              'v and the valve; (14) sees delta_u through its '
+                                              'inverse; 0 = off', unit='s', low=0.0)
+    # 4 moved rig_sin's valve alone doubled (80 ms, 15 ms) from 0.0315 to ... rad with c
+    # bounded by 1 / (tau / 4 + delta) instead of 1 / (tau + delta) (docs/rig.md)
+    hysteresis_thresholds: tuple[float, ...] = param(
+        (0.0,), description='thresholds r_j of the Prandtl-Ishlinskii stop operators s_j(x1) '
+                            '(pam-identify --hysteresis)', unit='rad', low=0.0)
+    hysteresis_weights: tuple[float, ...] = param(
+        (0.0,), description='their weights h_j: (26) cancels the fitted sum_j h_j s_j(x1) as it '
+                            'cancels d1 x1; all 0 = off', unit='rad/s^2')
+    valve_lead: float = param(4.0, description='how much faster the lead makes the valve: its '
+                                               'pole at valve_lead / valve_tau (the high-'
+                                               "frequency gain, and the command's noise, grow "
+                                               'by as much)', low=1.0)
+
+    def validate(self, path: str) -> None:
+        """One weight per threshold, and a positive threshold under each nonzero weight."""
+        if len(self.hysteresis_thresholds) != len(self.hysteresis_weights):
+            raise ConfigError(f'{path}.hysteresis_weights', 'needs one weight per threshold '
+                              f'({len(self.hysteresis_thresholds)}), got '
+                              f'{len(self.hysteresis_weights)}')
+        for j, (r, h) in enumerate(zip(self.hysteresis_thresholds, self.hysteresis_weights)):
+            if h != 0.0 and not r > 0.0:
+                raise ConfigError(f'{path}.hysteresis_thresholds[{j}]',
+                                  f'must be > 0 under the weight {h:g}')
+
+    @property
+    def hysteresis(self) -> tuple[tuple[float, float], ...]:
+        """The stop operators that are on: (r_j, h_j) with h_j != 0."""
+        return tuple((r, h) for r, h in zip(self.hysteresis_thresholds,
+                                            self.hysteresis_weights) if h != 0.0)
 
 
 @dataclass(frozen=True)
@@ -548,7 +582,8 @@ class AdaptiveBacksteppingController:
 
     __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev', 'gains',
                  '_evaluate', '_derivatives', '_pbound',
-                 'u_M_known', 'region', 'filter_active', '_v_sent', '_guarded')
+                 'u_M_known', 'region', 'filter_active', '_v_sent', '_guarded',
+                 '_lead', '_lp', '_inv', '_pu', '_stops', '_s', '_sx1')
 
     def __init__(self, cfg: ControllerConfig, b0: float) -> None:
         if not (b0 > 0.0 and math.isfinite(b0)):
@@ -561,6 +596,12 @@ class AdaptiveBacksteppingController:
         self._pbound = self.gains.projection_bound
         #: the saturation group's region, margin and remedy run only with a known u_M
         self._guarded = cfg.saturation.u_M != _INF
+        cp = cfg.compensation
+        #: the valve lead (Compensation.valve_tau): (tau, tau / valve_lead, valve_lead)
+        self._lead = ((cp.valve_tau, cp.valve_tau / cp.valve_lead, cp.valve_lead)
+                      if cp.valve_tau > 0.0 and cp.valve_lead > 1.0 else None)
+        #: the hysteresis cancelled (Compensation.hysteresis): (r_j, h_j), () = off
+        self._stops = cp.hysteresis
         self.reset()
 
     def reset(self) -> None:
@@ -571,6 +612,9 @@ class AdaptiveBacksteppingController:
         self.d1_hat, self.d2_hat, self.D_hat = i.d1_hat, i.d2_hat, i.D_hat
         self._prev: tuple[float, float, float, float] | None = None   # x1, x2, z2, v
         self._v_sent: float | None = None
+        self._lp = self._inv = self._pu = 0.0     # the valve lead's states (off: unused)
+        self._s = [0.0] * len(self._stops)         # the stop operators, from 0 at the start
+        self._sx1: float | None = None             # the x1 they last saw
         self.u_M_known = self.cfg.saturation.u_M
         self.region = region_or_plane(0.0, 0.0, self.b0, _INF, 0.0)
         self.filter_active = False
@@ -589,6 +633,9 @@ class AdaptiveBacksteppingController:
         new.r1, new.r2 = self.r1, self.r2
         new.d1_hat, new.d2_hat, new.D_hat = self.d1_hat, self.d2_hat, self.D_hat
         new._prev, new._v_sent = self._prev, self._v_sent
+        new._lp, new._inv, new._pu = self._lp, self._inv, self._pu
+        if new._stops == self._stops:
+            new._s, new._sx1 = list(self._s), self._sx1
         if cfg.saturation.u_M == self.cfg.saturation.u_M:
             new.u_M_known = self.u_M_known
         return new
@@ -630,8 +677,19 @@ class AdaptiveBacksteppingController:
             if not dt > 0.0:
                 raise ValueError(f'dt must be > 0, got {dt!r}')
             px1, px2, pz2, pv = prev
-            u_used = pv if u is None else u
-            delta_u = u_used - pv
+            lead = self._lead
+            if lead is None:
+                u_used = pv if u is None else u
+                delta_u = u_used - pv
+            else:
+                # what the valve took from the lead's output, seen through the lead's inverse
+                # (tau_f s + 1) / (tau s + 1) = 1/N + (1 - 1/N) / (tau s + 1): zero when
+                # nothing clips
+                pu = self._pu
+                u_used = pu if u is None else u
+                a = dt / (lead[0] + dt)
+                self._inv += a * (u_used - pu - self._inv)
+                delta_u = (u_used - pu) / lead[2] + (1.0 - 1.0 / lead[2]) * self._inv
             # forward Euler of (14) and (28) over the last period, then the projection
             r1_dot, r2_dot, d1_dot, d2_dot, D_dot = self._derivatives(
                 px1, px2, pz2, r1, r2, d1_hat, d2_hat, D_hat, delta_u)
@@ -649,6 +707,8 @@ class AdaptiveBacksteppingController:
                 D_hat = min(D_hat, pbound)
         v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta = self._evaluate(
             x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat)
+        if self._stops:
+            alpha_bar, v, v_cmd = self._hysteresis(x1, alpha_bar)
         # every input enters v (26) with a nonzero weight, and u enters the sum: one test
         # catches a NaN or inf anywhere, before any state is kept
         st = r1 + r2 + d1_hat + d2_hat + D_hat + v + u_used
@@ -658,6 +718,17 @@ class AdaptiveBacksteppingController:
         self.r1, self.r2 = r1, r2
         self.d1_hat, self.d2_hat, self.D_hat = d1_hat, d2_hat, D_hat
         self._prev = (x1, x2, z2, v)
+        lead = self._lead
+        if lead is not None:
+            # (tau s + 1) / (tau_f s + 1) = N - (N - 1) / (tau_f s + 1), backward Euler; it
+            # starts (and restarts after a gap) at u = v
+            if prev is None:
+                self._lp, self._inv = v, 0.0
+            else:
+                self._lp += dt / (lead[1] + dt) * (v - self._lp)
+            self._pu = u_lead = lead[2] * v - (lead[2] - 1.0) * self._lp
+            lim = self.cfg.v_limit
+            v_cmd = u_lead if -lim <= u_lead <= lim else math.copysign(lim, u_lead)
         if self._guarded:
             margin, v_cmd = self._guard(x1, x2, u, delta + D_hat, v_cmd)
         else:
@@ -666,6 +737,22 @@ class AdaptiveBacksteppingController:
         return _new_signals(Signals, (v, v_cmd, alpha_bar, u_used, delta_u, z1, z2, r1, r2,
                                       alpha1, alpha1_dot, d1_hat, d2_hat, D_hat, x1 - y_r,
                                       margin))
+
+    def _hysteresis(self, x1: float, alpha_bar: float) -> tuple[float, float, float]:
+        """(26) less the fitted hysteresis sum_j h_j s_j(x1) (Compensation, not in the paper):
+        the stop operators follow x1's change since the last step (across a gap too: the
+        muscle's hysteresis does not forget), then alpha_bar, v and v_cmd again."""
+        dx = 0.0 if self._sx1 is None or x1 - x1 != 0.0 else x1 - self._sx1
+        self._sx1 = x1
+        s = self._s
+        for j, (r, h) in enumerate(self._stops):
+            e = s[j] + dx
+            e = r if e > r else (-r if e < -r else e)
+            s[j] = e
+            alpha_bar -= h * e
+        v = alpha_bar * self.gains.v_gain
+        lim = self.gains.v_limit
+        return alpha_bar, v, (v if -lim <= v <= lim else math.copysign(lim, v))
 
     def _guard(self, x1: float, x2: float, u: float | None, eta_estimate: float,
                v_cmd: float) -> tuple[float, float]:

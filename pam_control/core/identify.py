@@ -704,6 +704,18 @@ class GainRule:
     # behind a lag cycles. At 1.0 a step on the valve alone doubled (80 ms, 15 ms) held a
     # 4.5 Hz limit cycle of 2.2 mrad; at 0.1 none (0.5 mrad), rig_sin 0.0198 for 0.0190 rad
     delta_c_valve: float = 0.1
+    # the valve lead (controller.compensation.valve_tau): the lag tau replaced by tau /
+    # valve_lead, c <= lead_lag_ratio / (tau / valve_lead + delta). On rig_sin's valve alone
+    # doubled (80 ms, 15 ms) a step drifted d2_hat into a limit cycle at c (tau/4 + delta) =
+    # 0.73 and held at 0.49: 0.5 (docs/rig.md). 1 = never a lead, the bound above alone
+    valve_lead: float = 4.0
+    lead_lag_ratio: float = 0.5
+    # the lead multiplies the command's noise by valve_lead (rig_sin: TV(u) 3109 -> 12140 V
+    # for 0.0047 -> 0.0041 rad), so it is written only where the bound alone would cut c
+    # below lead_below times the joint's rule, the point where tracking suffers (rig_sin
+    # with its lag doubled: 0.0898 rad without it)
+    lead_below: float = 0.75
+    hysteresis: bool = True        # write the fitted hysteresis's compensation
 
 
 def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule()
@@ -713,21 +725,40 @@ def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule
     The stabilising gains: with exact cancellation the error dynamics of (15) are
     z1' = -c1 z1 + z2, z2' = -z1 - c2 z2, poles -c +- j for c1 = c2 = c. The rule sets c a
     margin above the joint's natural frequency, so the loop is faster than the joint, and well
-    below the control rate. A fitted valve bounds c further, to lag_ratio / (tau + delta):
-    the loop must stay slower than the valve's lag and delay, or it oscillates.
+    below the control rate. A fitted valve bounds c further: the loop must stay slower than
+    the valve's lag and delay, or it oscillates. When the fit resolved the lag from the delay
+    (``valve_split``) and ``rule.valve_lead`` > 1, the controller's lead cancels the lag
+    down to tau / valve_lead, and c <= lead_lag_ratio / (tau / valve_lead + delta);
+    otherwise c <= lag_ratio / (tau + delta). The lead is written only where it is needed:
+    where the bound alone would cut c below ``rule.lead_below`` times the joint's rule, and
+    the lead's bound is higher.
     """
     c = min(max(rule.bandwidth_ratio * p.omega_n, rule.c_min), control_rate / rule.rate_ratio)
-    if p.tau is not None:
-        c = min(c, rule.lag_ratio / max(p.tau + (p.valve_delay or 0.0), 1e-9))
-    c = float(round(c, 3))
     extra: dict[str, Any] = {}
     if p.tau is not None:
+        delay = p.valve_delay or 0.0
+        c_bound = rule.lag_ratio / max(p.tau + delay, 1e-9)
+        c_lead = (rule.lead_lag_ratio / max(p.tau / rule.valve_lead + delay, 1e-9)
+                  if p.valve_split and rule.valve_lead > 1.0 and p.tau > 0.0 else 0.0)
+        if c_bound < rule.lead_below * c and c_lead > c_bound:
+            c = min(c, c_lead)
+            extra['controller.compensation.valve_tau'] = float(round(p.tau, 6))
+            extra['controller.compensation.valve_lead'] = rule.valve_lead
+        else:
+            c = min(c, c_bound)
         extra['controller.robust.delta_c'] = rule.delta_c_valve
+    c = float(round(c, 3))
     if p.fc is not None and p.fc > 0.0:
         # the identified dry friction, cancelled from the velocity (15) asks for, with the
         # compensation's own width (wider than the fit's smoothing: core.controller)
         extra['controller.compensation.coulomb'] = float(p.fc)
         extra['controller.compensation.coulomb_velocity'] = rule.coulomb_velocity
+    if p.hysteresis_weights and rule.hysteresis:
+        # the fitted Prandtl-Ishlinskii hysteresis, cancelled in (26) like d1 x1
+        extra['controller.compensation.hysteresis_thresholds'] = [
+            float(round(r, 6)) for r in p.hysteresis_thresholds]
+        extra['controller.compensation.hysteresis_weights'] = [
+            float(h) for h in p.hysteresis_weights]
     params = {
         'controller.b0': float(p.b0),
         'controller.gains.c1': c,

@@ -64,7 +64,10 @@ def compute_metrics(t: ArrayLike, e: ArrayLike, u: ArrayLike, v: ArrayLike, *,
 
 #: a limit cycle: the error's part above OSC_F_MIN has at least OSC_RMS of RMS and at least
 #: OSC_CONCENTRATION of its power in one peak (within 10 % of its frequency)
-OSC_F_MIN = 1.0            # Hz
+# 2 Hz: at 1 Hz the 7th harmonic (1.11 Hz) of rig_sin's 0.16 Hz reference, the error that
+# hysteresis and friction leave, read as a limit cycle of 2.2 mrad once the loop tracked to
+# 4 mrad; the loops' own oscillations lie at 3-9 Hz (docs/rig.md)
+OSC_F_MIN = 2.0            # Hz
 OSC_RMS = 2e-3             # rad
 OSC_CONCENTRATION = 0.8
 
@@ -74,7 +77,8 @@ def oscillation(t: np.ndarray, e: np.ndarray, t_start: float) -> dict[str, Any]:
 
     A limit cycle is an oscillation the loop makes, not one the reference asks for: the
     error's content above OSC_F_MIN (above the references of the shipped scenarios, 0.16 Hz
-    sines and steps, and below the loop's own oscillations, 4-9 Hz on the rig) with an RMS of
+    sines and steps, and the harmonics of them that a hysteresis leaves in the error, and
+    below the loop's own oscillations, 3-9 Hz on the rig) with an RMS of
     at least OSC_RMS, most of it (OSC_CONCENTRATION) in one spectral peak. Broadband chatter
     (an encoder's counts) and the remaining tracking error are not one; a loop past its lag
     bound is (docs/rig.md: 19 mrad at 7.1 Hz, 100 % in the peak, where the stable loop had

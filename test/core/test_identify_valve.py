@@ -15,8 +15,8 @@ import pytest
 import yaml
 
 from pam_control.core.excitation import Excitation
-from pam_control.core.identify import (FitOptions, IdentificationError, controller_parameters,
-                                       fit, valve_input)
+from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
+                                       controller_parameters, fit, valve_input)
 from pam_control.cli.identify import write_params
 from pam_control.core.scenario import load_dict, load_scenario, params_file_overrides
 from pam_control.core.simulator import simulate
@@ -65,8 +65,19 @@ def test_the_valve_lag_and_a_fractional_delay_are_found_and_bound_the_gains():
     assert p.se['tau'] > 0.0 and p.se['valve_delay'] > 0.0 and p.c == 0.0
     # the residual does not follow the direction of motion: nothing but the valve is missing
     assert p.structure['split_to_drive'] < 0.01, p.structure
-    c = controller_parameters(p, 1000.0)['controller.gains.c1']
-    assert c == pytest.approx(1.0 / (p.tau + p.valve_delay), rel=1e-3)
+    # c <= 1 / (tau + delay); that bound stays above 0.75 of the joint's own rule (1.2
+    # omega_n), so no valve lead is written (it would multiply the command's noise by 4)
+    params = controller_parameters(p, 1000.0)
+    assert params['controller.gains.c1'] == pytest.approx(
+        min(1.2 * p.omega_n, 1.0 / (p.tau + p.valve_delay)), rel=1e-3)
+    assert 'controller.compensation.valve_tau' not in params
+    # a rule that asks for more than the bound gives: the lead, and its own bound
+    fast = controller_parameters(p, 1000.0, GainRule(bandwidth_ratio=3.0))
+    assert fast['controller.compensation.valve_tau'] == pytest.approx(p.tau, abs=1e-6)
+    assert fast['controller.gains.c1'] == pytest.approx(
+        min(3.0 * p.omega_n, 0.5 / (p.tau / 4 + p.valve_delay)), rel=1e-3)
+    assert 'controller.compensation.valve_tau' not in controller_parameters(
+        p, 1000.0, GainRule(bandwidth_ratio=3.0, valve_lead=1.0))
     # without the band-pass the 0.2 N m load at 0.3 Hz, which (48) lacks, pulls the lag off
     q = fit(t, x1, x2, u, v, FitOptions(valve=True, min_validation_fit=0.0))
     assert abs(q.tau / 0.04 - 1.0) > 0.1, q.tau
@@ -109,13 +120,17 @@ def test_the_whole_rig_is_brought_up_from_data(tmp_path):
     assert p.validation_fit > 80.0 and p.r2 > 0.95                # measured: 90 %, 0.986
     params = controller_parameters(p, 1000.0)
     assert params['controller.compensation.coulomb'] == p.fc
+    # the lag does not hold c below 0.75 of the joint's rule here: no lead is written
+    assert 'controller.compensation.valve_tau' not in params
+    assert len(params['controller.compensation.hysteresis_weights']) == 6
     write_params(tmp_path / 'identified.yaml', params, ['test'])
     overrides = params_file_overrides(tmp_path / 'identified.yaml')
-    for scenario, rms_max in (('rig_sin', 0.022), ('rig_step', 0.01)):
+    for scenario, rms_max in (('rig_sin', 0.01), ('rig_step', 0.005)):
         data = load_dict(scenario)
         data.pop('controller')                 # nothing of the plant's own coefficients
         m = simulate(load_scenario(data, overrides)).metrics
-        # the targets: 0.02 and 0.01 rad (measured 0.0179 and 0.0010), no limit cycle, no latch
+        # the targets: 0.02 and 0.01 rad (measured 0.0047 and 0.0005 with the hysteresis
+        # compensation, 0.0198 and 0.0007 without it), no limit cycle, no latch
         assert m['rms_error'] <= rms_max, (scenario, m['rms_error'])
         assert m['saturation_fraction'] < 0.05 and not m['limit_cycle'], (scenario, m)
         assert not m['longest_pinned_s'], m
@@ -135,8 +150,8 @@ def test_pam_identify_valve_writes_the_valve_and_the_bounded_gains(tmp_path):
     assert 'valve: tau = 0.04' in r.stdout and 'residual by direction of motion' in r.stdout
     params = yaml.safe_load(out.read_text())['/**/adaptive_controller']['ros__parameters']
     fit_ = json.loads((tmp_path / 'rep' / 'fit.json').read_text())['fit']
-    assert params['controller.gains.c1'] == pytest.approx(
-        1.0 / (fit_['tau'] + fit_['valve_delay']), rel=1e-3)
+    assert params['controller.gains.c1'] == pytest.approx(min(
+        1.2 * fit_['omega_n'], 1.0 / (fit_['tau'] + fit_['valve_delay'])), rel=1e-3)
     bad = subprocess.run([sys.executable, '-m', 'pam_control.cli.identify', str(ex), '--valve',
                           '--highpass', '30', '--out', str(tmp_path / 'x.yaml')],
                          capture_output=True, text=True, timeout=60)
@@ -166,9 +181,12 @@ def test_the_coulomb_compensation_cancels_dry_friction_and_is_off_by_default():
 
 
 @pytest.mark.parametrize('amp, hz, noise, cycle', [(5e-3, 7.0, 0.0, True),
+                                                  (5e-3, 3.3, 0.0, True),
                                                   (1e-3, 7.0, 0.0, False),
-                                                  (0.0, 7.0, 5e-3, False)])
-def test_a_limit_cycle_is_a_sustained_peak_above_1_hz(amp, hz, noise, cycle):
+                                                  (0.0, 7.0, 5e-3, False),
+                                                  # the 7th harmonic of a 1 rad/s reference
+                                                  (3e-3, 7.0 / (2 * math.pi), 0.0, False)])
+def test_a_limit_cycle_is_a_sustained_peak_above_2_hz(amp, hz, noise, cycle):
     from pam_control.core.metrics import oscillation
     t = np.arange(0.0, 20.0, T)
     rng = np.random.default_rng(0)
