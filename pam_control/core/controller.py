@@ -670,6 +670,7 @@ class AdaptiveBacksteppingController:
         r1, r2 = self.r1, self.r2
         d1_hat, d2_hat, D_hat = self.d1_hat, self.d2_hat, self.D_hat
         prev = self._prev
+        lead = self._lead
         if prev is None:
             u_used = 0.0 if u is None else u
             delta_u = 0.0
@@ -677,7 +678,6 @@ class AdaptiveBacksteppingController:
             if not dt > 0.0:
                 raise ValueError(f'dt must be > 0, got {dt!r}')
             px1, px2, pz2, pv = prev
-            lead = self._lead
             if lead is None:
                 u_used = pv if u is None else u
                 delta_u = u_used - pv
@@ -718,7 +718,6 @@ class AdaptiveBacksteppingController:
         self.r1, self.r2 = r1, r2
         self.d1_hat, self.d2_hat, self.D_hat = d1_hat, d2_hat, D_hat
         self._prev = (x1, x2, z2, v)
-        lead = self._lead
         if lead is not None:
             # (tau s + 1) / (tau_f s + 1) = N - (N - 1) / (tau_f s + 1), backward Euler; it
             # starts (and restarts after a gap) at u = v

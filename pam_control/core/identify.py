@@ -712,9 +712,10 @@ class GainRule:
     lead_lag_ratio: float = 0.5
     # the lead multiplies the command's noise by valve_lead (rig_sin: TV(u) 3109 -> 12140 V
     # for 0.0047 -> 0.0041 rad), so it is written only where the bound alone would cut c
-    # below lead_below times the joint's rule, the point where tracking suffers (rig_sin
-    # with its lag doubled: 0.0898 rad without it)
-    lead_below: float = 0.75
+    # below lead_below times the joint's rule. At 0.75, rig_sin with its delay doubled ran at
+    # the bound, c (tau + delay) = 1.0, and held a 5.7 Hz limit cycle of 2.2 mrad; with the
+    # lead it tracked at 0.0037 rad with none: 1.0, a lead wherever the bound binds
+    lead_below: float = 1.0
     hysteresis: bool = True        # write the fitted hysteresis's compensation
 
 
