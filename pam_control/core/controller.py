@@ -175,14 +175,14 @@ class Compensation:
                                               '(tau s + 1) / (tau / valve_lead s + 1) between '
                                               'v and the valve; (14) sees delta_u through its '
                                               'inverse; 0 = off', unit='s', low=0.0)
-    # 4 moved rig_sin's valve alone doubled (80 ms, 15 ms) from 0.0315 to ... rad with c
-    # bounded by 1 / (tau / 4 + delta) instead of 1 / (tau + delta) (docs/rig.md)
     hysteresis_thresholds: tuple[float, ...] = param(
         (0.0,), description='thresholds r_j of the Prandtl-Ishlinskii stop operators s_j(x1) '
                             '(pam-identify --hysteresis)', unit='rad', low=0.0)
     hysteresis_weights: tuple[float, ...] = param(
         (0.0,), description='their weights h_j: (26) cancels the fitted sum_j h_j s_j(x1) as it '
                             'cancels d1 x1; all 0 = off', unit='rad/s^2')
+    # 4, with c <= 0.5 / (tau / 4 + delta) instead of 1 / (tau + delta), moved rig_sin's
+    # valve alone doubled (80 ms, 15 ms) from 0.0290 to 0.0054 rad (docs/rig.md)
     valve_lead: float = param(4.0, description='how much faster the lead makes the valve: its '
                                                'pole at valve_lead / valve_tau (the high-'
                                                "frequency gain, and the command's noise, grow "
@@ -708,7 +708,11 @@ class AdaptiveBacksteppingController:
         v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta = self._evaluate(
             x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat)
         if self._stops:
-            alpha_bar, v, v_cmd = self._hysteresis(x1, alpha_bar)
+            alpha_bar = self._hysteresis(x1, alpha_bar)
+            v = alpha_bar * self.gains.v_gain
+            if lead is None:
+                lim = self.gains.v_limit
+                v_cmd = v if -lim <= v <= lim else math.copysign(lim, v)
         # every input enters v (26) with a nonzero weight, and u enters the sum: one test
         # catches a NaN or inf anywhere, before any state is kept
         st = r1 + r2 + d1_hat + d2_hat + D_hat + v + u_used
@@ -726,7 +730,7 @@ class AdaptiveBacksteppingController:
             else:
                 self._lp += dt / (lead[1] + dt) * (v - self._lp)
             self._pu = u_lead = lead[2] * v - (lead[2] - 1.0) * self._lp
-            lim = self.cfg.v_limit
+            lim = self.gains.v_limit
             v_cmd = u_lead if -lim <= u_lead <= lim else math.copysign(lim, u_lead)
         if self._guarded:
             margin, v_cmd = self._guard(x1, x2, u, delta + D_hat, v_cmd)
@@ -737,10 +741,10 @@ class AdaptiveBacksteppingController:
                                       alpha1, alpha1_dot, d1_hat, d2_hat, D_hat, x1 - y_r,
                                       margin))
 
-    def _hysteresis(self, x1: float, alpha_bar: float) -> tuple[float, float, float]:
+    def _hysteresis(self, x1: float, alpha_bar: float) -> float:
         """(26) less the fitted hysteresis sum_j h_j s_j(x1) (Compensation, not in the paper):
         the stop operators follow x1's change since the last step (across a gap too: the
-        muscle's hysteresis does not forget), then alpha_bar, v and v_cmd again."""
+        muscle's hysteresis does not forget)."""
         dx = 0.0 if self._sx1 is None or x1 - x1 != 0.0 else x1 - self._sx1
         self._sx1 = x1
         s = self._s
@@ -749,9 +753,7 @@ class AdaptiveBacksteppingController:
             e = r if e > r else (-r if e < -r else e)
             s[j] = e
             alpha_bar -= h * e
-        v = alpha_bar * self.gains.v_gain
-        lim = self.gains.v_limit
-        return alpha_bar, v, (v if -lim <= v <= lim else math.copysign(lim, v))
+        return alpha_bar
 
     def _guard(self, x1: float, x2: float, u: float | None, eta_estimate: float,
                v_cmd: float) -> tuple[float, float]:

@@ -716,7 +716,6 @@ class GainRule:
     # the bound, c (tau + delay) = 1.0, and held a 5.7 Hz limit cycle of 2.2 mrad; with the
     # lead it tracked at 0.0037 rad with none: 1.0, a lead wherever the bound binds
     lead_below: float = 1.0
-    hysteresis: bool = True        # write the fitted hysteresis's compensation
 
 
 def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule()
@@ -754,7 +753,7 @@ def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule
         # compensation's own width (wider than the fit's smoothing: core.controller)
         extra['controller.compensation.coulomb'] = float(p.fc)
         extra['controller.compensation.coulomb_velocity'] = rule.coulomb_velocity
-    if p.hysteresis_weights and rule.hysteresis:
+    if p.hysteresis_weights:
         # the fitted Prandtl-Ishlinskii hysteresis, cancelled in (26) like d1 x1
         extra['controller.compensation.hysteresis_thresholds'] = [
             float(round(r, 6)) for r in p.hysteresis_thresholds]

@@ -138,7 +138,7 @@ def _run_continuous(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, 
     if sc.controller.compensation.valve_tau > 0.0 or sc.controller.compensation.hysteresis:
         raise ConfigError('controller.compensation', 'the valve lead and the hysteresis '
                           'compensation are states of the sampled controller: use sim.mode '
-                          'discrete')
+                          'sampled')
     plant = make_plant(sc.plant)
     ref = make_reference(sc.reference)
     cfg = sc.controller.resolved()   # the time constants of (28) as rates
