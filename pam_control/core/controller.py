@@ -633,7 +633,11 @@ class AdaptiveBacksteppingController:
         new.r1, new.r2 = self.r1, self.r2
         new.d1_hat, new.d2_hat, new.D_hat = self.d1_hat, self.d2_hat, self.D_hat
         new._prev, new._v_sent = self._prev, self._v_sent
-        new._lp, new._inv, new._pu = self._lp, self._inv, self._pu
+        if self._lead is not None:
+            new._lp, new._inv, new._pu = self._lp, self._inv, self._pu
+        elif self._prev is not None:
+            # a lead switched on goes on from the v last sent, as after a gap: no bump
+            new._lp = new._pu = self._prev[3]
         if new._stops == self._stops:
             new._s, new._sx1 = list(self._s), self._sx1
         if cfg.saturation.u_M == self.cfg.saturation.u_M:

@@ -111,3 +111,16 @@ def test_the_continuous_mode_refuses_the_sampled_compensations():
         sc = load_scenario('case1_sin', ['sim.mode=continuous', *s.split(';')])
         with pytest.raises(ConfigError, match='sampled controller'):
             simulate(sc)
+
+
+def test_a_lead_switched_on_at_run_time_starts_without_a_bump():
+    base = ControllerConfig()
+    lead = dataclasses.replace(base, compensation=Compensation(valve_tau=0.04))
+    c = AdaptiveBacksteppingController(base, 2.0)
+    for k in range(200):
+        s = c.step(0.1 * np.sin(k * 1e-3), 0.0, 0.0, 0.0, 0.0, None, 1e-3)
+    c = c.reconfigured(lead, 2.0)
+    n = c.step(0.1 * np.sin(200e-3), 0.0, 0.0, 0.0, 0.0, s.v_cmd, 1e-3)
+    # the lead starts from the v last sent: its output is v, not 4 v
+    assert abs(n.v_cmd - n.v) < 0.05 * abs(n.v), (n.v_cmd, n.v)
+    assert abs(n.delta_u) < 0.05 * abs(n.v), n.delta_u
