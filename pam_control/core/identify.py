@@ -710,11 +710,11 @@ class GainRule:
     # 0.73 and held at 0.49: 0.5 (docs/rig.md). 1 = never a lead, the bound above alone
     valve_lead: float = 4.0
     lead_lag_ratio: float = 0.5
-    # the lead multiplies the command's noise by valve_lead (rig_sin: TV(u) 3109 -> 12140 V
-    # for 0.0047 -> 0.0041 rad), so it is written only where the bound alone would cut c
-    # below lead_below times the joint's rule. At 0.75, rig_sin with its delay doubled ran at
-    # the bound, c (tau + delay) = 1.0, and held a 5.7 Hz limit cycle of 2.2 mrad; with the
-    # lead it tracked at 0.0037 rad with none: 1.0, a lead wherever the bound binds
+    # the lead multiplies the command's noise by valve_lead (rig_sin with its delay doubled:
+    # TV(u) 2897 -> 12025 V), so it is written only where the bound alone would cut c below
+    # lead_below times the joint's rule. At 0.75, that rig ran at the bound, c (tau + delay)
+    # = 1.0, and held a 5.7 Hz limit cycle of 2.2 mrad; with the lead it tracked at 0.0037 rad
+    # with none: 1.0, a lead wherever the bound binds
     lead_below: float = 1.0
 
 
