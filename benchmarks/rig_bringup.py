@@ -41,6 +41,10 @@ RIGS = {
     'friction doubled (0.9 / 1.2 N m)': ['plant.friction.coulomb=0.9',
                                          'plant.friction.static=1.2'],
     'encoder halved (2048 counts)': ['plant.sensor.counts_per_rev=2048'],
+    # beyond doubled: where the chain must not write gains that cycle, and refuses at last
+    'valve delay x4 (30 ms)': ['plant.valve.delay=0.03'],
+    'valve delay x6 (45 ms)': ['plant.valve.delay=0.045'],
+    'valve delay beyond the search (80 ms)': ['plant.valve.delay=0.08'],
 }
 #: each effect alone, at rig.yaml's size, on the default muscle (rig_sin with the others off)
 _OFF = {'lag': 'plant.valve.tau=0', 'delay': 'plant.valve.delay=0',

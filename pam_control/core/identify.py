@@ -694,11 +694,13 @@ class GainRule:
     rate_ratio: float = 25.0       # c <= control_rate / rate_ratio: 40 steps per 1/c at 1 kHz
     tau_adapt: float = 2.0         # s, time constant of d1_hat, d2_hat at the operating scale
     tau_leak: float = 30.0         # s, of the pull back to the leakage centres
-    # c <= lag_ratio / (tau + delta) when the valve was fitted: on rig_sin's valve alone (tau
-    # 40 ms, delay 7.5 ms) the loop tracked at c (tau + delta) = 1.43 (rms 6.6 mrad) and began
-    # to oscillate at 1.66 (TV(u) 15x, rms 20 mrad; a limit cycle saturating 23 % at 1.9):
-    # 1.0 keeps a gain margin of 1.66 to that onset (docs/rig.md)
-    lag_ratio: float = 1.0
+    # a fitted valve bounds c by the phase it takes at omega = c: atan(c tau) + c delta <=
+    # valve_phase, pi/4 (what a lag alone takes at c tau = 1). On rig_sin's valve alone (tau
+    # 40 ms, delay 7.5 ms) the loop began to oscillate at 1.21 rad (c = 35); with every
+    # effect on it cycled at 0.90 (delay doubled) and 0.94 (delay 30 ms), and held at 0.785
+    # and 0.80. The bound c <= 1 / (tau + delta) it replaces gives a delay-dominated valve more
+    # phase (docs/rig.md)
+    valve_phase: float = math.pi / 4
     coulomb_velocity: float = 0.05  # rad/s, width of the friction compensation (core.controller)
     # delta_c of (11) with a fitted valve: its psi_sgn term is nearly a relay, and a relay
     # behind a lag cycles. At 1.0 a step on the valve alone doubled (80 ms, 15 ms) held a
@@ -711,11 +713,33 @@ class GainRule:
     valve_lead: float = 4.0
     lead_lag_ratio: float = 0.5
     # the lead multiplies the command's noise by valve_lead (rig_sin with its delay doubled:
-    # TV(u) 2897 -> 12025 V), so it is written only where the bound alone would cut c below
-    # lead_below times the joint's rule. At 0.75, that rig ran at the bound, c (tau + delay)
-    # = 1.0, and held a 5.7 Hz limit cycle of 2.2 mrad; with the lead it tracked at 0.0037 rad
-    # with none: 1.0, a lead wherever the bound binds
-    lead_below: float = 1.0
+    # TV(u) 2897 -> 12025 V), so it is written only where the phase bound alone would cut c
+    # below lead_below times the joint's rule, where tracking suffers (0.03 rad on rig_sin
+    # with its lag doubled), and only where the lag the lead leaves still dominates the delay
+    # (delta <= lead_max_delay_share tau / N): behind 30 ms of delay the lead cycled (2.4 mrad
+    # at 6.1 Hz) where the phase bound alone did not
+    lead_below: float = 0.75
+    lead_max_delay_share: float = 1.0
+
+
+def phase_bound(tau: float, delay: float, phase: float) -> float:
+    """The largest c at which a first-order lag ``tau`` and a delay ``delay`` take at most
+    ``phase`` [rad] at omega = c: the root of atan(c tau) + c delay = phase, which grows with
+    c (bisection); inf when neither term is there."""
+    if not phase > 0.0:
+        raise ValueError(f'phase must be > 0, got {phase!r}')
+    if delay <= 0.0 and (tau <= 0.0 or phase >= math.pi / 2):
+        return math.tan(phase) / tau if tau > 0.0 and phase < math.pi / 2 else math.inf
+    lo, hi = 0.0, 1.0
+    while math.atan(hi * tau) + hi * delay < phase:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if math.atan(mid * tau) + mid * delay > phase:
+            hi = mid
+        else:
+            lo = mid
+    return lo
 
 
 def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule()
@@ -729,17 +753,19 @@ def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule
     the valve's lag and delay, or it oscillates. When the fit resolved the lag from the delay
     (``valve_split``) and ``rule.valve_lead`` > 1, the controller's lead cancels the lag
     down to tau / valve_lead, and c <= lead_lag_ratio / (tau / valve_lead + delta);
-    otherwise c <= lag_ratio / (tau + delta). The lead is written only where it is needed:
-    where the bound alone would cut c below ``rule.lead_below`` times the joint's rule, and
-    the lead's bound is higher.
+    otherwise c is bounded by the valve's phase at omega = c (:func:`phase_bound`). The lead
+    is written only where it is needed and helps: where the phase bound would cut c below
+    ``rule.lead_below`` times the joint's rule, the delay is at most
+    ``rule.lead_max_delay_share`` times tau / valve_lead, and the lead's bound is higher.
     """
     c = min(max(rule.bandwidth_ratio * p.omega_n, rule.c_min), control_rate / rule.rate_ratio)
     extra: dict[str, Any] = {}
     if p.tau is not None:
         delay = p.valve_delay or 0.0
-        c_bound = rule.lag_ratio / max(p.tau + delay, 1e-9)
+        c_bound = phase_bound(p.tau, delay, rule.valve_phase)
         c_lead = (rule.lead_lag_ratio / max(p.tau / rule.valve_lead + delay, 1e-9)
-                  if p.valve_split and rule.valve_lead > 1.0 and p.tau > 0.0 else 0.0)
+                  if p.valve_split and rule.valve_lead > 1.0 and p.tau > 0.0
+                  and delay <= rule.lead_max_delay_share * p.tau / rule.valve_lead else 0.0)
         if c_bound < rule.lead_below * c and c_lead > c_bound:
             c = min(c, c_lead)
             extra['controller.compensation.valve_tau'] = float(round(p.tau, 6))

@@ -5,6 +5,7 @@ and what they leave alone."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -13,8 +14,8 @@ from pam_control.core.controller import (AdaptiveBacksteppingController, Compens
                                          ControllerConfig)
 from pam_control.core.errors import ConfigError
 from pam_control.core.excitation import Excitation
-from pam_control.core.identify import (FitOptions, GainRule, controller_parameters, fit,
-                                       stop_operators)
+from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
+                                       controller_parameters, fit, phase_bound, stop_operators)
 from pam_control.core.scenario import load_dict, load_scenario
 from pam_control.core.simulator import simulate
 
@@ -51,9 +52,9 @@ def test_the_lead_is_off_by_default_and_at_a_ratio_of_one():
 
 
 def test_the_lead_lets_the_loop_past_the_bound_of_a_slow_valve():
-    # rig_sin's valve alone, doubled (80 ms, 15 ms): without the lead the bound 1 / (tau +
-    # delay) holds c at 10.5 and rig_sin tracks at 0.0315 rad; the lead's bound
-    # 0.5 / (tau / 4 + delay) gives 14.3 and 0.0064 rad. The same c without the lead cycles.
+    # rig_sin's valve alone, doubled (80 ms, 15 ms): without the lead the phase bound holds c
+    # at 9.4 and rig_sin tracks at 0.03 rad; the lead's bound 0.5 / (tau / 4 + delay) gives
+    # 14.3 and 0.0064 rad. The same c without the lead cycles.
     sc = load_scenario('rig_sin', [*DOUBLED, 'sim.duration=20', 'excitation.duration=20'])
     ex = simulate(sc, Excitation(sc.excitation))
     p = fit(ex['t'], ex['x1_measured'], ex['x2_measured'], ex['u_applied'], ex['v_cmd'],
@@ -65,8 +66,8 @@ def test_the_lead_lets_the_loop_past_the_bound_of_a_slow_valve():
     assert 'controller.compensation.valve_tau' not in bound
     assert lead['controller.gains.c1'] == pytest.approx(
         0.5 / (p.tau / 4.0 + p.valve_delay), rel=1e-3)
-    assert bound['controller.gains.c1'] == pytest.approx(1.0 / (p.tau + p.valve_delay),
-                                                          rel=1e-3)
+    c = bound['controller.gains.c1']
+    assert math.atan(c * p.tau) + c * p.valve_delay == pytest.approx(math.pi / 4, rel=1e-3)
     m_lead = _loop('rig_sin', DOUBLED, lead).metrics
     m_bound = _loop('rig_sin', DOUBLED, bound).metrics
     assert m_lead['rms_error'] < 0.01 and not m_lead['limit_cycle'], m_lead   # 0.0064
@@ -124,3 +125,39 @@ def test_a_lead_switched_on_at_run_time_starts_without_a_bump():
     # the lead starts from the v last sent: its output is v, not 4 v
     assert abs(n.v_cmd - n.v) < 0.05 * abs(n.v), (n.v_cmd, n.v)
     assert abs(n.delta_u) < 0.05 * abs(n.v), n.delta_u
+
+
+def test_the_phase_bound_is_the_root_of_the_valves_phase():
+    assert phase_bound(0.04, 0.0, math.pi / 4) == pytest.approx(25.0)         # c tau = 1
+    assert phase_bound(0.0, 0.01, 0.5) == pytest.approx(50.0)                 # c delay = 0.5
+    c = phase_bound(0.04, 0.0075, math.pi / 4)
+    assert math.atan(c * 0.04) + c * 0.0075 == pytest.approx(math.pi / 4, abs=1e-12)
+    assert phase_bound(0.0, 0.0, 0.5) == math.inf
+    with pytest.raises(ValueError):
+        phase_bound(0.04, 0.0, 0.0)
+
+
+def _excite_fit(sets):
+    sc = load_scenario('rig_sin', [*sets, 'sim.duration=20', 'excitation.duration=20'])
+    ex = simulate(sc, Excitation(sc.excitation))
+    return fit(ex['t'], ex['x1_measured'], ex['x2_measured'], ex['u_applied'], ex['v_cmd'],
+               FitOptions(valve=True, highpass=1.0, friction=True, hysteresis=True,
+                          velocity='from_x1'))
+
+
+def test_a_delay_four_times_the_rigs_gets_gains_that_do_not_cycle():
+    # 30 ms of delay behind the rig's 40 ms lag: the bound c <= 1 / (tau + delta) held a
+    # limit cycle (4.8 mrad at 4.3 Hz), and so did the lead (2.4 mrad at 6.1 Hz); the phase
+    # bound alone does not (0.0154 rad, measured on a 40 s excitation)
+    sets = ['plant.valve.delay=0.03']
+    p = _excite_fit(sets)
+    params = controller_parameters(p, 1000.0)
+    assert 'controller.compensation.valve_tau' not in params      # delay > tau / 4
+    m = _loop('rig_sin', sets, params).metrics
+    assert not m['limit_cycle'] and m['rms_error'] < 0.03, m
+
+
+def test_a_valve_beyond_the_search_is_refused_not_fitted():
+    # 80 ms of delay, beyond --max-valve-delay (50 ms): no gains are written
+    with pytest.raises(IdentificationError, match='bound of the search'):
+        _excite_fit(['plant.valve.delay=0.08'])

@@ -65,21 +65,19 @@ def test_the_valve_lag_and_a_fractional_delay_are_found_and_bound_the_gains():
     assert p.se['tau'] > 0.0 and p.se['valve_delay'] > 0.0 and p.c == 0.0
     # the residual does not follow the direction of motion: nothing but the valve is missing
     assert p.structure['split_to_drive'] < 0.01, p.structure
-    # without the lead, c <= 1 / (tau + delay) (--valve-lead 1)
-    bound = controller_parameters(p, 1000.0, GainRule(valve_lead=1.0))
-    assert bound['controller.gains.c1'] == pytest.approx(1.0 / (p.tau + p.valve_delay),
-                                                          rel=1e-3)
-    assert 'controller.compensation.valve_tau' not in bound
-    # that bound (20.9) cuts the joint's own rule (1.2 omega_n = 21.2): the lead is written,
-    # and its bound 0.5 / (tau / 4 + delay) lets the joint's rule through
+    # the valve's phase at omega = c bounds c: atan(c tau) + c delay = pi / 4 at 18.8, which
+    # cuts the joint's own rule (1.2 omega_n = 21.2) by less than a quarter: no lead
     params = controller_parameters(p, 1000.0)
-    assert params['controller.compensation.valve_tau'] == pytest.approx(p.tau, abs=1e-6)
-    assert params['controller.gains.c1'] == pytest.approx(
-        min(1.2 * p.omega_n, 0.5 / (p.tau / 4 + p.valve_delay)), rel=1e-3)
-    # a rule that asks for less than the bound: no lead (it would multiply the noise by 4)
-    slow = controller_parameters(p, 1000.0, GainRule(bandwidth_ratio=0.8))
-    assert 'controller.compensation.valve_tau' not in slow
-    assert slow['controller.gains.c1'] == pytest.approx(0.8 * p.omega_n, rel=1e-3)
+    c = params['controller.gains.c1']
+    assert math.atan(c * p.tau) + c * p.valve_delay == pytest.approx(math.pi / 4, rel=1e-3)
+    assert c < 1.2 * p.omega_n and 'controller.compensation.valve_tau' not in params
+    # a rule that asks for twice as much: the lead, and its bound 0.5 / (tau / 4 + delay)
+    fast = controller_parameters(p, 1000.0, GainRule(bandwidth_ratio=2.4))
+    assert fast['controller.compensation.valve_tau'] == pytest.approx(p.tau, abs=1e-6)
+    assert fast['controller.gains.c1'] == pytest.approx(
+        min(2.4 * p.omega_n, 0.5 / (p.tau / 4 + p.valve_delay)), rel=1e-3)
+    assert 'controller.compensation.valve_tau' not in controller_parameters(
+        p, 1000.0, GainRule(bandwidth_ratio=2.4, valve_lead=1.0))
     # without the band-pass the 0.2 N m load at 0.3 Hz, which (48) lacks, pulls the lag off
     q = fit(t, x1, x2, u, v, FitOptions(valve=True, min_validation_fit=0.0))
     assert abs(q.tau / 0.04 - 1.0) > 0.1, q.tau
@@ -152,11 +150,14 @@ def test_pam_identify_valve_writes_the_valve_and_the_bounded_gains(tmp_path):
     assert 'valve: tau = 0.04' in r.stdout and 'residual by direction of motion' in r.stdout
     params = yaml.safe_load(out.read_text())['/**/adaptive_controller']['ros__parameters']
     fit_ = json.loads((tmp_path / 'rep' / 'fit.json').read_text())['fit']
-    # the bound 1 / (tau + delay) cuts the joint's rule here: the lead, and its bound
-    assert params['controller.compensation.valve_tau'] == pytest.approx(fit_['tau'], abs=1e-6)
-    assert params['controller.gains.c1'] == pytest.approx(min(
-        1.2 * fit_['omega_n'], 0.5 / (fit_['tau'] / 4 + fit_['valve_delay'])), rel=1e-3)
-    assert 'valve lead makes the lag 4x faster' in r.stdout
+    c = params['controller.gains.c1']
+    assert math.atan(c * fit_['tau']) + c * fit_['valve_delay'] == pytest.approx(
+        math.pi / 4, rel=1e-3)
+    assert 'controller.compensation.valve_tau' not in params
+    lead = subprocess.run([sys.executable, '-m', 'pam_control.cli.identify', str(ex), '--valve',
+                           '--bandwidth-ratio', '2.4', '--out', str(tmp_path / 'lead.yaml')],
+                          capture_output=True, text=True, timeout=300)
+    assert lead.returncode == 0 and 'valve lead makes the lag 4x faster' in lead.stdout
     bad = subprocess.run([sys.executable, '-m', 'pam_control.cli.identify', str(ex), '--valve',
                           '--highpass', '30', '--out', str(tmp_path / 'x.yaml')],
                          capture_output=True, text=True, timeout=60)
