@@ -125,6 +125,10 @@ def matched_reference(windows: Sequence[tuple[list[int], list[Reference]]],
     return None
 
 
+#: steps in a row longer than gap_periods periods that make a new period, not gaps
+_LONG_STEPS = 3
+
+
 class ControllerLoop:
     """The controller's policy around the law, one object per controller.
 
@@ -184,6 +188,7 @@ class ControllerLoop:
         #: the remedy may change the command (the controller says when: filter_active)
         self._remedy = controller is None and cfg.saturation.remedy != 'none'
         self.period: float | None = None      # the control period, from the stamps (EMA)
+        self._long_steps = 0                   # steps in a row longer than a gap
         self._hold = 0                        # steps left with delta_u = 0 after a gap
         self._hold_until = 0.0                # ... and until this time (monotonic)
         now = clock()
@@ -430,6 +435,18 @@ class ControllerLoop:
         else:
             dt = (ns - last) * 1e-9
             p = self.period
+            if p is not None and dt > s.gap_periods * p:
+                self._long_steps += 1
+            else:
+                self._long_steps = 0
+            if self._long_steps >= _LONG_STEPS:
+                # a gap is one long step and then the period again; long steps in a row are a
+                # period longer than the one learnt (from two samples of a burst, or the plant
+                # slowed down): learnt again from them, not counted as gaps
+                self.log.info(f'the control period is {1e3 * dt:.3g} ms, not the '
+                              f'{1e3 * p:.3g} ms learnt before: learnt again')
+                self._long_steps = 0
+                self.period = p = None
             if p is not None and dt > s.gap_periods * p:
                 dt = self._after_gap(p, now, dt, flagged)
             else:

@@ -291,3 +291,19 @@ def test_warm_start_and_save_state(tmp_path):
     bad, _, log = make(state_file=str(path), warm_start=True)
     bad.warm_start()
     assert log.lines[-1][0] == 'error' and 'not a valid state file' in log.lines[-1][1]
+
+
+def test_a_period_learnt_from_two_samples_in_a_burst_is_learnt_again():
+    # a plant's timer that catches up publishes two samples 0.2 ms apart; learnt from them,
+    # the period made every later 5 ms sample a gap (200 input gaps a second at 200 Hz, seen
+    # over DDS on a loaded machine). Longer steps in a row are a longer period, not gaps
+    loop, clock, log = make(gap_periods=5.0)
+    five = 5 * MS
+    loop.reference(window(0, n=300, period_ns=five))
+    stamps = [five, five + MS // 5] + [five * k for k in range(2, 200)]
+    for ns in stamps:
+        clock.t = ns * 1e-9
+        js(loop, ns, x1=0.001)
+    assert loop.gaps <= 2, loop.gaps
+    assert loop.period == pytest.approx(0.005, rel=0.05), loop.period
+    assert any('period' in m for _, m in log.lines), log.lines
