@@ -345,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         if c_valve < 0.75 * c_joint:
             why = (f'with the lead, tau / {lead:g} + delay = '
                    f'{1e3 * (p.tau / lead + p.valve_delay):.1f} ms' if lead is not None else
-                   f'tau + delay = {1e3 * (p.tau + p.valve_delay):.1f} ms, no lead'
+                   f'tau {1e3 * p.tau:.1f} ms, delay {1e3 * p.valve_delay:.1f} ms, no lead'
                    + ('' if p.valve_split else ': the excitation did not reach the lag corner, '
                       'so the lag is not known apart from the delay'))
             print(f'pam-identify: warning: the valve ({why}) bounds c1 = c2 to {c_valve:.3g}, '

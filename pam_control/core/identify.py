@@ -697,8 +697,8 @@ class GainRule:
     # a fitted valve bounds c by the phase it takes at omega = c: atan(c tau) + c delta <=
     # valve_phase, pi/4 (what a lag alone takes at c tau = 1). On rig_sin's valve alone (tau
     # 40 ms, delay 7.5 ms) the loop began to oscillate at 1.21 rad (c = 35); with every
-    # effect on it cycled at 0.90 (delay doubled) and 0.94 (delay 30 ms), and held at 0.785
-    # and 0.80. The bound c <= 1 / (tau + delta) it replaces gives a delay-dominated valve more
+    # effect on it cycled at 0.90 (delay doubled) and 0.95 (delay 30 ms), and held at 0.785
+    # and 0.81. The bound c <= 1 / (tau + delta) it replaces gives a delay-dominated valve more
     # phase (docs/rig.md)
     valve_phase: float = math.pi / 4
     coulomb_velocity: float = 0.05  # rad/s, width of the friction compensation (core.controller)

@@ -147,8 +147,8 @@ def _excite_fit(sets):
 
 def test_a_delay_four_times_the_rigs_gets_gains_that_do_not_cycle():
     # 30 ms of delay behind the rig's 40 ms lag: the bound c <= 1 / (tau + delta) held a
-    # limit cycle (4.8 mrad at 4.3 Hz), and so did the lead (2.4 mrad at 6.1 Hz); the phase
-    # bound alone does not (0.0154 rad, measured on a 40 s excitation)
+    # limit cycle of 4.8 mrad, and so did the lead (2.4 mrad at 6.1 Hz); the phase bound
+    # alone does not (0.0154 rad, measured on a 40 s excitation)
     sets = ['plant.valve.delay=0.03']
     p = _excite_fit(sets)
     params = controller_parameters(p, 1000.0)

@@ -129,8 +129,8 @@ def test_the_whole_rig_is_brought_up_from_data(tmp_path):
         data = load_dict(scenario)
         data.pop('controller')                 # nothing of the plant's own coefficients
         m = simulate(load_scenario(data, overrides)).metrics
-        # the targets: 0.02 and 0.01 rad (measured 0.0047 and 0.0005 with the hysteresis
-        # compensation, 0.0198 and 0.0007 without it), no limit cycle, no latch
+        # the targets: 0.02 and 0.01 rad (rig_bringup.py: 0.0051 and 0.0020 with the
+        # hysteresis compensation, 0.0211 and 0.0001 without it), no limit cycle, no latch
         assert m['rms_error'] <= rms_max, (scenario, m['rms_error'])
         assert m['saturation_fraction'] < 0.05 and not m['limit_cycle'], (scenario, m)
         assert not m['longest_pinned_s'], m
