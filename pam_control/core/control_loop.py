@@ -435,19 +435,20 @@ class ControllerLoop:
         else:
             dt = (ns - last) * 1e-9
             p = self.period
-            if p is not None and dt > s.gap_periods * p:
+            gap = p is not None and dt > s.gap_periods * p
+            if gap:
                 self._long_steps += 1
-            else:
+                if self._long_steps >= _LONG_STEPS:
+                    # a gap is one long step and then the period again; long steps in a row
+                    # are a period longer than the one learnt (from two samples of a burst, or
+                    # the plant slowed down): learnt again from them, not counted as gaps
+                    self.log.info(f'the control period is {1e3 * dt:.3g} ms, not the '
+                                  f'{1e3 * p:.3g} ms learnt before: learnt again')
+                    self._long_steps = 0
+                    gap, p = False, None
+            elif self._long_steps:
                 self._long_steps = 0
-            if self._long_steps >= _LONG_STEPS:
-                # a gap is one long step and then the period again; long steps in a row are a
-                # period longer than the one learnt (from two samples of a burst, or the plant
-                # slowed down): learnt again from them, not counted as gaps
-                self.log.info(f'the control period is {1e3 * dt:.3g} ms, not the '
-                              f'{1e3 * p:.3g} ms learnt before: learnt again')
-                self._long_steps = 0
-                self.period = p = None
-            if p is not None and dt > s.gap_periods * p:
+            if gap:
                 dt = self._after_gap(p, now, dt, flagged)
             else:
                 self.period = dt if p is None else 0.99 * p + 0.01 * dt
