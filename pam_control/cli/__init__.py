@@ -36,10 +36,29 @@ def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int
             except KeyboardInterrupt:
                 print(f'{prog}: interrupted', file=sys.stderr)
                 return 130
+            except ImportError as exc:
+                # a Ctrl-C while an extension module initialises (scipy's, seconds on a loaded
+                # machine) comes out as "ImportError: initialization failed" caused by the
+                # KeyboardInterrupt: it is the same interrupt
+                if not _caused_by_interrupt(exc):
+                    raise
+                print(f'{prog}: interrupted', file=sys.stderr)
+                return 130
             finally:
                 sys.unraisablehook = hook
         return run
     return wrap
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
 
 
 def _redeliver_interrupt(unraisable: object) -> None:

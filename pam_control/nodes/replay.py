@@ -81,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--loop', action='store_true', help='start again at the end')
     ap.add_argument('--clock', action='store_true', help='publish /clock from the bag time')
     ap.add_argument('--wait-subscribers', type=int, default=0,
-                    help='wait (at most 30 s) for this many subscribers on each topic')
+                    help='wait (at most 30 s) for this many subscribers on each topic '
+                         '(/clock included, with --clock)')
     args = ap.parse_args(argv)
     if not args.rate > 0.0:
         ap.error('--rate must be > 0')
@@ -124,8 +125,9 @@ def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str]
             pubs[topic] = node.create_publisher(msg_class(msgtype), to, _qos(qos.get(topic)))
     clock_pub = node.create_publisher(Clock, '/clock', 10) if args.clock else None
     end = time.monotonic() + 30.0
+    waited = [*pubs.values(), *([clock_pub] if clock_pub else [])]
     while args.wait_subscribers and time.monotonic() < end and not stop.is_set() and any(
-            p.get_subscription_count() < args.wait_subscribers for p in pubs.values()):
+            p.get_subscription_count() < args.wait_subscribers for p in waited):
         time.sleep(0.05)
     n = 0
     try:

@@ -75,6 +75,32 @@ sys.exit(main())
     assert r.stderr.strip() == 't: interrupted', r.stderr
 
 
+def test_ctrl_c_during_an_extension_import_is_an_interrupt(capsys):
+    # seen in CI: SIGINT while scipy's extension modules initialised (pam-identify, 8 s after
+    # its start on a loaded machine) came out as "ImportError: initialization failed" caused
+    # by the KeyboardInterrupt, a traceback and exit 1. It is a Ctrl-C: one line, exit 130.
+    # Any other ImportError still propagates
+    import pytest
+
+    from pam_control.cli import interruptible
+
+    @interruptible('t')
+    def interrupted() -> int:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError('initialization failed') from exc
+
+    @interruptible('t')
+    def broken() -> int:
+        raise ImportError('no module named x')
+
+    assert interrupted() == 130
+    assert capsys.readouterr().err.strip() == 't: interrupted'
+    with pytest.raises(ImportError, match='no module named x'):
+        broken()
+
+
 def test_a_missing_optional_dependency_is_one_line_and_exit_2(tmp_path):
     # without the [dask] extra (distributed made unimportable), --workers names the extra
     code = f"""

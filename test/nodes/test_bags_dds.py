@@ -126,8 +126,11 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
 
 def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
     # a recorded plant (joint_states, valve_applied, reference and /clock) re-drives a fresh
-    # controller; with the same code and inputs it commands what the recorded one did
-    col = dds.Collector(tmp_path)
+    # controller; with the same code and inputs it commands what the recorded one did.
+    # The collector hears valve_command only, so that --wait-subscribers 1 waits for the
+    # controller on the replayed topics: a collector on them too satisfied the wait alone, and
+    # a controller slow to start on a loaded machine missed the first 0.6 s of the bag (CI)
+    col = dds.Collector(tmp_path, topics=['valve_command'])
     ctrl = dds.start_node('adaptive_controller', {'adaptive_controller': {
         'scenario': 'case1_sin', 'use_sim_time': True, 'node.sync': 'lockstep'}}, tmp_path)
     try:
@@ -147,7 +150,11 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
     rec = [m.msg.data for m in msgs]
     new = [c[2] for c in data['valve_command']]
     assert len(new) >= 0.99 * len(rec)
-    assert np.allclose(new[:1000], rec[:1000], atol=1e-9)
+    # the collector's best-effort subscription may miss the first commands, right after it
+    # matched the controller: the comparison starts where it first heard one
+    k = int(np.argmin(np.abs(np.asarray(rec[:100]) - new[0])))
+    assert abs(rec[k] - new[0]) < 1e-9, (new[0], rec[:5])
+    assert np.allclose(new[:1000], rec[k:k + 1000], atol=1e-9)
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
