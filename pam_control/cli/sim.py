@@ -21,7 +21,8 @@ import numpy as np
 from pam_control.cli import interruptible
 from pam_control.core.errors import ConfigError
 from pam_control.core.excitation import Excitation
-from pam_control.core.scenario import (VARIANTS, load_scenario, params_file_overrides,
+from pam_control.core.scenario import (VARIANTS, limit_warning, load_scenario,
+                                       params_file_overrides,
                                        scenario_names, variant_overrides)
 from pam_control.core.simulator import simulate
 
@@ -90,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f'pam-sim: configuration error: {exc}', file=sys.stderr)
         return 2
+    warn = None if args.excite else limit_warning(sc)
+    if warn is not None:
+        print(f'pam-sim: warning: {sc.name}: {warn}', file=sys.stderr)
     exc_run = Excitation(sc.excitation) if args.excite else None
     res = simulate(sc, exc_run)
     write_outputs(res.data, res.metrics, args.out, args.format, not args.no_plots, title=sc.name)

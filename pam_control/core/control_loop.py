@@ -10,8 +10,12 @@ Plain values in, plain values out. The node turns messages into calls of
 - gaps (stamps more than ``gap_periods`` control periods apart): no integration of (14), (28)
   across them, and delta_u = 0 for as many steps after (bumpless);
 - dt from the stamps, clamped to [dt_min, dt_max];
+- the reference clamped to the joint's limits (core.limits), once per excursion said;
 - the law (core.controller), then divergence (:func:`left_bounds`), the end-stop latch
   (core.latch), the margin to the recoverable region and their actions;
+- arming and disarming (:meth:`ControllerLoop.activate`, :meth:`ControllerLoop.deactivate`:
+  the lifecycle of the node), and :meth:`ControllerLoop.reset` of a latched ERROR, both
+  resuming bumplessly (no integration across the pause, delta_u = 0 for ``gap_periods`` steps);
 - the window of counts that :func:`controller_health` turns into a diagnostic.
 """
 
@@ -28,12 +32,13 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple, Protocol
 
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
-                                         ControllerConfig, Signals)
+                                         ControllerConfig, Signals, margin_of)
 from pam_control.core.errors import NumericalError
 from pam_control.core.latch import LatchDetector
+from pam_control.core.limits import ReferenceLimiter
 from pam_control.core.runtime import ERROR, OK, WARN, ControllerNodeSettings
 
-#: the joint the loop controls
+#: the joint the loop controls by default (``node.joint``)
 JOINT = 'pam_joint'
 #: stamps within this of each other are the same step (both sides round to the nanosecond)
 SAME_STEP_NS = 1000
@@ -202,6 +207,16 @@ class ControllerLoop:
         self._report_prev = (now, 0)
         #: lockstep: the next whole second of the stamps at which a report is due
         self._next_report_ns = 1_000_000_000 if lockstep else None
+        #: the reference within the joint's limits
+        self.limiter = ReferenceLimiter(s.position_limits, s.velocity_limit)
+        self._clamped_window = 0              # clamped steps in the report window
+        self._joint = s.joint
+        #: commanding (armed); False: inputs are checked and observed, no step runs
+        self.active = True
+        #: the newest valid joint state (stamp [ns], x1, x2) while not stepping (inactive,
+        #: diverged): what a reset judges
+        self.observed: tuple[int, float, float] | None = None
+        self.resets = 0
 
     # -- configuration -----------------------------------------------------------------------
     def reconfigure(self, cfg: ControllerConfig) -> None:
@@ -214,6 +229,133 @@ class ControllerLoop:
         self.settings = s
         la = self.latch
         la.timeout, la.velocity, la.error = s.latch_timeout, s.latch_velocity, s.latch_error
+        self.limiter.set(s.position_limits, s.velocity_limit)
+
+    # -- arming, disarming, reset ------------------------------------------------------------
+    def activate(self) -> None:
+        """Arm: commanding from the next joint state on, bumplessly: no Euler step of (14),
+        (28) across the inactive time and delta_u = 0 for ``gap_periods`` steps (the valve
+        still shows the safe voltage); r1, r2 and the estimates are those of before."""
+        if self.active:
+            return
+        self.active = True
+        self._resume()
+        self.log.info('armed: commanding from the next joint state on')
+
+    def deactivate(self) -> StepResult:
+        """Disarm: the safe voltage to send now (stamped with the newest joint state), and no
+        command after it; the estimates are kept. In lockstep the plant waits for every
+        command: the node refuses to deactivate there."""
+        self.active = False
+        self._pending.clear()
+        ns = self.last_stamp or 0
+        self.log.info(f'disarmed: safe voltage {self.settings.safe_voltage} V, then no command '
+                      'until armed again; estimates kept')
+        return self._sent_as(_new_result(StepResult, (self.settings.safe_voltage, None, ns,
+                                                      False)))
+
+    def _resume(self) -> None:
+        self.ctrl.resume()
+        self.in_gap = False
+        now = self._clock()
+        self._last_rx = now
+        g = self.settings.gap_periods
+        self._hold = int(math.ceil(g))
+        if not self.lockstep and self.period is not None:
+            self._hold_until = now + 2.0 * g * self.period
+        if self.lockstep:
+            # the applied values that came while not stepping answer no step of ours
+            self._n_applied = self.steps
+
+    def unsafe(self) -> str | None:
+        """Why resuming now would not be safe, or None: judged on the newest joint state,
+        which must be recent (wall mode: within stale_timeout)."""
+        s = self.settings
+        obs = self.observed
+        if obs is None:
+            return 'no valid joint state since the latch: the state is not known'
+        if not self.lockstep and self._clock() - self._last_js > s.stale_timeout:
+            return f'no joint state for more than {s.stale_timeout} s: the state is not known'
+        _, x1, x2 = obs
+        if abs(x1) >= s.state_bound or abs(x2) >= s.state_bound:
+            return (f'the state (x1={x1:.4g}, x2={x2:.4g}) is beyond node.state_bound '
+                    f'{s.state_bound}')
+        lo, hi = s.position_limits
+        if not lo <= x1 <= hi:
+            return f'x1 = {x1:.4g} rad is beyond node.position_limits [{lo:.4g}, {hi:.4g}]'
+        if abs(x2) > s.velocity_limit:
+            return f'|x2| = {abs(x2):.4g} rad/s is beyond node.velocity_limit {s.velocity_limit}'
+        c = self.ctrl
+        est = (c.d1_hat, c.d2_hat, c.D_hat)
+        if all(math.isfinite(v) for v in est) and hasattr(c, 'u_M_known'):
+            m = margin_of(self.cfg, self.cfg.b0, x1, x2, *est, u_M=c.u_M_known)
+            if m < 0.0:
+                return (f'the state (x1={x1:.4g}, x2={x2:.4g}) is outside the recoverable '
+                        f'region of (48) (margin {m:.3g}): no input within u_M brings it back '
+                        'for sure')
+        return None
+
+    def reset(self) -> tuple[bool, str]:
+        """Clear a latched ERROR (diverged, left the recoverable region with the safe_voltage
+        action, end-stop latch) and resume bumplessly, or refuse with the reason while the
+        state is unsafe (:meth:`unsafe`). r1 and r2 start again from 0 (they may be what
+        diverged, or wound up against the stop); the estimates are kept when finite and within
+        node.signal_bound, else they start again from controller.initial. Returns (done, what
+        happened)."""
+        la = self.latch
+        if self.diverged is None:
+            if not la.latched:
+                return True, 'nothing latched: nothing to reset'
+            # latch_action report: the loop kept controlling; the report alone is cleared
+            la.latched, la.since = False, None
+            self.resets += 1
+            msg = 'reset: cleared the end-stop latch report (the loop was still controlling)'
+            self.log.info(msg)
+            return True, msg
+        why = self.unsafe()
+        if why is not None:
+            msg = f'reset refused: {why}'
+            self.log.warn(msg)
+            return False, msg
+        what = self.diverged
+        c = self.ctrl
+        est = (c.d1_hat, c.d2_hat, c.D_hat)
+        kept = all(math.isfinite(v) for v in est) and \
+            abs(est[0]) + abs(est[1]) + est[2] < self.settings.signal_bound
+        if kept:
+            c.r1 = c.r2 = 0.0
+        else:
+            c.reset()
+        self.diverged = None
+        la.latched, la.since = False, None
+        self._outside = 0
+        self.resets += 1
+        self._resume()
+        msg = (f'reset: cleared "{what}"; resuming with r1 = r2 = 0 and '
+               f'{"the estimates kept" if kept else "controller.initial estimates"}')
+        self.log.info(msg)
+        return True, msg
+
+    def _observe(self, ns: int, names: Sequence[str], positions: Sequence[float],
+                 velocities: Sequence[float]) -> None:
+        """Not stepping: a joint state is checked and remembered (no step, no command)."""
+        try:
+            i = names.index(self._joint)
+        except ValueError:
+            self.reject(f'joint_states without {self._joint!r}')
+            return
+        if len(positions) != len(names) or len(velocities) != len(names):
+            self.reject('joint_states arrays of the wrong length')
+            return
+        x1, x2 = positions[i], velocities[i]
+        if not (math.isfinite(x1) and math.isfinite(x2)):
+            self.reject('non-finite joint state')
+            return
+        if self.last_stamp is not None and ns <= self.last_stamp:
+            self.reject('out-of-order or repeated joint_states stamp')
+            return
+        self.last_stamp = ns
+        self.observed = (ns, x1, x2)
 
     def warm_start(self) -> None:
         """The estimates of the last run, from settings.state_file; a cold start, said in the
@@ -331,6 +473,9 @@ class ControllerLoop:
         the steps it runs: one in wall mode (none if the input is not used), in lockstep those
         whose reference and applied input are here."""
         self._last_js = self._clock()
+        if not self.active:
+            self._observe(stamp_ns, names, positions, velocities)
+            return _NONE
         if self.lockstep:
             self._pending.append((stamp_ns, names, positions, velocities))
             return self._drain()
@@ -381,9 +526,9 @@ class ControllerLoop:
                  velocities: Sequence[float], now_ns: int, ref: Reference | None,
                  u: float | None) -> StepResult | None:
         try:
-            i = names.index(JOINT)
+            i = names.index(self._joint)
         except ValueError:
-            self.reject(f'joint_states without {JOINT!r}')
+            self.reject(f'joint_states without {self._joint!r}')
             return None
         n = len(names)
         if len(positions) != n or len(velocities) != n:
@@ -468,9 +613,20 @@ class ControllerLoop:
             else:
                 self._hold_until = 0.0
         if self.diverged is not None:
+            self.observed = (ns, x1, x2)
             return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
+        y, yd, ydd = ref
+        lim = self.limiter
+        if not (lim.lower <= y <= lim.upper and -lim.velocity <= yd <= lim.velocity):
+            y, yd, ydd = lim.apply(y, yd, ydd)
+            self._clamped_window += 1
+            if lim.new_excursion:
+                self.log.warn(f'reference clamped: {lim.last_why} (excursion '
+                              f'{lim.excursions}; node.position_limits, node.velocity_limit)')
+        elif not lim.inside:
+            lim.inside = True
         try:
-            sig = self.ctrl.step(x1, x2, ref[0], ref[1], ref[2], u, dt)
+            sig = self.ctrl.step(x1, x2, y, yd, ydd, u, dt)
         except NumericalError as exc:
             self.diverge(f'numerical error: {exc}')
             return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
@@ -645,6 +801,7 @@ class ControllerLoop:
         m_min = self._margin_min if self.steps != n0 else margin_now
         level, message = controller_health(
             diverged=self.diverged, latched=self.latch.latched, margin_min=m_min,
+            active=self.active, clamped_window=self._clamped_window,
             gap=(f'{self.missing()} for {now - self._last_rx:.2f} s' if self.in_gap else None),
             rejected_window=self._rejected_window, offset_max=self._offset_max,
             gaps_window=self._gaps_window, drift=drift, stepped=self.steps != n0,
@@ -667,8 +824,12 @@ class ControllerLoop:
             ('d1_hat', f'{c.d1_hat:.6g}'), ('d2_hat', f'{c.d2_hat:.6g}'),
             ('D_hat', f'{c.D_hat:.6g}'), ('diverged', self.diverged or 'no'),
             ('latched', 'yes' if self.latch.latched else 'no'),
-            ('latch_events', self.latch.events)]
-        self._rejected_window = self._gaps_window = 0
+            ('latch_events', self.latch.events), ('active', 'yes' if self.active else 'no'),
+            ('resets', self.resets),
+            ('reference_clamped_steps', self.limiter.clamped),
+            ('reference_clamped_window', self._clamped_window),
+            ('reference_excursions', self.limiter.excursions)]
+        self._rejected_window = self._gaps_window = self._clamped_window = 0
         self._offset_max = 0.0
         if last is not None:
             self._margin_min = margin_now
@@ -680,7 +841,8 @@ class ControllerLoop:
 def controller_health(*, diverged: str | None, latched: bool, margin_min: float,
                       gap: str | None, rejected_window: int, offset_max: float,
                       gaps_window: int, drift: float, stepped: bool,
-                      settings: ControllerNodeSettings) -> tuple[int, str]:
+                      settings: ControllerNodeSettings, active: bool = True,
+                      clamped_window: int = 0) -> tuple[int, str]:
     """The controller's diagnostic level and message for one report window, the most serious
     finding first (a pure function of the window's figures)."""
     s = settings
@@ -692,6 +854,8 @@ def controller_health(*, diverged: str | None, latched: bool, margin_min: float,
     if margin_min < 0.0:
         return ERROR, (f'outside the recoverable region (margin {margin_min:.3g}): no input '
                        'within u_M brings the state back for sure')
+    if not active:
+        return OK, 'inactive (disarmed): not commanding'
     if gap is not None:
         return WARN, f'input gap: {gap}'
     if rejected_window:
@@ -702,6 +866,9 @@ def controller_health(*, diverged: str | None, latched: bool, margin_min: float,
                       'for a delay')
     if gaps_window:
         return WARN, f'{gaps_window} input gaps in the last second'
+    if clamped_window:
+        return WARN, (f'reference beyond the joint limits: clamped at {clamped_window} steps '
+                      'in the last second')
     if margin_min < s.margin_warn:
         return WARN, f'near the edge of the recoverable region (margin {margin_min:.3g})'
     if drift > s.drift_warn:

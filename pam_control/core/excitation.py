@@ -70,7 +70,10 @@ class ExcitationConfig:
                                              'off', unit='V', low=0.0, low_open=True,
                            allow_inf=True, read_only=True)
     position_limit: float = param(1.0, description='|x1| beyond this: safe voltage, the '
-                                                   'experiment ends', unit='rad', low=0.0,
+                                                   'experiment ends; when a scenario does not '
+                                                   "set it: the joint's limits (the smaller "
+                                                   'of |lower|, upper), 1 rad where there are '
+                                                   'none; inf = off', unit='rad', low=0.0,
                                   low_open=True, allow_inf=True, read_only=True)
     velocity_limit: float = param(10.0, description='|x2| beyond this: safe voltage, the '
                                                     'experiment ends', unit='rad/s', low=0.0,

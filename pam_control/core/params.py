@@ -49,7 +49,7 @@ def param(
     low_open: bool = False,
     high_open: bool = False,
     choices: tuple[str, ...] | None = None,
-    allow_inf: bool = False,
+    allow_inf: bool | str = False,
     read_only: bool = False,
 ) -> Any:
     """Declare a parameter field with its description, unit and admissible range.
@@ -63,7 +63,8 @@ def param(
         low_open: the lower bound itself is excluded.
         high_open: the upper bound itself is excluded.
         choices: admissible strings for a str field.
-        allow_inf: +inf is admissible (e.g. "no limit").
+        allow_inf: +inf is admissible (e.g. "no limit"); ``'both'``: -inf too (a lower
+            limit).
         read_only: changing it while a node runs is unsafe (model structure, initial state).
 
     Returns:
@@ -116,7 +117,8 @@ def check_value(key: str, value: Any, meta: Mapping[str, Any], typ: Any) -> Any:
         out = float(value)
         if math.isnan(out):
             raise ConfigError(key, 'NaN is not a valid value')
-        if math.isinf(out) and not (meta.get('allow_inf') and out > 0):
+        inf_ok = meta.get('allow_inf')
+        if math.isinf(out) and not (inf_ok and (out > 0 or inf_ok == 'both')):
             raise ConfigError(key, f'{out} is not a valid value (must be finite)')
     low, high = meta.get('low'), meta.get('high')
     if low is not None and (out < low or (meta.get('low_open') and out == low)):

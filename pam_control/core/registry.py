@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+from pam_control.core.limits import joint_limits
 from pam_control.core.params import walk
 from pam_control.core.runtime import (ControllerNodeSettings, ExcitationNodeSettings,
                                       PlantSimSettings, ReferenceNodeSettings)
@@ -58,12 +59,26 @@ RECORDER_SETTINGS: tuple[Setting, ...] = (
 FOLLOWERS = ('adaptive_controller', 'reference', 'excitation', 'recorder')
 
 
+def controller_node_settings(sc: Scenario) -> ControllerNodeSettings:
+    """adaptive_controller's node.* defaults for scenario ``sc``: the joint limits are the
+    scenario's (core.limits)."""
+    position, velocity = joint_limits(sc)
+    return ControllerNodeSettings(position_limits=position, velocity_limit=velocity)
+
+
+def reference_node_settings(sc: Scenario) -> ReferenceNodeSettings:
+    """The reference node's node.* defaults for scenario ``sc``."""
+    position, velocity = joint_limits(sc)
+    return ReferenceNodeSettings(position_limits=position, velocity_limit=velocity)
+
+
 def node_records(sc: Scenario) -> dict[str, list[tuple[Any, str]]]:
     """The core records each node declares, with their prefixes, for scenario ``sc``."""
     return {
         'plant_sim': [(sc.plant, 'plant'), (PlantSimSettings(), 'node')],
-        'adaptive_controller': [(sc.controller, 'controller'), (ControllerNodeSettings(), 'node')],
-        'reference': [(sc.reference, 'reference'), (ReferenceNodeSettings(), 'node')],
+        'adaptive_controller': [(sc.controller, 'controller'),
+                                (controller_node_settings(sc), 'node')],
+        'reference': [(sc.reference, 'reference'), (reference_node_settings(sc), 'node')],
         'excitation': [(sc.excitation, 'excitation'), (ExcitationNodeSettings(), 'node')],
     }
 

@@ -5,9 +5,14 @@ Declared once here with their metadata; the nodes declare them as ROS parameters
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+from pam_control.core.errors import ConfigError
+from pam_control.core.limits import check_position_limits
 from pam_control.core.params import param
+
+_INF = math.inf
 
 
 def _loop_qos(topics: str) -> str:
@@ -177,6 +182,29 @@ class ControllerNodeSettings:
                                   unit='rad/s', low=0.0, low_open=True)
     latch_error: float = param(0.02, description='end-stop latch: |y_r - x1| above this is '
                                                  'not reached', unit='rad', low=0.0)
+    position_limits: tuple[float, float] = param(
+        (-_INF, _INF), description='[lower, upper]: a reference beyond them is clamped (WARN '
+                                   'once per excursion, counted on /diagnostics); a reset '
+                                   'is refused while the joint is beyond them. Default: the '
+                                   "scenario's limits (core.limits)",
+        unit='rad', allow_inf='both')
+    velocity_limit: float = param(_INF, description='|y_r_dot| beyond this is clamped; a reset '
+                                                    'is refused while |x2| is beyond it',
+                                  unit='rad/s', low=0.0, low_open=True, allow_inf=True)
+    joint: str = param('pam_joint', description='the joint this controller reads out of '
+                                                'joint_states (a multi-joint message, as '
+                                                "ros2_control's joint_state_broadcaster "
+                                                'publishes, is fine) and names in its commands',
+                       read_only=True)
+    autostart: bool = param(True, description='configure and activate at start (lifecycle): '
+                                              'commands at once, as an unmanaged node. false: '
+                                              'wait unconfigured for ros2 lifecycle set',
+                            read_only=True)
+
+    def validate(self, path: str) -> None:
+        check_position_limits(self.position_limits, f'{path}.position_limits')
+        if not self.joint:
+            raise ConfigError(f'{path}.joint', 'the joint name must not be empty')
 
 
 @dataclass(frozen=True)
@@ -203,6 +231,16 @@ class ReferenceNodeSettings:
                                                    'control period, for exact samples at each '
                                                    'step)', unit='s', low=1e-6, high=10.0,
                                 read_only=True)
+    position_limits: tuple[float, float] = param(
+        (-_INF, _INF), description='[lower, upper]: samples of y_r beyond them are published '
+                                   'clamped (WARN once per excursion, counted on '
+                                   "/diagnostics). Default: the scenario's limits",
+        unit='rad', allow_inf='both')
+    velocity_limit: float = param(_INF, description='|y_r_dot| beyond this is clamped',
+                                  unit='rad/s', low=0.0, low_open=True, allow_inf=True)
+
+    def validate(self, path: str) -> None:
+        check_position_limits(self.position_limits, f'{path}.position_limits')
 
 
 @dataclass(frozen=True)

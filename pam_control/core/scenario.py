@@ -8,6 +8,7 @@ joint's ``dmsp10_*`` and, on a realistic rig, ``rig_sin``, ``rig_step``); a file
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass
@@ -20,9 +21,10 @@ import yaml
 from pam_control.core.controller import ControllerConfig
 from pam_control.core.errors import ConfigError
 from pam_control.core.excitation import ExcitationConfig
+from pam_control.core.limits import JointLimits, joint_limits, reference_excursion
 from pam_control.core.model import PlantConfig, derived_coefficients
 from pam_control.core.params import build, deep_merge, param, set_dotted, to_dict
-from pam_control.core.reference import ReferenceConfig
+from pam_control.core.reference import ReferenceConfig, make_reference
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,9 @@ class Scenario:
     controller: ControllerConfig = param(ControllerConfig(), description='the controller')
     sim: SimConfig = param(SimConfig(), description='offline simulation settings')
     metrics: MetricsConfig = param(MetricsConfig(), description='metric settings')
+    limits: JointLimits = param(JointLimits(), description="the joint's range of motion: the "
+                                                          'reference is clamped to it '
+                                                          '(core.limits)')
     excitation: ExcitationConfig = param(ExcitationConfig(), description='the excitation '
                                                                      'experiment (pam-run '
                                                                      '--excite, the excitation '
@@ -267,6 +272,14 @@ def load_scenario(spec: str | dict[str, Any], overrides: list[str] | tuple[str, 
         set_dotted(data, key, value)
     sc = build(Scenario, data)
     changed_plant(sc)           # a bad sim.change fails here, at load, not mid-run
+    exc = data.get('excitation')
+    if not (isinstance(exc, dict) and 'position_limit' in exc):
+        # the excitation's |x1| limit defaults from the joint's limits
+        (lo, hi), _ = joint_limits(sc)
+        m = min(-lo, hi)
+        if m != math.inf and m > 0.0:
+            sc = dataclasses.replace(sc, excitation=dataclasses.replace(sc.excitation,
+                                                                       position_limit=m))
     return sc
 
 
@@ -311,3 +324,23 @@ def resolve_b0(sc: Scenario, controller: ControllerConfig | None = None) -> floa
         raise ConfigError('controller.b0_source', f'the physical parameters give b0 = {out}; '
                                                   'it must be > 0')
     return out
+
+
+def limit_warning(sc: Scenario, duration: float | None = None,
+                  position: tuple[float, float] | None = None,
+                  velocity: float | None = None) -> str | None:
+    """What to warn before a run whose reference leaves the joint's limits (``sc``'s, or the
+    ``position``, ``velocity`` given), over ``duration`` (default ``sim.duration``); None
+    when it stays inside."""
+    (lo, hi), vl = joint_limits(sc)
+    pos = (lo, hi) if position is None else position
+    vel = vl if velocity is None else velocity
+    if pos == (-math.inf, math.inf) and vel == math.inf:
+        return None
+    where = reference_excursion(make_reference(sc.reference),
+                                sc.sim.duration if duration is None else duration, pos, vel)
+    if where is None:
+        return None
+    return (f'{where}: the controller clamps it to the limits, and the joint will not follow '
+            'the reference there (limits.position, limits.velocity; node.position_limits, '
+            'node.velocity_limit)')

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from pam_control.core.control_loop import ControllerLoop, left_bounds
+from pam_control.core.limits import joint_limits
 from pam_control.core.controller import (SIGNAL_NAMES, Signals, StepGains, make_law,
                                          margin_of, project)
 from pam_control.core.errors import ConfigError
@@ -89,9 +90,11 @@ def _run_sampled(sc: Scenario, ctrl: Any = None
     cfg = dataclasses.replace(sc.controller, b0=resolve_b0(sc))
     # the node's policy with the run's bounds; no clamp of dt, no gaps, no latch (the metrics
     # measure the pinned time afterwards)
+    position, velocity = joint_limits(sc)
     settings = ControllerNodeSettings(sync='lockstep', dt_min=1e-12, dt_max=math.inf,
                                       state_bound=sim.state_bound,
-                                      signal_bound=sim.signal_bound, latch_timeout=0.0)
+                                      signal_bound=sim.signal_bound, latch_timeout=0.0,
+                                      position_limits=position, velocity_limit=velocity)
     loop = ControllerLoop(cfg, settings, lockstep=True, log=_Quiet(), controller=ctrl)
     step = loop.step_sample
     apply, advance = plant.apply, plant.advance

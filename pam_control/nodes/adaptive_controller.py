@@ -42,10 +42,11 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.bag_io import stamp_ns, trajectory_points
 from pam_control.core.control_loop import ControllerLoop, StepResult
 from pam_control.core.controller import SIGNAL_NAMES, ControllerConfig
+from pam_control.core.registry import controller_node_settings
 from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import resolve_b0
 from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.messages import JOINT, LOOP_QOS, stream_qos
+from pam_control.nodes.messages import LOOP_QOS, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, parameter_overrides, rebuild, usage,
                                           validated_updates, warn_unknown_parameters)
@@ -91,7 +92,7 @@ class AdaptiveController(Node):
         self.cfg = dataclasses.replace(cfg, b0=resolve_b0(sc, cfg))
         if self.cfg.b0 != cfg.b0:
             self.set_parameters([Parameter(_B0, value=self.cfg.b0)])
-        self._set_names = declare_record(self, ControllerNodeSettings(), 'node')
+        self._set_names = declare_record(self, controller_node_settings(sc), 'node')
         self.settings: ControllerNodeSettings = rebuild(
             ControllerNodeSettings, self._set_names, 'node',
             {n: self.get_parameter(n).value for n in self._set_names})
@@ -122,7 +123,7 @@ class AdaptiveController(Node):
         self.pub_cmd = (self.create_publisher(Float64, 'valve_command', qos)
                         if self.settings.plain_command else None)
         self.pub_cmd_stamped = self.create_publisher(JointState, 'valve_command_stamped', qos)
-        self._joint_names = [JOINT]
+        self._joint_names = [self.settings.joint]
         # filled in place (below): a subscriber of this process gets a copy (intra-process)
         self.pub_state = reuses_message(
             self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS))

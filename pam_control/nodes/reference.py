@@ -8,6 +8,10 @@ trajectory with its derivatives. Sending 12 samples 100 times a second instead o
 1000 times cuts the publishing cost (0.1-0.2 ms of CPU per message here) tenfold; the controller
 still gets the exact y_r at each control step.
 
+Samples beyond ``node.position_limits`` or ``node.velocity_limit`` (default: the scenario's
+joint limits, core.limits) are published clamped, with a WARN once per excursion; the counts
+are on ``/diagnostics`` (``reference: limits``, once a second of wall time).
+
 Wall clock: ``rate`` messages per second, t counted from the loop's first command
 (``node.start: first_command``: the stamp of the first valve_command_stamped, the moment
 plant_sim's joint leaves x0; windows of y_r(0) until then), or from the node's start
@@ -21,6 +25,9 @@ from __future__ import annotations
 from typing import Any
 
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock as RclpyClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.time_source import TimeSource
 from rosgraph_msgs.msg import Clock
@@ -28,13 +35,20 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.bag_io import stamp_ns
+from pam_control.core.limits import ReferenceLimiter
 from pam_control.core.reference import ReferenceConfig, make_reference
-from pam_control.core.runtime import ReferenceNodeSettings
+from pam_control.core.registry import reference_node_settings
+from pam_control.core.runtime import OK, WARN, ReferenceNodeSettings
 from pam_control.nodes.lifecycle import spin
 from pam_control.nodes.messages import CONTROL_QOS, JOINT, LOOP_QOS, stamp_to_s, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, rebuild, usage, validated_updates,
                                           warn_unknown_parameters)
+
+
+def SteadyClock() -> RclpyClock:  # noqa: N802 - a clock, named as one
+    """A steady (monotonic) rclpy clock, for a timer that runs in wall time on sim time."""
+    return RclpyClock(clock_type=ClockType.STEADY_TIME)
 
 
 class Reference(Node):
@@ -48,9 +62,13 @@ class Reference(Node):
                       {n: self.get_parameter(n).value for n in self._names})
         self.ref = make_reference(cfg)
         validated_updates(self, self._names, 'reference', ReferenceConfig, self._set)
-        snames = declare_record(self, ReferenceNodeSettings(), 'node')
+        snames = declare_record(self, reference_node_settings(sc), 'node')
         self.settings = rebuild(ReferenceNodeSettings, snames, 'node',
                                 {n: self.get_parameter(n).value for n in snames})
+        #: y_r within the joint's limits (core.limits): clamped, said once per excursion
+        self.limiter = ReferenceLimiter(self.settings.position_limits,
+                                        self.settings.velocity_limit)
+        validated_updates(self, snames, 'node', ReferenceNodeSettings, self._set_settings)
         accept_ros_typing(self)
         warn_unknown_parameters(self, known_parameter_names(sc))
         st = self.settings
@@ -61,6 +79,11 @@ class Reference(Node):
                                    f'the {1.0 / st.rate:.4g} s between messages: the controller '
                                    'will extrapolate or wait')
         self._joint_names = [JOINT]
+        # limits and clamp counts, once a second of wall time (a steady timer: the events
+        # executor misfires a timer on a sim clock set from callbacks)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._clamped_reported = 0
+        self.create_timer(1.0, self._diagnostics, clock=SteadyClock())
         self._from_start = [Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
                             for ns in (int(round(i * st.point_period * 1e9))
                                        for i in range(st.points))]
@@ -89,6 +112,29 @@ class Reference(Node):
     def _set(self, cfg: ReferenceConfig) -> None:
         self.ref = make_reference(cfg)
 
+    def _set_settings(self, st: ReferenceNodeSettings) -> None:
+        self.settings = st
+        self.limiter.set(st.position_limits, st.velocity_limit)
+
+    def _diagnostics(self) -> None:
+        lim = self.limiter
+        clamped = lim.clamped - self._clamped_reported
+        self._clamped_reported = lim.clamped
+        st = DiagnosticStatus(
+            name='reference: limits', hardware_id=JOINT,
+            level=bytes([WARN if clamped else OK]),
+            message=(f'y_r beyond the joint limits: {clamped} samples clamped in the last '
+                     'second' if clamped else 'y_r within the joint limits'),
+            values=[KeyValue(key=k, value=str(v)) for k, v in (
+                ('position_limits', list(self.settings.position_limits)),
+                ('velocity_limit', self.settings.velocity_limit),
+                ('reference_clamped_samples', lim.clamped),
+                ('reference_clamped_window', clamped),
+                ('reference_excursions', lim.excursions))])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
     def _publish(self, t: float, stamp, on_grid: bool = False) -> None:  # noqa: ANN001
         """The window [t, t + (points - 1) * point_period], stamped ``stamp`` (time t).
 
@@ -106,8 +152,17 @@ class Reference(Node):
         msg = JointTrajectory()
         msg.joint_names = self._joint_names
         points = []
+        lim = self.limiter
+        limited = lim.active
         for i, tfs in enumerate(self._from_start):
             y, yd, ydd = ref((k0 + i) * h if on_grid else t + i * h)
+            if limited:
+                # the first sample is the current one: it counts excursions
+                y, yd, ydd = lim.apply(y, yd, ydd, count=i == 0)
+                if i == 0 and lim.new_excursion:
+                    self.get_logger().warn(
+                        f'reference clamped: {lim.last_why} at t = {t:.3f} s (excursion '
+                        f'{lim.excursions}; node.position_limits, node.velocity_limit)')
             p = JointTrajectoryPoint()
             p.positions, p.velocities, p.accelerations = [y], [yd], [ydd]
             p.time_from_start = tfs

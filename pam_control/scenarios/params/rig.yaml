@@ -31,5 +31,5 @@ plant:
     velocity_cutoff: 100.0    # Hz, the driver's low-pass on the counts' difference
 # The bring-up's excitation on this rig: 2 V, twice the default muscle's. At 1 V the joint
 # sticks near its reversals and the muscles' hysteresis acts as a stiffness (pam-identify
-# refuses: too little excitation); 2 V moves it to 0.59 rad, inside the 1 rad limit
+# refuses: too little excitation); 2 V moves it to 0.59 rad, inside the 1.125 rad limit
 excitation: {amplitude: 2.0}

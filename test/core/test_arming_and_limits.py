@@ -1,0 +1,243 @@
+"""Arming, disarming, reset of a latched ERROR, and the joint's limits, on the loop objects
+without ROS (what the lifecycle node and the ~/reset service call)."""
+
+import dataclasses
+import math
+
+import pytest
+from fakes import Clock, Log
+
+from pam_control.core.control_loop import JOINT, ControllerLoop
+from pam_control.core.errors import ConfigError
+from pam_control.core.limits import ReferenceLimiter, joint_limits, reference_excursion
+from pam_control.core.params import build
+from pam_control.core.reference import make_reference
+from pam_control.core.runtime import ERROR, OK, WARN, ControllerNodeSettings
+from pam_control.core.scenario import limit_warning, load_scenario, resolve_b0
+from pam_control.core.simulator import simulate
+
+MS = 1_000_000
+
+
+def make(lockstep=False, scenario='case1_sin', **settings):
+    sc = load_scenario(scenario)
+    cfg = dataclasses.replace(sc.controller, b0=resolve_b0(sc))
+    clock, log = Clock(), Log()
+    loop = ControllerLoop(cfg, ControllerNodeSettings(**settings), lockstep=lockstep, log=log,
+                          clock=clock)
+    return loop, clock, log
+
+
+def feed(loop, clock, k0, k1, x1=0.0, x2=0.0, y=0.0, yd=0.0, names=(JOINT,)):
+    """Wall mode, 1 ms steps k0..k1-1: a reference sample and a joint state each."""
+    out = []
+    for k in range(k0, k1):
+        clock.t += 1e-3
+        loop.reference([(k * MS, [y], [yd], [0.0])])
+        out += loop.joint_state(k * MS, list(names), [x1] * len(names), [x2] * len(names),
+                                k * MS)
+    return out
+
+
+# -- arming and disarming ---------------------------------------------------------------------
+def test_disarm_sends_the_safe_voltage_once_then_nothing_and_keeps_the_estimates():
+    loop, clock, log = make(safe_voltage=0.3)
+    feed(loop, clock, 1, 200, x1=0.05, y=0.0)
+    est = (loop.ctrl.d1_hat, loop.ctrl.d2_hat, loop.ctrl.D_hat)
+    r = loop.deactivate()
+    assert r.command == 0.3 and r.signals is None and r.stamp_ns == 199 * MS
+    assert feed(loop, clock, 200, 300, x1=0.05) == []         # nothing while disarmed
+    assert (loop.ctrl.d1_hat, loop.ctrl.d2_hat, loop.ctrl.D_hat) == est
+    assert loop.observed == (299 * MS, 0.05, 0.0)             # inputs still checked
+    level, message, values = loop.report()
+    assert level == OK and 'inactive' in message and dict(values)['active'] == 'no'
+
+
+def test_rearm_is_bumpless_no_integration_across_the_pause_and_delta_u_zero():
+    loop, clock, _ = make()
+    run = feed(loop, clock, 1, 300, x1=0.02, y=0.0)
+    before = run[-1].signals
+    loop.deactivate()
+    feed(loop, clock, 300, 2300, x1=0.02)                     # 2 s disarmed
+    loop.activate()
+    (r,) = feed(loop, clock, 2300, 2301, x1=0.02, y=0.0)
+    s = r.signals
+    # r1, r2 and the estimates go on from before (not integrated over 2 s), delta_u = 0
+    assert s.delta_u == 0.0
+    assert abs(s.r2) <= 2 * max(abs(before.r2), 1e-9) and abs(s.v) <= 2 * abs(before.v) + 1e-9
+    assert (s.d1_hat, s.d2_hat) == pytest.approx((before.d1_hat, before.d2_hat), abs=1e-3)
+    assert loop.gaps == 0                                     # a pause is not an input gap
+
+
+def test_lockstep_rearm_does_not_wait_for_applied_values_of_the_pause():
+    loop, _, _ = make(lockstep=True)
+    loop.applied(0.0)
+    steps = []
+    for k in range(0, 50):
+        loop.reference([(k * MS, [0.0], [0.0], [0.0])])
+        steps += loop.joint_state(k * MS, [JOINT], [0.01], [0.0])
+        steps += loop.applied(steps[-1].command if steps else 0.0)
+    loop.deactivate()
+    for k in range(50, 60):                                   # the plant goes on meanwhile
+        loop.reference([(k * MS, [0.0], [0.0], [0.0])])
+        loop.applied(0.0)
+        assert loop.joint_state(k * MS, [JOINT], [0.01], [0.0]) == ()
+    loop.activate()
+    loop.reference([(60 * MS, [0.0], [0.0], [0.0])])
+    loop.applied(0.0)
+    (r,) = loop.joint_state(60 * MS, [JOINT], [0.01], [0.0])
+    assert r.signals is not None and r.signals.delta_u == 0.0
+
+
+# -- reset --------------------------------------------------------------------------------------
+def diverge(loop, clock):
+    feed(loop, clock, 1, 10, x1=0.0)
+    feed(loop, clock, 10, 11, x1=5.0)                         # beyond state_bound 1
+    assert loop.diverged is not None
+
+
+def test_reset_after_divergence_resumes_when_the_state_is_back():
+    loop, clock, log = make(state_bound=1.0, safe_voltage=0.25)
+    diverge(loop, clock)
+    assert [r.command for r in feed(loop, clock, 11, 20, x1=0.0)] == [0.25] * 9
+    ok, msg = loop.reset()
+    assert ok and 'cleared' in msg and loop.diverged is None and loop.resets == 1
+    (r,) = feed(loop, clock, 20, 21, x1=0.0)
+    assert r.signals is not None and r.signals.delta_u == 0.0
+    assert r.signals.r1 == 0.0 or abs(r.signals.r1) < 1e-6
+    assert loop.report()[0] != ERROR
+
+
+@pytest.mark.parametrize('x1, x2, why', [
+    (4.5, 0.0, 'state_bound'),
+    (0.5, 0.0, 'position_limits'),
+    (0.0, 2.0, 'velocity_limit'),
+])
+def test_reset_is_refused_with_the_reason_while_the_state_is_unsafe(x1, x2, why):
+    loop, clock, log = make(state_bound=4.0, position_limits=(-0.4, 0.4), velocity_limit=1.0)
+    feed(loop, clock, 1, 10)
+    feed(loop, clock, 10, 11, x1=9.0)
+    feed(loop, clock, 11, 12, x1=x1, x2=x2)
+    ok, msg = loop.reset()
+    assert not ok and why in msg and loop.diverged is not None
+    assert ('warn', msg) in log.lines
+    # back inside: accepted
+    feed(loop, clock, 12, 13, x1=0.0, x2=0.0)
+    assert loop.reset()[0]
+
+
+def test_reset_is_refused_without_a_recent_joint_state():
+    loop, clock, _ = make(state_bound=1.0)
+    diverge(loop, clock)
+    ok, msg = loop.reset()                                    # no sample since the latch
+    assert not ok and 'not known' in msg
+    feed(loop, clock, 11, 12, x1=0.0)
+    clock.t += 5.0                                            # then silence
+    ok, msg = loop.reset()
+    assert not ok and 'no joint state for more than' in msg
+
+
+def test_reset_is_refused_outside_the_recoverable_region():
+    # case1 with a known u_M: a state far out on the unstable mode is not recoverable
+    loop, clock, _ = make(unrecoverable_action='safe_voltage', state_bound=100.0)
+    feed(loop, clock, 1, 10)
+    feed(loop, clock, 10, 12, x1=20.0, x2=20.0)
+    assert loop.diverged is not None and 'recoverable' in loop.diverged
+    ok, msg = loop.reset()
+    assert not ok and 'recoverable region' in msg
+    feed(loop, clock, 12, 13, x1=0.0, x2=0.0)
+    assert loop.reset()[0]
+
+
+def test_reset_after_the_end_stop_latch_with_the_safe_voltage_action():
+    loop, clock, _ = make(lockstep=True, latch_timeout=0.05, latch_action='safe_voltage')
+    loop.applied(0.0)
+    for k in range(1, 120):
+        loop.reference([(k * MS, [0.5], [0.0], [0.0])])
+        loop.applied(0.0)
+        loop.joint_state(k * MS, [JOINT], [0.0], [0.0])
+    assert 'end-stop latch' in (loop.diverged or '')
+    ok, msg = loop.reset()
+    assert ok and not loop.latch.latched and loop.diverged is None
+
+
+def test_reset_of_a_report_latch_and_of_nothing():
+    loop, clock, _ = make()
+    assert loop.reset() == (True, 'nothing latched: nothing to reset')
+    loop.latch.latched = True
+    ok, msg = loop.reset()
+    assert ok and 'report' in msg and not loop.latch.latched
+
+
+def test_estimates_beyond_the_signal_bound_start_again_from_the_initial_ones():
+    loop, clock, _ = make(state_bound=1.0)
+    diverge(loop, clock)
+    loop.ctrl.d1_hat = math.inf
+    feed(loop, clock, 11, 12, x1=0.0)
+    ok, msg = loop.reset()
+    assert ok and 'controller.initial' in msg
+    assert loop.ctrl.d1_hat == loop.cfg.initial.d1_hat
+
+
+# -- joint limits -------------------------------------------------------------------------------
+def test_the_controller_clamps_a_reference_beyond_the_limits_and_warns_once_per_excursion():
+    loop, clock, log = make(position_limits=(-0.5, 0.5), velocity_limit=2.0)
+    r = feed(loop, clock, 1, 100, x1=0.5, y=0.8)              # one excursion
+    assert r[-1].signals.e == pytest.approx(0.0)              # e against the clamped 0.5
+    feed(loop, clock, 100, 110, y=0.0)
+    feed(loop, clock, 110, 120, y=-0.9)                       # a second one
+    feed(loop, clock, 120, 130, y=0.0)
+    feed(loop, clock, 130, 135, y=0.0, yd=3.0)                # a third: too fast
+    warns = [m for lv, m in log.lines if lv == 'warn' and 'reference clamped' in m]
+    assert len(warns) == 3 and 'velocity limit' in warns[2]
+    level, message, values = loop.report()
+    v = dict(values)
+    assert v['reference_excursions'] == '3' and int(v['reference_clamped_steps']) == 99 + 10 + 5
+    assert level == WARN and 'joint limits' in message
+
+
+def test_limits_with_lower_not_below_upper_are_rejected():
+    with pytest.raises(ConfigError, match='position_limits: lower 1.0 must be below upper'):
+        build(ControllerNodeSettings, {'position_limits': [1.0, -1.0]}, 'node')
+    with pytest.raises(ConfigError, match='position_limits'):
+        build(ControllerNodeSettings, {'position_limits': [0.0, 0.0]}, 'node')
+    with pytest.raises(ConfigError, match='limits.position'):
+        load_scenario('physical_sin', ['limits.position=[0.5, 0.1]'])
+
+
+def test_the_physical_scenarios_take_their_limits_from_the_end_stops():
+    sc = load_scenario('physical_step')
+    theta_max = 1.25             # min(eps_max - eps0, eps0) / (r / l0) = 0.125 / 0.1
+    assert joint_limits(sc) == ((-0.9 * theta_max, 0.9 * theta_max), math.inf)
+    assert sc.excitation.position_limit == pytest.approx(0.9 * theta_max)
+    assert joint_limits(load_scenario('case1_sin')) == ((-math.inf, math.inf), math.inf)
+    assert load_scenario('case1_sin').excitation.position_limit == 1.0
+    # given explicitly, they win, and so does an explicit excitation limit
+    sc = load_scenario('physical_step', ['limits.position=[-0.4, 0.3]',
+                                         'excitation.position_limit=0.2'])
+    assert joint_limits(sc)[0] == (-0.4, 0.3) and sc.excitation.position_limit == 0.2
+    assert load_scenario('physical_step', ['limits.position=[-0.4, 0.3]']
+                         ).excitation.position_limit == 0.3
+
+
+def test_a_reference_beyond_the_limits_is_warned_before_the_run_and_clamped_offline():
+    assert limit_warning(load_scenario('physical_step')) is None
+    sc = load_scenario('physical_step', ['limits.position=[-0.42, 0.42]',
+                                         'sim.duration=6.0'])
+    w = limit_warning(sc)
+    assert w is not None and 'position limits [-0.42, 0.42]' in w and 'spans [0, 0.8]' in w
+    res = simulate(sc)
+    # the controller tracked the clamped reference: its error is against 0.42, not 0.8
+    assert abs(res['e'][-1]) < 0.05 and res['x1'][-1] < 0.5
+    assert limit_warning(load_scenario('case1_sin')) is None
+
+
+def test_the_limiter_counts_only_the_current_sample_of_a_window():
+    lim = ReferenceLimiter((-1.0, 1.0), 5.0)
+    assert lim.apply(2.0, 1.0, 1.0, count=False) == (1.0, 0.0, 0.0)
+    assert lim.clamped == 0 and lim.excursions == 0
+    assert lim.apply(-2.0, 1.0, 1.0) == (-1.0, 0.0, 0.0) and lim.excursions == 1
+    assert lim.apply(0.0, -7.0, 1.0) == (0.0, -5.0, 0.0) and lim.excursions == 1
+    assert lim.apply(0.0, 0.0, 1.0) == (0.0, 0.0, 1.0) and lim.inside
+    assert reference_excursion(make_reference(load_scenario('case1_sin').reference), 10.0,
+                               (-0.5, 0.5), math.inf).startswith('y_r leaves')
