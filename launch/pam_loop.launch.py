@@ -2,15 +2,18 @@
 
     ros2 launch pam_control pam_loop.launch.py scenario:=case1_sin mode:=lockstep
     ros2 launch pam_control pam_loop.launch.py mode:=lockstep composed:=true
+    ros2 launch pam_control pam_loop.launch.py autostart:=false    # a rig armed by hand
     ros2 launch pam_control pam_loop.launch.py --show-args
 
 ``params_file`` defaults to config/<scenario>.yaml. An argument left out never overrides the
 params file: without ``scenario:=`` the file's ``scenario`` applies, without ``mode:=`` the
 file's ``node.mode`` of plant_sim (``case1_sin`` and ``wall`` when neither says). In lockstep
 mode the controller and the reference run on /clock (use_sim_time) and the controller
-synchronises per step. An unknown scenario fails the launch at once with one line. When any node
-of the loop exits, the launch logs which one (and its exit code) and shuts the others down: a
-loop with a node missing is not a loop.
+synchronises per step. ``autostart:=false`` leaves the (managed) controller unconfigured until
+``ros2 lifecycle set /adaptive_controller configure`` and ``activate`` (wall mode; not with
+``composed:=true``, whose nodes are wired together at start). An unknown scenario fails the
+launch at once with one line. When any node of the loop exits, the launch logs which one (and
+its exit code) and shuts the others down: a loop with a node missing is not a loop.
 """
 
 import os
@@ -78,6 +81,10 @@ def _nodes(context):
     if not mode:
         mode = (params_file and _file_value(params_file, 'plant_sim', 'node.mode')) or 'wall'
     follow = mode_parameters(mode)     # what the plant's mode implies for the other nodes
+    armed = LaunchConfiguration('autostart').perform(context) != 'false'
+    if not armed and LaunchConfiguration('composed').perform(context) == 'true':
+        raise RuntimeError('autostart:=false needs composed:=false: the composed loop wires its '
+                           'nodes together when they start')
     if LaunchConfiguration('composed').perform(context) == 'true':
         # one process, one executor: the loop executable sets the controller's sync and every
         # node's use_sim_time from the plant's node.mode
@@ -90,7 +97,8 @@ def _nodes(context):
              parameters=common + plant),
         Node(package='pam_control', executable='adaptive_controller',
              name='adaptive_controller', output='screen',
-             parameters=common + [follow['adaptive_controller']]),
+             parameters=common + [follow['adaptive_controller']]
+             + ([] if armed else [{'node.autostart': False}])),
         Node(package='pam_control', executable='reference', name='reference', output='screen',
              parameters=common + [follow['reference']]),
     ]
@@ -116,6 +124,12 @@ def generate_launch_description():
             description='true: the three nodes in one process on one executor (the loop '
                         'executable; same nodes, topics and parameters, faster lockstep); '
                         'false: one process per node'),
+        DeclareLaunchArgument(
+            'autostart', default_value='true', choices=['true', 'false'],
+            description='true: the managed controller configures and activates at start '
+                        '(commands at once); false: it waits unconfigured for ros2 lifecycle '
+                        'set /adaptive_controller configure, then activate (a rig armed by '
+                        'hand; wall mode)'),
         DeclareLaunchArgument(
             'params_file', default_value='',
             description='ROS 2 params file for the three nodes; empty: the shipped '

@@ -28,7 +28,9 @@ import yaml
 
 from pam_control.core.errors import ConfigError
 from pam_control.core.registry import float_parameter_names, mode_parameters
-from pam_control.core.scenario import load_scenario, params_file_overrides, parse_override
+from pam_control.core.limits import check_position_limits
+from pam_control.core.scenario import (limit_warning, load_scenario, params_file_overrides,
+                                       parse_override)
 
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 #: ROS_DOMAIN_IDs that are safe on Linux: the DDS ports of the others reach into the kernel's
@@ -137,6 +139,23 @@ class _Stop(Exception):
     pass
 
 
+def _node_limits(overrides: list[str]) -> tuple[tuple[float, float] | None, float | None]:
+    """node.position_limits and node.velocity_limit among ``key=value`` overrides (the last
+    one wins; None: not given)."""
+    position: tuple[float, float] | None = None
+    velocity: float | None = None
+    for text in overrides:
+        key, value = parse_override(text)
+        if key == 'node.position_limits':
+            if not (isinstance(value, list) and len(value) == 2):
+                raise ConfigError(key, f'expected [lower, upper], got {value!r}')
+            position = (float(value[0]), float(value[1]))
+            check_position_limits(position, key)
+        elif key == 'node.velocity_limit':
+            velocity = float(value)
+    return position, velocity
+
+
 def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[str],
         timeout: float | None = None, extra: dict[str, dict[str, Any]] | None = None,
         domain_id: int | None = None, record: bool = False, storage: str = 'mcap',
@@ -156,9 +175,13 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         raise ConfigError('--excite', 'the excitation runs as separate processes only')
     params_files = tuple(Path(p).resolve() for p in params_files)
     from_files = [o for f in params_files for o in params_file_overrides(f)]
-    load_scenario(scenario, [o for o in [*overrides, *from_files]
-                             if o.split('=', 1)[0].split('.')[0] in
-                             ('plant', 'controller', 'reference', 'excitation')])   # fail early
+    sc = load_scenario(scenario, [o for o in [*overrides, *from_files]
+                                  if o.split('=', 1)[0].split('.')[0] in
+                                  ('plant', 'controller', 'reference', 'excitation')])  # early
+    if not excite:
+        warn = limit_warning(sc, duration, *_node_limits([*from_files, *overrides]))
+        if warn is not None:
+            print(f'pam-run: warning: {sc.name}: {warn}', file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
     params_file = out / 'params.yaml'
     extra = dict(extra or {})

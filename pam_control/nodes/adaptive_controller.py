@@ -32,11 +32,13 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import ClockType
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.bag_io import stamp_ns, trajectory_points
@@ -45,7 +47,8 @@ from pam_control.core.controller import SIGNAL_NAMES, ControllerConfig
 from pam_control.core.registry import controller_node_settings
 from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import resolve_b0
-from pam_control.nodes.lifecycle import spin
+from pam_control.core.errors import ConfigError
+from pam_control.nodes.lifecycle import guard_change_state, spin
 from pam_control.nodes.messages import LOOP_QOS, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, parameter_overrides, rebuild, usage,
@@ -76,11 +79,15 @@ def _b0_overrides(node: Node) -> None:
         ov[_B0_SOURCE] = Parameter(_B0_SOURCE, value='value')
 
 
-class AdaptiveController(Node):
-    """Adapter: parameters, messages in, :class:`ControllerLoop`, messages out."""
+class AdaptiveController(LifecycleNode):
+    """Adapter: parameters, messages in, :class:`ControllerLoop`, messages out; a managed
+    (lifecycle) node. The parameters are declared and validated at construction (so they can be
+    set before configure); configure creates the topics and timers, activate arms, deactivate
+    disarms (the safe voltage once, then nothing), cleanup removes the topics."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('adaptive_controller', **kwargs)     # kwargs: rclpy Node's
+        guard_change_state(self)
         sc = load_node_scenario(self)
         self._sc = sc
         _b0_overrides(self)
@@ -99,6 +106,7 @@ class AdaptiveController(Node):
         self._lockstep = self.settings.sync == 'lockstep'        # read-only: fixed
         self.loop = ControllerLoop(self.cfg, self.settings, lockstep=self._lockstep,
                                    log=self.get_logger())
+        self.loop.active = False                   # armed by the lifecycle's activate
         if self.settings.warm_start:
             self.loop.warm_start()
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -118,7 +126,62 @@ class AdaptiveController(Node):
         validated_updates(self, self._set_names, 'node', ControllerNodeSettings,
                           self._set_settings)
         self.add_post_set_parameters_callback(self._show_b0)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._entities: list[Any] = []
+        self.get_logger().info(f'adaptive_controller: b0 = {self.cfg.b0:.6g}, v_form '
+                               f'{self.cfg.v_form}, D term {self.cfg.robust.d_term}, sync '
+                               f'{self.settings.sync}')
+        if self.settings.autostart:
+            for step in (self.trigger_configure, self.trigger_activate):
+                if step() != TransitionCallbackReturn.SUCCESS:
+                    raise ConfigError('node.autostart', 'the controller did not configure '
+                                                        'and activate (see the log)')
+        else:
+            self.get_logger().info('node.autostart is false: unconfigured; arm with ros2 '
+                                   'lifecycle set /adaptive_controller configure, then activate')
 
+    # -- lifecycle -----------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """The topics and timers (the parameters were validated when they were set)."""
+        self._create_interfaces()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.loop.activate()
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._lockstep:
+            self.get_logger().warn('deactivate refused: in lockstep the plant waits for every '
+                                   'command (it would stall); stop the loop instead')
+            return TransitionCallbackReturn.FAILURE
+        self._publish((self.loop.deactivate(),))
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_interfaces()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.loop.active and self._entities:
+            self._publish((self.loop.deactivate(),))
+        return TransitionCallbackReturn.SUCCESS
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        """~/reset: clear a latched ERROR and resume, or refuse with the reason."""
+        response.success, response.message = self.loop.reset()
+        return response
+
+    def _destroy_interfaces(self) -> None:
+        for e in self._entities:
+            {'Publisher': self.destroy_publisher, 'Subscription': self.destroy_subscription,
+             'Timer': self.destroy_timer}[type(e).__name__](e)
+        self._entities = []
+        self.pub_cmd = None
+
+    def _create_interfaces(self) -> None:
+        e = self._entities
         qos = stream_qos(self._lockstep, self.settings.loop_qos)
         self.pub_cmd = (self.create_publisher(Float64, 'valve_command', qos)
                         if self.settings.plain_command else None)
@@ -128,15 +191,18 @@ class AdaptiveController(Node):
         self.pub_state = reuses_message(
             self.create_publisher(JointTrajectory, 'controller_state', LOOP_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
+        self._sub_js = self.create_subscription(JointState, 'joint_states', self._on_joint_state,
+                                                qos)
         self._sub_applied = self.create_subscription(Float64, 'valve_applied', self._on_applied,
                                                      qos)
+        self._sub_applied_stamped = None
         if not self._lockstep:
             # wall mode: each applied value paired with the command it answers, by its stamp
             # (the plain one belongs to whichever command the valve had: mostly an earlier one)
-            self.create_subscription(JointState, 'valve_applied_stamped',
-                                     self._on_applied_stamped, qos)
-        self.create_subscription(JointTrajectory, 'reference', self._on_reference, qos)
+            self._sub_applied_stamped = self.create_subscription(
+                JointState, 'valve_applied_stamped', self._on_applied_stamped, qos)
+        self._sub_ref = self.create_subscription(JointTrajectory, 'reference',
+                                                 self._on_reference, qos)
         # controller_state: one message whose points are filled in place (publish serializes
         # at once, so reuse is safe, and building message objects is most of a step's cost;
         # marked above, so a message subscriber in a composed process gets a copy)
@@ -148,12 +214,12 @@ class AdaptiveController(Node):
             # lockstep on sim time reports at every whole second of sim time, from the step
             # (deterministic; rclpy's events executor misfires a sim-time timer whose clock is
             # set from callbacks: in a composed run it fired every few ms)
-            self.create_timer(1.0, self._diagnostics)
+            e.append(self.create_timer(1.0, self._diagnostics))
         if not self._lockstep:
-            self.create_timer(0.01, self.loop.watch_gap)
-        self.get_logger().info(f'adaptive_controller: b0 = {self.cfg.b0:.6g}, v_form '
-                               f'{self.cfg.v_form}, D term {self.cfg.robust.d_term}, sync '
-                               f'{self.settings.sync}')
+            e.append(self.create_timer(0.01, self.loop.watch_gap))
+        e += [x for x in (self.pub_cmd, self.pub_cmd_stamped, self.pub_state, self.pub_diag,
+                          self._sub_js, self._sub_applied, self._sub_applied_stamped,
+                          self._sub_ref) if x is not None]
 
     # -- parameters --------------------------------------------------------------------------
     def _b0_selects_value(self, params: list[Parameter]) -> list[Parameter]:
@@ -185,8 +251,10 @@ class AdaptiveController(Node):
 
     # -- messages in -------------------------------------------------------------------------
     def _on_applied_stamped(self, msg: JointState) -> None:
-        if not self.loop.paired:
+        if not self.loop.paired and self._sub_applied is not None:
             self.destroy_subscription(self._sub_applied)    # the plain one is not needed now
+            self._entities.remove(self._sub_applied)
+            self._sub_applied = None
         self.loop.applied_stamped(stamp_ns(msg.header.stamp), msg.effort)
 
     def _on_applied(self, msg: Float64) -> None:
@@ -254,6 +322,8 @@ class AdaptiveController(Node):
         """On shutdown: the last, partial batch of controller_state is published too."""
         if self.loop.steps:              # a controller that never stepped keeps the file as is
             self.loop.save_state()
+        if not self._entities:           # not configured: no topic to publish on
+            return
         try:
             self.flush_state()
         except Exception as exc:  # noqa: BLE001 - a context already shut down: nothing to do

@@ -232,3 +232,27 @@ def make_executor() -> Any:
         return rclpy.executors.SingleThreadedExecutor()
     from rclpy.experimental import EventsExecutor
     return EventsExecutor()
+
+
+def guard_change_state(node: Any) -> None:
+    """A transition that does not exist from the current state (``ros2 lifecycle set`` of an
+    unknown or impossible one) is refused (success false, a WARN), not raised: rclpy's
+    change_state service lets rcl's error escape its callback, which ends the executor's spin
+    and so the node (Jazzy 7.1.6)."""
+    srv = getattr(node, '_service_change_state', None)
+    if srv is None:
+        return
+    inner = srv.callback
+
+    def guarded(request: Any, response: Any) -> Any:
+        try:
+            return inner(request, response)
+        except RuntimeError as exc:       # rclpy's RCLError is a RuntimeError
+            t = request.transition
+            node.get_logger().warn(
+                f'transition {t.label or t.id} refused from state '
+                f'{node._state_machine.current_state[1]}: {exc}')
+            response.success = False
+            return response
+
+    srv.callback = guarded

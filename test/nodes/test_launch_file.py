@@ -30,7 +30,7 @@ class Config:
         self.name = name
 
     def perform(self, context):
-        return context[self.name]
+        return context[self.name] if self.name != 'autostart' else context.get(self.name, 'true')
 
 
 @pytest.fixture
@@ -65,7 +65,7 @@ def test_arguments_are_described(launch_file):
     desc = module.generate_launch_description()
     args = {a.args[0]: a.kwargs for a in desc.args[0] if type(a).__name__ ==
             'DeclareLaunchArgument'}
-    assert set(args) == {'scenario', 'mode', 'params_file', 'composed'}
+    assert set(args) == {'scenario', 'mode', 'params_file', 'composed', 'autostart'}
     assert all(a.get('description') for a in args.values())
     assert all(name in args['scenario']['description'] for name in scenario_names())
     assert args['mode']['choices'] == ['', 'wall', 'lockstep']
@@ -100,6 +100,20 @@ def test_unknown_scenario_stops_the_launch(launch_file):
     actions = module._nodes({'scenario': 'physical_sin', 'mode': 'wall', 'params_file': '',
                              'composed': 'false'})
     assert actions[0].kwargs['parameters'][0] == {'scenario': 'physical_sin'}
+
+
+def test_autostart_false_leaves_the_controller_to_be_armed_by_hand(launch_file):
+    module, _ = launch_file
+    ctx = {'scenario': 'case1_sin', 'mode': 'wall', 'params_file': '', 'composed': 'false',
+           'autostart': 'false'}
+    nodes = [a for a in module._nodes(ctx) if type(a).__name__ == 'Node']
+    assert {'node.autostart': False} in nodes[1].kwargs['parameters']
+    assert all({'node.autostart': False} not in n.kwargs['parameters'] for n in nodes[::2])
+    with pytest.raises(RuntimeError, match='autostart:=false needs composed:=false'):
+        module._nodes({**ctx, 'composed': 'true'})
+    ctx['autostart'] = 'true'
+    nodes = [a for a in module._nodes(ctx) if type(a).__name__ == 'Node']
+    assert {'node.autostart': False} not in nodes[1].kwargs['parameters']
 
 
 def test_composed_is_one_loop_process(launch_file):
