@@ -217,12 +217,16 @@ class ControllerLoop:
         #: diverged): what a reset judges
         self.observed: tuple[int, float, float] | None = None
         self.resets = 0
+        #: no valve_applied (ros2_control): u is the last command clipped at the known u_M
+        self.from_command = s.applied_input == 'command'
+        self._u_M = cfg.saturation.u_M
 
     # -- configuration -----------------------------------------------------------------------
     def reconfigure(self, cfg: ControllerConfig) -> None:
         """New parameters (b0 resolved), same state: r1, r2, the estimates, the last sample."""
         self.ctrl = self.ctrl.reconfigured(cfg, cfg.b0)
         self.cfg = cfg
+        self._u_M = cfg.saturation.u_M
         self._remedy = cfg.saturation.remedy != 'none'
 
     def set_settings(self, s: ControllerNodeSettings) -> None:
@@ -239,7 +243,11 @@ class ControllerLoop:
         if self.active:
             return
         self.active = True
-        self._resume()
+        if self.steps:
+            # the first arming has nothing to resume from: the first step integrates nothing
+            # and has no command of ours to take delta_u against (a lockstep run equals the
+            # offline one from its first step)
+            self._resume()
         self.log.info('armed: commanding from the next joint state on')
 
     def deactivate(self) -> StepResult:
@@ -495,7 +503,7 @@ class ControllerLoop:
             ns, names, positions, velocities = self._pending[0]
             # the plant publishes one valve_applied per step, before joint_states: step k needs
             # the (k+1)-th, which carries the u of the last period
-            if self._n_applied <= self.steps:
+            if self._n_applied <= self.steps and not self.from_command:
                 break
             ref = matched_reference(self.windows, ns)
             if ref is None:
@@ -606,6 +614,13 @@ class ControllerLoop:
         if due:
             self._next_report_ns = (ns // 1_000_000_000 + 1) * 1_000_000_000
         self.steps += 1
+        if self.from_command:
+            last_sig = self.last_signals
+            if last_sig is None:
+                u = None
+            else:
+                u, b = last_sig[_V_CMD], self._u_M
+                u = b if u > b else (-b if u < -b else u)
         if self._hold or self._hold_until:
             if now < self._hold_until or self._hold:
                 self._hold = max(self._hold - 1, 0)

@@ -200,6 +200,27 @@ class ControllerNodeSettings:
                                               'commands at once, as an unmanaged node. false: '
                                               'wait unconfigured for ros2 lifecycle set',
                             read_only=True)
+    command_output: str = param('pam_control', description='where the command goes. '
+                                                          'pam_control: valve_command_stamped '
+                                                          '(and valve_command, plain_command); '
+                                                          'forward_command_controller: '
+                                                          'std_msgs/Float64MultiArray [v] on '
+                                                          'forward_command_topic (ros2_control); '
+                                                          'both',
+                                choices=('pam_control', 'forward_command_controller', 'both'),
+                                read_only=True)
+    forward_command_topic: str = param('/valve_controller/commands',
+                                       description="the forward_command_controller's commands "
+                                                   'topic (reliable, as it subscribes)',
+                                       read_only=True)
+    applied_input: str = param('valve_applied', description='the u of delta_u (14). '
+                                                            'valve_applied: what the driver '
+                                                            'reports it applied; command: no '
+                                                            'report (ros2_control): the last '
+                                                            'command clipped at the known '
+                                                            'controller.saturation.u_M (inf: '
+                                                            'delta_u = 0)',
+                               choices=('valve_applied', 'command'), read_only=True)
 
     def validate(self, path: str) -> None:
         check_position_limits(self.position_limits, f'{path}.position_limits')
@@ -251,6 +272,10 @@ class ExcitationNodeSettings:
     plain_command: bool = param(True, description='also publish valve_command '
                                                   '(std_msgs/Float64) beside '
                                                   'valve_command_stamped', read_only=True)
+    autostart: bool = param(True, description='configure and activate at start (lifecycle): '
+                                              'the experiment runs at once. false: wait '
+                                              'unconfigured for ros2 lifecycle set',
+                            read_only=True)
 
 
 #: diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them

@@ -59,6 +59,13 @@ class SimConfig:
     change_at: float = param(math.inf, description='sampled mode: time at which the plant '
                                                    'parameters change to ``change``; inf = never',
                              unit='s', low=0.0, allow_inf=True)
+    applied_input: str = param('valve_applied', description='the u of delta_u (14) the '
+                                                            'controller gets: valve_applied '
+                                                            "(the valve's applied voltage) or "
+                                                            'command (the last command clipped '
+                                                            'at the known u_M, as '
+                                                            'node.applied_input: command)',
+                               choices=('valve_applied', 'command'))
     change: str = param('', description='the plant change: space-separated dotted overrides of '
                                         'plant.* keys, e.g. "plant.linear.d2=1.3 '
                                         'plant.linear.b0=1.6"')

@@ -94,7 +94,8 @@ def _run_sampled(sc: Scenario, ctrl: Any = None
     settings = ControllerNodeSettings(sync='lockstep', dt_min=1e-12, dt_max=math.inf,
                                       state_bound=sim.state_bound,
                                       signal_bound=sim.signal_bound, latch_timeout=0.0,
-                                      position_limits=position, velocity_limit=velocity)
+                                      position_limits=position, velocity_limit=velocity,
+                                      applied_input=sim.applied_input)
     loop = ControllerLoop(cfg, settings, lockstep=True, log=_Quiet(), controller=ctrl)
     step = loop.step_sample
     apply, advance = plant.apply, plant.advance

@@ -26,6 +26,7 @@ dropped and counted; after a gap it resumes bumplessly; a diverged loop commands
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from array import array
 from typing import Any
@@ -37,7 +38,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -49,7 +50,7 @@ from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import resolve_b0
 from pam_control.core.errors import ConfigError
 from pam_control.nodes.lifecycle import guard_change_state, spin
-from pam_control.nodes.messages import LOOP_QOS, stream_qos
+from pam_control.nodes.messages import FORWARD_QOS, LOOP_QOS, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, parameter_overrides, rebuild, usage,
                                           validated_updates, warn_unknown_parameters)
@@ -178,14 +179,22 @@ class AdaptiveController(LifecycleNode):
             {'Publisher': self.destroy_publisher, 'Subscription': self.destroy_subscription,
              'Timer': self.destroy_timer}[type(e).__name__](e)
         self._entities = []
-        self.pub_cmd = None
+        self.pub_cmd = self.pub_cmd_stamped = self.pub_forward = None
 
     def _create_interfaces(self) -> None:
         e = self._entities
         qos = stream_qos(self._lockstep, self.settings.loop_qos)
+        st = self.settings
+        ours = st.command_output != 'forward_command_controller'
         self.pub_cmd = (self.create_publisher(Float64, 'valve_command', qos)
-                        if self.settings.plain_command else None)
-        self.pub_cmd_stamped = self.create_publisher(JointState, 'valve_command_stamped', qos)
+                        if st.plain_command and ours else None)
+        self.pub_cmd_stamped = (self.create_publisher(JointState, 'valve_command_stamped', qos)
+                                if ours else None)
+        # ros2_control's forward_command_controller subscribes reliably (SystemDefaultsQoS): a
+        # best-effort publisher would match nothing
+        self.pub_forward = (self.create_publisher(Float64MultiArray, st.forward_command_topic,
+                                                  FORWARD_QOS)
+                            if st.command_output != 'pam_control' else None)
         self._joint_names = [self.settings.joint]
         # filled in place (below): a subscriber of this process gets a copy (intra-process)
         self.pub_state = reuses_message(
@@ -193,10 +202,15 @@ class AdaptiveController(LifecycleNode):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._sub_js = self.create_subscription(JointState, 'joint_states', self._on_joint_state,
                                                 qos)
-        self._sub_applied = self.create_subscription(Float64, 'valve_applied', self._on_applied,
-                                                     qos)
-        self._sub_applied_stamped = None
-        if not self._lockstep:
+        self._sub_applied = self._sub_applied_stamped = None
+        if st.applied_input == 'valve_applied':
+            self._sub_applied = self.create_subscription(Float64, 'valve_applied',
+                                                         self._on_applied, qos)
+        elif not math.isfinite(self.cfg.saturation.u_M):
+            self.get_logger().warn('node.applied_input is command but controller.saturation.u_M '
+                                   'is not known (inf): delta_u of (14) is 0, the saturation is '
+                                   'not compensated')
+        if not self._lockstep and st.applied_input == 'valve_applied':
             # wall mode: each applied value paired with the command it answers, by its stamp
             # (the plain one belongs to whichever command the valve had: mostly an earlier one)
             self._sub_applied_stamped = self.create_subscription(
@@ -217,7 +231,8 @@ class AdaptiveController(LifecycleNode):
             e.append(self.create_timer(1.0, self._diagnostics))
         if not self._lockstep:
             e.append(self.create_timer(0.01, self.loop.watch_gap))
-        e += [x for x in (self.pub_cmd, self.pub_cmd_stamped, self.pub_state, self.pub_diag,
+        e += [x for x in (self.pub_cmd, self.pub_cmd_stamped, self.pub_forward, self.pub_state,
+                          self.pub_diag,
                           self._sub_js, self._sub_applied, self._sub_applied_stamped,
                           self._sub_ref) if x is not None]
 
@@ -282,13 +297,16 @@ class AdaptiveController(LifecycleNode):
                 if r.report_due:
                     self._diagnostics()
             # new messages: in a composed process the plant gets them as they are
-            m = JointState()
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(r.stamp_ns, 1_000_000_000)
-            m.name = self._joint_names
-            m.effort = array('d', (r.command,))
-            self.pub_cmd_stamped.publish(m)
+            if self.pub_cmd_stamped is not None:
+                m = JointState()
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(r.stamp_ns, 1_000_000_000)
+                m.name = self._joint_names
+                m.effort = array('d', (r.command,))
+                self.pub_cmd_stamped.publish(m)
             if self.pub_cmd is not None:
                 self.pub_cmd.publish(Float64(data=r.command))
+            if self.pub_forward is not None:
+                self.pub_forward.publish(Float64MultiArray(data=array('d', (r.command,))))
             sig = r.signals
             if sig is None:
                 self.flush_state()

@@ -15,6 +15,11 @@ first one, so it runs the same in wall mode, in lockstep and on hardware. It ram
 voltage until it is stopped: a valve driver's watchdog never sees a gap. ``/diagnostics`` (1 Hz)
 says running, complete, or stopped and why.
 
+A managed (lifecycle) node, like adaptive_controller: ``node.autostart`` (default true)
+configures and activates it at start. Activate starts the experiment from its beginning (the
+ramp up from the safe voltage); deactivate sends the safe voltage once and then nothing
+(refused on sim time, in lockstep, where the plant waits for every command).
+
 Record it like any run (``pam-run SCENARIO --excite --record``), then ``pam-identify BAG``.
 """
 
@@ -25,25 +30,27 @@ from array import array
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from pam_control.bag_io import stamp_ns
 from pam_control.core.excitation import Excitation, ExcitationConfig
 from pam_control.core.runtime import ExcitationNodeSettings
-from pam_control.nodes.lifecycle import spin
+from pam_control.core.errors import ConfigError
+from pam_control.nodes.lifecycle import guard_change_state, spin
 from pam_control.nodes.messages import JOINT, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, rebuild, usage,
                                           warn_unknown_parameters)
 
 
-class ExcitationNode(Node):
-    """Thin wrapper: joint state in, the experiment's command out."""
+class ExcitationNode(LifecycleNode):
+    """Thin wrapper: joint state in, the experiment's command out; a managed node."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('excitation', **kwargs)     # kwargs: rclpy Node's
+        guard_change_state(self)
         sc = load_node_scenario(self)
         names = declare_record(self, sc.excitation, 'excitation')
         self.cfg: ExcitationConfig = rebuild(ExcitationConfig, names, 'excitation',
@@ -55,13 +62,7 @@ class ExcitationNode(Node):
         accept_ros_typing(self)
         warn_unknown_parameters(self, known_parameter_names(sc))
         self.exc = Excitation(self.cfg)
-        lockstep = bool(self.get_parameter('use_sim_time').value)
-        qos = stream_qos(lockstep, self.settings.loop_qos)
-        self.pub_stamped = self.create_publisher(JointState, 'valve_command_stamped', qos)
-        self.pub_plain = (self.create_publisher(Float64, 'valve_command', qos)
-                          if self.settings.plain_command else None)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
+        self._lockstep = bool(self.get_parameter('use_sim_time').value)
         self._cmd = JointState(name=[JOINT])
         self._plain = Float64()
         self._last_ns: int | None = None
@@ -69,14 +70,84 @@ class ExcitationNode(Node):
         self._rejected = 0
         self._ended_logged = False
         self._v = self.cfg.safe_voltage
-        self.create_timer(1.0, self._diagnostics)
+        self.active = False
+        self._entities: list[Any] = []
+        self.pub_stamped: Any = None
+        self.pub_plain: Any = None
         c = self.cfg
         self.get_logger().info(
             f'excitation: {c.form}, {c.amplitude} V around {c.safe_voltage} V, '
             f'{c.f_low}-{c.f_high} Hz, {c.duration} s (ramps {c.ramp_time} s); limits |v| <= '
             f'{c.v_limit} V, |x1| <= {c.position_limit} rad, |x2| <= {c.velocity_limit} rad/s')
+        if self.settings.autostart:
+            for step in (self.trigger_configure, self.trigger_activate):
+                if step() != TransitionCallbackReturn.SUCCESS:
+                    raise ConfigError('node.autostart', 'the excitation did not configure and '
+                                                        'activate (see the log)')
+        else:
+            self.get_logger().info('node.autostart is false: unconfigured; start with ros2 '
+                                   'lifecycle set /excitation configure, then activate')
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        qos = stream_qos(self._lockstep, self.settings.loop_qos)
+        self.pub_stamped = self.create_publisher(JointState, 'valve_command_stamped', qos)
+        self.pub_plain = (self.create_publisher(Float64, 'valve_command', qos)
+                          if self.settings.plain_command else None)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        sub = self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
+        timer = self.create_timer(1.0, self._diagnostics)
+        self._entities = [x for x in (self.pub_stamped, self.pub_plain, self.pub_diag, sub,
+                                      timer) if x is not None]
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._steps:
+            self.get_logger().info('activated again: the experiment starts from its beginning '
+                                   '(ramp up from the safe voltage)')
+            self.exc = Excitation(self.cfg)
+            self._last_ns = None
+            self._ended_logged = False
+        self.active = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._lockstep:
+            self.get_logger().warn('deactivate refused: in lockstep the plant waits for every '
+                                   'command (it would stall); stop the run instead')
+            return TransitionCallbackReturn.FAILURE
+        self._safe_once()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        for e in self._entities:
+            {'Publisher': self.destroy_publisher, 'Subscription': self.destroy_subscription,
+             'Timer': self.destroy_timer}[type(e).__name__](e)
+        self._entities = []
+        self.pub_stamped = self.pub_plain = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.active and self._entities:
+            self._safe_once()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _safe_once(self) -> None:
+        """Disarmed: the safe voltage once (stamped with the newest joint state), then none."""
+        self.active = False
+        v = self.cfg.safe_voltage
+        ns = self._last_ns or 0
+        self._cmd.header.stamp.sec, self._cmd.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        self._cmd.effort = array('d', (v,))
+        self.pub_stamped.publish(self._cmd)
+        if self.pub_plain is not None:
+            self._plain.data = v
+            self.pub_plain.publish(self._plain)
+        self.get_logger().info(f'deactivated: safe voltage {v} V, then no command')
 
     def _on_joint_state(self, msg: JointState) -> None:
+        if not self.active:
+            return
         try:
             i = list(msg.name).index(JOINT)
             x1, x2 = msg.position[i], msg.velocity[i]
@@ -126,6 +197,8 @@ class ExcitationNode(Node):
             st.level, st.message = DiagnosticStatus.ERROR, f'stopped: {e.stopped}'
         elif e.done:
             st.level, st.message = DiagnosticStatus.OK, 'complete: holding the safe voltage'
+        elif not self.active:
+            st.level, st.message = DiagnosticStatus.OK, 'inactive: not commanding'
         elif not self._steps:
             st.level, st.message = DiagnosticStatus.WARN, 'waiting for joint_states'
         else:
@@ -134,7 +207,8 @@ class ExcitationNode(Node):
         st.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ('t', f'{e.t:.3f}'), ('steps', self._steps), ('command_v', f'{self._v:.6g}'),
             ('rejected_inputs', self._rejected), ('done', 'yes' if e.done else 'no'),
-            ('stopped', e.stopped or 'no'), ('form', self.cfg.form))]
+            ('stopped', e.stopped or 'no'), ('form', self.cfg.form),
+            ('active', 'yes' if self.active else 'no'))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)

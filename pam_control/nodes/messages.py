@@ -9,8 +9,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_control.core.control_loop import JOINT
 
-__all__ = ['CONTROL_QOS', 'JOINT', 'LOOP_QOS', 'msg_class', 's_to_stamp', 'stamp_to_s',
-           'stream_qos']
+__all__ = ['CONTROL_QOS', 'FORWARD_QOS', 'JOINT', 'LOOP_QOS', 'msg_class', 's_to_stamp',
+           'stamp_to_s', 'stream_qos']
 
 #: The loop's topics: reliable, keep-last 1000. The depth is also the writer's history: a reader
 #: (a recorder) that falls more than `depth` samples behind loses the oldest, so 1000 lets it
@@ -24,6 +24,13 @@ LOOP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 #: absorb a few ms of scheduling jitter (depth 1 lost 1.8 % of the steps at 1 kHz on 2 busy
 #: cores). A best-effort subscription also matches a reliable publisher.
 CONTROL_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
+                         history=HistoryPolicy.KEEP_LAST)
+
+#: The command to ros2_control's forward_command_controller: reliable, keep last 10. The
+#: controller subscribes ``~/commands`` with rclcpp::SystemDefaultsQoS, whose reliability is
+#: the RMW's default for a reader; a reliable writer matches a reader of either reliability
+#: on any RMW, a best-effort one only a best-effort reader.
+FORWARD_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
 
 

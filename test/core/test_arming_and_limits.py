@@ -241,3 +241,23 @@ def test_the_limiter_counts_only_the_current_sample_of_a_window():
     assert lim.apply(0.0, 0.0, 1.0) == (0.0, 0.0, 1.0) and lim.inside
     assert reference_excursion(make_reference(load_scenario('case1_sin').reference), 10.0,
                                (-0.5, 0.5), math.inf).startswith('y_r leaves')
+
+
+def test_the_first_arming_changes_nothing_of_the_first_steps():
+    # autostart arms a loop that has never stepped: no delta_u hold, no lockstep bookkeeping,
+    # so a lockstep run equals the offline one from step 0 (seen: a hold of 5 steps made the
+    # DDS lockstep run differ from pam-sim by 2e-3 rad)
+    runs = []
+    for armed_late in (False, True):
+        loop, _, _ = make(lockstep=True)
+        if armed_late:
+            loop.active = False
+            loop.activate()
+        loop.applied(0.3)
+        out = []
+        for k in range(0, 20):
+            loop.reference([(k * MS, [0.5], [0.0], [0.0])])
+            out += loop.joint_state(k * MS, [JOINT], [0.0], [0.0])
+            out += loop.applied(0.3)              # a valve that clips: delta_u != 0
+        runs.append([r.command for r in out])
+    assert runs[0] == runs[1] and len(runs[0]) == 20
