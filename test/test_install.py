@@ -10,7 +10,8 @@ not the package. Then:
   ``share/pam_control/{package.xml,config,launch}`` are installed, every executable under
   ``install/pam_control/lib/pam_control/`` (what ``ros2 run`` executes) starts and stops
   cleanly on SIGINT, the installed nodes with the installed ``config/case1_sin.yaml`` close the
-  lockstep loop, and (plain build) ``colcon test`` + ``colcon test-result`` report tests and no
+  lockstep loop, and (plain build) the installed controller is armed and disarmed by hand
+  through its lifecycle services, and ``colcon test`` + ``colcon test-result`` report tests and no
   failure.
 
 The copy is what a clean clone holds (git's tracked and not-ignored files), never a stale
@@ -160,6 +161,29 @@ def close_the_loop(bindir: Path, share: Path, env: dict[str, str], out: Path) ->
     assert 'Traceback' not in dds.explain(out)
 
 
+def arm_by_hand(bindir: Path, env: dict[str, str], out: Path) -> None:
+    """The installed controller as a managed node: started with node.autostart false it waits
+    unconfigured; configure, activate and deactivate through the lifecycle services (what ros2
+    lifecycle set calls), a bogus transition refused; SIGINT ends it cleanly."""
+    out.mkdir(parents=True, exist_ok=True)
+    proc = start([str(bindir / 'adaptive_controller'), '--ros-args', '-p',
+                  'node.autostart:=false'], env, out, out / 'adaptive_controller.log')
+    try:
+        r = sh([str(Path(env['VIRTUAL_ENV']) / 'bin' / 'python'),
+                str(REPO / 'test' / 'helpers' / 'lifecycle_call.py'), 'adaptive_controller',
+                'get', 'configure', 'activate', 'bogus', 'deactivate', 'get'], env=env, cwd=out,
+               timeout=240)
+        got = [json.loads(line) for line in r.stdout.splitlines()]
+        assert [g.get('state', g.get('success')) for g in got] == [
+            'unconfigured', True, True, False, True, 'inactive'], got
+        assert proc.poll() is None, dds.explain(out)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=60) == 0, dds.explain(out)
+    finally:
+        dds.stop(proc)
+    assert 'Traceback' not in dds.explain(out)
+
+
 def test_wheel(venv, tmp_path):
     src = copy_of_repo(tmp_path / 'src')
     env = venv_env(venv)
@@ -253,6 +277,8 @@ def test_colcon_workspace(venv, tmp_path, symlink):
     assert str(ws) in str(Path(module).resolve()) and str(venv) not in module, module
 
     close_the_loop(bindir, share, senv, out / 'loop')
+    if not symlink:
+        arm_by_hand(bindir, senv, out / 'armed')
 
     # every executable, as ros2 run starts it, then SIGINT
     runs = out / 'each'

@@ -11,6 +11,7 @@ keeps its old record. :func:`usage` is a node's ``--help`` from the same records
 
 from __future__ import annotations
 
+import math
 import typing
 from collections.abc import Callable
 from typing import Any
@@ -91,12 +92,28 @@ def coerce(p: Parameter, want: Parameter.Type) -> Parameter:
             return Parameter(p.name, _DOUBLE, float(p.value))
         if t == _STR:
             try:
-                return Parameter(p.name, _DOUBLE, float(p.value.strip()))
+                return Parameter(p.name, _DOUBLE, _number(p.value))
             except ValueError:
                 return p
     elif want == Parameter.Type.DOUBLE_ARRAY and t == Parameter.Type.INTEGER_ARRAY:
         return Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+    elif want == Parameter.Type.DOUBLE_ARRAY and t == Parameter.Type.STRING_ARRAY:
+        # a dumped [-.inf, .inf] (node.position_limits) loads back as text
+        try:
+            return Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [_number(v) for v in p.value])
+        except ValueError:
+            return p
     return p
+
+
+_YAML_SPECIAL = {'.inf': math.inf, '+.inf': math.inf, '-.inf': -math.inf}
+
+
+def _number(text: str) -> float:
+    """A float written as text: Python's spelling or YAML's (.inf, -.inf); ValueError else."""
+    t = text.strip()
+    special = _YAML_SPECIAL.get(t.lower())
+    return special if special is not None else float(t)
 
 
 def accept_ros_typing(node: Node,

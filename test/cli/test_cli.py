@@ -141,3 +141,31 @@ def test_the_nodes_pam_run_starts_get_sigint_back_when_it_was_ignored():
     finally:
         signal.signal(signal.SIGINT, old)
     assert 'default_int_handler' in r.stdout, r
+
+
+def test_pam_sim_warns_before_a_run_whose_reference_leaves_the_joint_limits(tmp_path):
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.sim', 'physical_step', '--set',
+                        'limits.position=[-0.42,0.42]', '--set', 'sim.duration=2.0',
+                        '--no-plots', '--out', str(tmp_path / 'x')], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.startswith('pam-sim: warning: physical_step: y_r leaves the position limits '
+                               '[-0.42, 0.42] rad at t = 1.257 s'), r.stderr
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.sim', 'physical_step',
+                        '--set', 'sim.duration=2.0', '--no-plots', '--out', str(tmp_path / 'y')],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and 'warning' not in r.stderr, r.stderr
+
+
+def test_pam_run_takes_the_node_limits_from_set_and_params_files():
+    import pytest
+
+    from pam_control.cli.run import _node_limits
+    from pam_control.core.errors import ConfigError
+    assert _node_limits(['node.position_limits=[-0.4, 0.3]', 'node.velocity_limit=2',
+                         'controller.gains.c1=2.0']) == ((-0.4, 0.3), 2.0)
+    assert _node_limits([]) == (None, None)
+    with pytest.raises(ConfigError, match='lower 1.0 must be below upper 0.0'):
+        _node_limits(['node.position_limits=[1, 0]'])
+    with pytest.raises(ConfigError, match=r'expected \[lower, upper\]'):
+        _node_limits(['node.position_limits=0.4'])

@@ -91,11 +91,14 @@ def test_the_excitation_node_stops_at_its_position_limit(tmp_path):
 @pytest.mark.parametrize('action', ['report', 'safe_voltage'])
 def test_the_controller_reports_an_end_stop_latch(tmp_path, action):
     # a reference beyond the end stop (+-1.25 rad): the joint pins there with the valve
-    # saturated; after node.latch_timeout the controller says so, and acts per latch_action
+    # saturated; after node.latch_timeout the controller says so, and acts per latch_action.
+    # The joint limits (+-1.125 rad by default) would clamp the reference before it got there:
+    # they are set beyond the stop, as a rig with wrong limits would have them
     col = dds.Collector(tmp_path, topics=['joint_states', 'valve_command', 'diagnostics'])
     try:
         r = pam_run(tmp_path / 'run', 'physical_step', '--duration', '6', '--composed', '--set',
-                    'reference.final=1.4', '--set', 'node.latch_timeout=1.0', '--set',
+                    'reference.final=1.4', '--set', 'node.position_limits=[-2.0, 2.0]',
+                    '--set', 'node.latch_timeout=1.0', '--set',
                     f'node.latch_action={action}', '--set', 'node.wait_for_subscribers=2',
                     '--set', 'node.lockstep_timeout=10.0')
         assert r.returncode == 0, dds.explain(r, tmp_path / 'run')

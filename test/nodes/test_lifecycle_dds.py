@@ -1,7 +1,7 @@
 """adaptive_controller as a managed node over DDS: arm, disarm, re-arm, refused transitions,
 and ~/reset of a latched ERROR, with the calls ``ros2 lifecycle`` and ``ros2 service call`` make
 (test/helpers/lifecycle_call.py). Wall mode, physical_sin at 200 Hz; margins for a loaded
-2-core machine (seconds, not periods)."""
+2-core machine (seconds, not periods); the arming test runs with one core kept busy."""
 
 from __future__ import annotations
 
@@ -49,8 +49,10 @@ def signal_series(data, name):
 
 
 def test_arm_disarm_rearm_and_refused_transitions(tmp_path):
+    # under load: a process keeps one of the two cores busy the whole time
     col = dds.Collector(tmp_path, topics=['valve_command_stamped', 'controller_state'])
     procs = start_loop(tmp_path, {'node.autostart': False})
+    hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'], start_new_session=True)
     try:
         assert dds.wait_for(lambda: 'node.autostart is false' in
                             (tmp_path / 'adaptive_controller.log').read_text(), 60), \
@@ -80,7 +82,7 @@ def test_arm_disarm_rearm_and_refused_transitions(tmp_path):
             True, True, 'unconfigured', True, 'finalized'], got
     finally:
         data = col.stop()
-        dds.stop(*procs.values())
+        dds.stop(*procs.values(), hog)
     assert alive, dds.explain(tmp_path)
     cmds = data['valve_command_stamped']
     rx = np.array([c[0] for c in cmds])
