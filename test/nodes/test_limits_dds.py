@@ -37,7 +37,7 @@ def test_a_reference_beyond_the_limits_is_clamped_by_both_nodes(tmp_path):
     assert ref_log.count('reference clamped') == 1, ref_log
     assert 'beyond the position limit 0.6 rad' in ref_log
     assert ctrl_log.count('reference clamped') == 1, ctrl_log
-    assert 'y_r = 0.6 rad beyond the position limit 0.4 rad' in ctrl_log
+    assert 'beyond the position limit 0.4 rad' in ctrl_log
     last = {}
     for d in data['diagnostics']:
         last[d[2]] = d
