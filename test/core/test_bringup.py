@@ -247,9 +247,13 @@ def test_pinned_needs_still_saturated_and_pushing_toward_an_unreached_reference(
 
 
 def test_a_reference_beyond_the_end_stop_pins_the_joint_offline():
-    m = simulate(load_scenario('physical_step', ['reference.final=1.4'])).metrics
+    # with the joint limits set beyond the end stop, as a rig with wrong limits has them
+    wide = ['reference.final=1.4', 'limits.position=[-2.0, 2.0]']
+    m = simulate(load_scenario('physical_step', wide)).metrics
     assert m['longest_pinned_s'] > 15.0
     assert simulate(load_scenario('physical_step')).metrics['longest_pinned_s'] == 0.0
+    # with the default limits (0.9 of the stops) the reference is clamped: nothing pins
+    assert simulate(load_scenario('physical_step', wide[:1])).metrics['longest_pinned_s'] == 0.0
 
 
 # -- the command lines ------------------------------------------------------------------------
