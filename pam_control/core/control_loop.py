@@ -762,6 +762,7 @@ class ControllerLoop:
         """Latch as diverged: the safe voltage from now on."""
         if self.diverged is None:
             self.diverged = why
+            self.observed = None          # a reset judges the samples after the latch only
             self.log.error(f'diverged: {why}; commanding safe voltage '
                            f'{self.settings.safe_voltage} V from now on')
 

@@ -137,6 +137,19 @@ def test_reset_is_refused_without_a_recent_joint_state():
     assert not ok and 'no joint state for more than' in msg
 
 
+def test_reset_judges_only_samples_after_the_latch():
+    # a sample observed while disarmed, before the divergence, does not make a reset safe
+    loop, clock, _ = make(state_bound=1.0)
+    feed(loop, clock, 1, 10)
+    loop.deactivate()
+    feed(loop, clock, 10, 20, x1=0.0)                         # observed, harmless
+    loop.activate()
+    feed(loop, clock, 20, 21, x1=5.0)                         # diverges on this one
+    assert loop.diverged is not None
+    ok, msg = loop.reset()
+    assert not ok and 'not known' in msg
+
+
 def test_reset_is_refused_outside_the_recoverable_region():
     # case1 with a known u_M: a state far out on the unstable mode is not recoverable
     loop, clock, _ = make(unrecoverable_action='safe_voltage', state_bound=100.0)
