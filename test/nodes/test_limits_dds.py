@@ -49,3 +49,17 @@ def test_a_reference_beyond_the_limits_is_clamped_by_both_nodes(tmp_path):
     # the joint went to the controller's limit, not to the 0.8 rad asked for
     x1 = np.array([r[2][0] for r in data['joint_states']])
     assert 0.3 < x1[-1] < 0.5 and np.max(x1) < 0.55, (x1[-1], np.max(x1))
+
+
+@pytest.mark.parametrize('name', ['adaptive_controller', 'reference'])
+def test_limits_with_lower_not_below_upper_are_refused_at_start_with_one_line(tmp_path, name):
+    p = dds.start_node(name, {name: {'node.position_limits': [0.5, -0.5]}}, tmp_path)
+    try:
+        assert p.wait(timeout=60) == 2
+    finally:
+        dds.stop(p)
+    log = (tmp_path / f'{name}.log').read_text()
+    lines = [x for x in log.splitlines() if 'configuration error' in x]
+    assert lines == ['configuration error: node.position_limits: lower 0.5 must be below '
+                     'upper -0.5'], log
+    assert 'Traceback' not in log
