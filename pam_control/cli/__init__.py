@@ -36,10 +36,11 @@ def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int
             except KeyboardInterrupt:
                 print(f'{prog}: interrupted', file=sys.stderr)
                 return 130
-            except ImportError as exc:
-                # a Ctrl-C while an extension module initialises (scipy's, seconds on a loaded
-                # machine) comes out as "ImportError: initialization failed" caused by the
-                # KeyboardInterrupt: it is the same interrupt
+            except Exception as exc:
+                # a Ctrl-C during an import comes out as another exception caused by the
+                # KeyboardInterrupt: "ImportError: initialization failed" (an extension module,
+                # scipy's), "RuntimeError: Error calling __set_name__" (matplotlib's classes);
+                # seconds of imports on a loaded machine. It is the same interrupt
                 if not _caused_by_interrupt(exc):
                     raise
                 print(f'{prog}: interrupted', file=sys.stderr)

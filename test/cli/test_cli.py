@@ -78,8 +78,8 @@ sys.exit(main())
 def test_ctrl_c_during_an_extension_import_is_an_interrupt(capsys):
     # seen in CI: SIGINT while scipy's extension modules initialised (pam-identify, 8 s after
     # its start on a loaded machine) came out as "ImportError: initialization failed" caused
-    # by the KeyboardInterrupt, a traceback and exit 1. It is a Ctrl-C: one line, exit 130.
-    # Any other ImportError still propagates
+    # by the KeyboardInterrupt, a traceback and exit 1; matplotlib's import in pam-reproduce
+    # as a RuntimeError. It is a Ctrl-C: one line, exit 130. Any other error still propagates
     import pytest
 
     from pam_control.cli import interruptible
@@ -92,13 +92,29 @@ def test_ctrl_c_during_an_extension_import_is_an_interrupt(capsys):
             raise ImportError('initialization failed') from exc
 
     @interruptible('t')
+    def interrupted_class_body() -> int:
+        # matplotlib's import, seen in CI the same way (pam-reproduce)
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise RuntimeError("Error calling __set_name__ on '_axis_method_wrapper'") from exc
+
+    @interruptible('t')
     def broken() -> int:
         raise ImportError('no module named x')
 
+    @interruptible('t')
+    def failing() -> int:
+        raise RuntimeError('a real error')
+
     assert interrupted() == 130
+    assert capsys.readouterr().err.strip() == 't: interrupted'
+    assert interrupted_class_body() == 130
     assert capsys.readouterr().err.strip() == 't: interrupted'
     with pytest.raises(ImportError, match='no module named x'):
         broken()
+    with pytest.raises(RuntimeError, match='a real error'):
+        failing()
 
 
 def test_a_missing_optional_dependency_is_one_line_and_exit_2(tmp_path):
