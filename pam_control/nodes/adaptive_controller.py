@@ -21,6 +21,14 @@ Never publishes a NaN: an input that is stale, out of order, non-finite or malfo
 dropped and counted; after a gap it resumes bumplessly; a diverged loop commands
 ``safe_voltage``; the margin to the recoverable region of (48) and the end-stop latch are on
 /diagnostics (docs/nodes.md).
+
+A managed (lifecycle) node: ``node.autostart`` (default true) configures and activates it at
+start; deactivate sends ``safe_voltage`` once, then nothing; ``~/reset`` (std_srvs/Trigger)
+clears a latched ERROR or refuses with the reason. The reference is clamped to
+``node.position_limits`` / ``node.velocity_limit``. ros2_control: ``node.joint`` out of a
+multi-joint ``joint_states``, ``node.command_output`` (std_msgs/Float64MultiArray to a
+forward_command_controller), ``node.applied_input: command`` (no valve_applied). All in
+docs/ros2_control.md.
 """
 
 from __future__ import annotations
@@ -190,8 +198,8 @@ class AdaptiveController(LifecycleNode):
                         if st.plain_command and ours else None)
         self.pub_cmd_stamped = (self.create_publisher(JointState, 'valve_command_stamped', qos)
                                 if ours else None)
-        # ros2_control's forward_command_controller subscribes reliably (SystemDefaultsQoS): a
-        # best-effort publisher would match nothing
+        # ros2_control's forward_command_controller subscribes with SystemDefaultsQoS (the
+        # RMW's default reliability): reliable, so that a reader of either kind matches
         self.pub_forward = (self.create_publisher(Float64MultiArray, st.forward_command_topic,
                                                   FORWARD_QOS)
                             if st.command_output != 'pam_control' else None)
