@@ -56,8 +56,8 @@ from pam_control.core.controller import SIGNAL_NAMES, ControllerConfig
 from pam_control.core.registry import controller_node_settings
 from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import resolve_b0
-from pam_control.core.errors import ConfigError
-from pam_control.nodes.lifecycle import guard_change_state, spin
+from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
+                                         start_managed)
 from pam_control.nodes.messages import FORWARD_QOS, LOOP_QOS, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, parameter_overrides, rebuild, usage,
@@ -140,14 +140,7 @@ class AdaptiveController(LifecycleNode):
         self.get_logger().info(f'adaptive_controller: b0 = {self.cfg.b0:.6g}, v_form '
                                f'{self.cfg.v_form}, D term {self.cfg.robust.d_term}, sync '
                                f'{self.settings.sync}')
-        if self.settings.autostart:
-            for step in (self.trigger_configure, self.trigger_activate):
-                if step() != TransitionCallbackReturn.SUCCESS:
-                    raise ConfigError('node.autostart', 'the controller did not configure '
-                                                        'and activate (see the log)')
-        else:
-            self.get_logger().info('node.autostart is false: unconfigured; arm with ros2 '
-                                   'lifecycle set /adaptive_controller configure, then activate')
+        start_managed(self, self.settings.autostart)
 
     # -- lifecycle -----------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -183,9 +176,7 @@ class AdaptiveController(LifecycleNode):
         return response
 
     def _destroy_interfaces(self) -> None:
-        for e in self._entities:
-            {'Publisher': self.destroy_publisher, 'Subscription': self.destroy_subscription,
-             'Timer': self.destroy_timer}[type(e).__name__](e)
+        destroy_entities(self, self._entities)
         self._entities = []
         self.pub_cmd = self.pub_cmd_stamped = self.pub_forward = None
 

@@ -37,8 +37,8 @@ from std_msgs.msg import Float64
 from pam_control.bag_io import stamp_ns
 from pam_control.core.excitation import Excitation, ExcitationConfig
 from pam_control.core.runtime import ExcitationNodeSettings
-from pam_control.core.errors import ConfigError
-from pam_control.nodes.lifecycle import guard_change_state, spin
+from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
+                                         start_managed)
 from pam_control.nodes.messages import JOINT, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, rebuild, usage,
@@ -79,14 +79,7 @@ class ExcitationNode(LifecycleNode):
             f'excitation: {c.form}, {c.amplitude} V around {c.safe_voltage} V, '
             f'{c.f_low}-{c.f_high} Hz, {c.duration} s (ramps {c.ramp_time} s); limits |v| <= '
             f'{c.v_limit} V, |x1| <= {c.position_limit} rad, |x2| <= {c.velocity_limit} rad/s')
-        if self.settings.autostart:
-            for step in (self.trigger_configure, self.trigger_activate):
-                if step() != TransitionCallbackReturn.SUCCESS:
-                    raise ConfigError('node.autostart', 'the excitation did not configure and '
-                                                        'activate (see the log)')
-        else:
-            self.get_logger().info('node.autostart is false: unconfigured; start with ros2 '
-                                   'lifecycle set /excitation configure, then activate')
+        start_managed(self, self.settings.autostart)
 
     # -- lifecycle -----------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -120,9 +113,7 @@ class ExcitationNode(LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        for e in self._entities:
-            {'Publisher': self.destroy_publisher, 'Subscription': self.destroy_subscription,
-             'Timer': self.destroy_timer}[type(e).__name__](e)
+        destroy_entities(self, self._entities)
         self._entities = []
         self.pub_stamped = self.pub_plain = None
         return TransitionCallbackReturn.SUCCESS

@@ -14,6 +14,7 @@ from typing import Any
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -256,3 +257,25 @@ def guard_change_state(node: Any) -> None:
             return response
 
     srv.callback = guarded
+
+
+def start_managed(node: Any, autostart: bool) -> None:
+    """A managed node's ``node.autostart``: configure and activate it now (a ConfigError when
+    either transition fails), or leave it unconfigured and say how to arm it."""
+    name = node.get_name()
+    if autostart:
+        for step in (node.trigger_configure, node.trigger_activate):
+            if step() != TransitionCallbackReturn.SUCCESS:
+                raise ConfigError('node.autostart', f'{name} did not configure and activate '
+                                                    '(see the log)')
+    else:
+        node.get_logger().info(f'node.autostart is false: unconfigured; arm with ros2 lifecycle '
+                               f'set /{name} configure, then activate')
+
+
+def destroy_entities(node: Any, entities: list[Any]) -> None:
+    """Destroy the publishers, subscriptions and timers a managed node made at configure."""
+    destroy = {'Publisher': node.destroy_publisher, 'Subscription': node.destroy_subscription,
+               'Timer': node.destroy_timer}
+    for e in entities:
+        destroy[type(e).__name__](e)
