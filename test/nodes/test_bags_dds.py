@@ -98,8 +98,8 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
     # the bag's time is sim time at 1 ms per step; replayed at rate 0.5 the messages must come
     # 2 ms apart: each interval within 1 ms (median) and 5 ms (95 %) of the schedule on a
     # loaded machine (the collector's receive times jitter too: a median of 0.69 ms was seen),
-    # and no drift: 3000 intervals span 6 s to within 0.1 s (at the wrong rate they would
-    # span 3 s or 12 s)
+    # and no drift: the intervals heard span their schedule to within 0.1 s (3000 of them span
+    # 6 s; at the wrong rate they would span 3 s or 12 s)
     col = dds.Collector(tmp_path)
     try:
         r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
@@ -109,19 +109,24 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
         assert r.returncode == 0, dds.explain(r, tmp_path)
     finally:
         data = col.stop()
-    t = np.array([c[0] for c in data['valve_command']])
-    assert len(t) >= 0.99 * 3001
-    err = np.abs(np.diff(t) - 0.002)
-    assert np.median(err) < 1e-3 and np.quantile(err, 0.95) < 5e-3
-    assert abs((t[-1] - t[0]) - 6.0) < 0.1
     _, msgs = read_bag(lockstep_bag / 'bag', ['valve_command'])
     want = [m.msg.data for m in msgs if m.t_ns >= 9_000_000_000]
+    assert len(want) == 3001
     # the values are the bag's, in its order: the collector's subscription is best effort and
-    # may miss a sample (the first one, right after matching, was seen missing), never reorder
+    # may miss a sample, never reorder. Its head may be missed: --wait-subscribers sees the
+    # replay's side of the match, and the collector's side may come later (20 samples, 40 ms,
+    # were missed so on the CI host). Playback starts at --start all the same: the first value
+    # heard is within the first 0.5 s of wall time (250 samples), and at most 1 % after it is lost
     got = [c[2] for c in data['valve_command']]
     it = iter(want)
     assert all(any(g == w for w in it) for g in got), "not the bag's values in its order"
-    assert got[0] in want[:10]
+    i0 = want.index(got[0])
+    assert i0 < 250, f'the first {i0} samples from --start were not heard'
+    t = np.array([c[0] for c in data['valve_command']])
+    assert len(t) >= 0.99 * (len(want) - i0)
+    err = np.abs(np.diff(t) - 0.002)
+    assert np.median(err) < 1e-3 and np.quantile(err, 0.95) < 5e-3
+    assert abs((t[-1] - t[0]) - 0.002 * (len(want) - 1 - i0)) < 0.1
 
 
 def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
