@@ -24,6 +24,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
   <!-- rosbags is on PyPI only: rosdep installs it with pip -->
   <exec_depend>python3-rosbags-pip</exec_depend>
 

@@ -19,7 +19,7 @@ setup(
     ],
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'rosbags>=0.10',
-                      'tqdm'],
+                      'tqdm', 'pyserial'],
     extras_require={
         'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support', 'scipy',
                  'colcon-common-extensions', 'dask', 'distributed', 'rosdep'],
@@ -48,6 +48,8 @@ setup(
             'loop = pam_control.nodes.loop:main',
             'excitation = pam_control.nodes.excitation:main',
             'pam-identify = pam_control.cli.identify:main',
+            'valve_driver = pam_control.nodes.valve_driver:main',
+            'pam-fake-device = pam_control.cli.fake_device:main',
         ],
     },
 )

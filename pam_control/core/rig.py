@@ -241,7 +241,11 @@ class Encoder:
         """(x1, x2) as the driver reports them at time t; exact when the encoder is off."""
         if not self.q:
             return x1, x2
-        n = self.count(x1)
+        return self.reading(t, self.count(x1))
+
+    def reading(self, t: float, n: int) -> tuple[float, float]:
+        """(x1, x2) from the count n sampled at time t: what a driver computes from a board's
+        counts (valve_driver), and :meth:`sample` from the exact angle."""
         last = self._last
         if last is None:                   # no difference yet: x2 = 0, at rest, as a driver
             self._last = (t, n)            # assumes

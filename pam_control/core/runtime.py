@@ -109,6 +109,39 @@ class PlantSimSettings:
 
 
 @dataclass(frozen=True)
+class DriverSettings(PlantSimSettings):
+    """valve_driver: plant_sim's contract (its settings above; ``physics_rate`` and
+    ``substeps`` are the board's there, unused), and the line to the board (core.driver)."""
+
+    port: str = param('', description='the serial device of the valve board (a udev symlink '
+                                      'such as /dev/pam_valve, or the link pam-fake-device '
+                                      'prints)', read_only=True)
+    baud: int = param(921600, description='the line rate: 921600 keeps one request and its '
+                                          'reply within half a 1 kHz period (docs/protocol.md; a '
+                                          'USB CDC board ignores it)', low=9600, high=12_000_000,
+                      read_only=True)
+    counts_per_rev: int = param(0, description="the encoder's counts per revolution (0: the "
+                                               "scenario's plant.sensor.counts_per_rev)",
+                                low=0, read_only=True)
+    reply_timeout: float = param(0.02, description='no valid reply for this long: ERROR, and '
+                                                   'the safe voltage is sent until a reply and '
+                                                   'then a fresh command come', unit='s',
+                                 low=0.001, high=10.0, read_only=True)
+    exchange_timeout: float = param(0.0, description='how long one request waits for its reply '
+                                                     '(0: 0.8 publish periods; lockstep: '
+                                                     'reply_timeout)', unit='s', low=0.0,
+                                    high=10.0, read_only=True)
+    device_watchdog_timeout: float = param(0.05, description='configured into the board: its '
+                                                             'own watchdog applies safe_voltage '
+                                                             'when no valid SET_VOLTAGE came '
+                                                             'for this long', unit='s',
+                                           low=0.001, high=10.0, read_only=True)
+    reconnect_interval: float = param(0.2, description='a line that is down is reopened at '
+                                                       'most this often', unit='s', low=0.01,
+                                      high=60.0, read_only=True)
+
+
+@dataclass(frozen=True)
 class ControllerNodeSettings:
     """adaptive_controller: input checks, dt clamp, divergence and safe command."""
 

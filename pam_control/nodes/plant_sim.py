@@ -48,19 +48,23 @@ from pam_control.nodes.intra import publisher_count, subscription_count
 class PlantSim(Node):
     """Adapter: parameters, command messages into :class:`PlantLoop`, its state out."""
 
+    NODE_NAME = 'plant_sim'
+    SETTINGS: type[PlantSimSettings] = PlantSimSettings
+    DIAGNOSTIC = ('plant_sim: valve and joint', 'pam_joint_sim')
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('plant_sim', **kwargs)     # kwargs: rclpy Node's
+        super().__init__(self.NODE_NAME, **kwargs)     # kwargs: rclpy Node's
         sc = load_node_scenario(self)
         self._plant_names = declare_record(self, sc.plant, 'plant')
         self.plant_cfg: PlantConfig = rebuild(PlantConfig, self._plant_names, 'plant', {
             n: self.get_parameter(n).value for n in self._plant_names})
-        self._set_names = declare_record(self, PlantSimSettings(), 'node')
-        self.settings: PlantSimSettings = rebuild(PlantSimSettings, self._set_names, 'node', {
+        self._set_names = declare_record(self, self.SETTINGS(), 'node')
+        self.settings: PlantSimSettings = rebuild(self.SETTINGS, self._set_names, 'node', {
             n: self.get_parameter(n).value for n in self._set_names})
         accept_ros_typing(self)
         warn_unknown_parameters(self, known_parameter_names(sc))
-        validated_updates(self, self._set_names, 'node', PlantSimSettings, self._set_settings)
-        self.loop = PlantLoop(self.plant_cfg, self.settings, log=self.get_logger())
+        validated_updates(self, self._set_names, 'node', self.SETTINGS, self._set_settings)
+        self.loop = self._make_loop()
         self._running = True
         #: how the messages between this node and the others of its process travel: 'dds'
         #: (separate processes, or loop --dds-delivery) or 'intra-process' (set by loop)
@@ -97,8 +101,11 @@ class PlantSim(Node):
             self._thread = threading.Thread(target=self._loop, name='plant_loop', daemon=True)
             self._thread.start()
         self.get_logger().info(
-            f'plant_sim: {self.plant_cfg.model} plant, u_M = {self.plant_cfg.u_M} V, mode '
-            f'{s.mode}, scenario {sc.name}')
+            f'{self.NODE_NAME}: {self.plant_cfg.model} plant, u_M = {self.plant_cfg.u_M} V, '
+            f'mode {s.mode}, scenario {sc.name}')
+
+    def _make_loop(self) -> PlantLoop:
+        return PlantLoop(self.plant_cfg, self.settings, log=self.get_logger())
 
     def _set_settings(self, s: PlantSimSettings) -> None:
         self.settings = s
@@ -233,7 +240,8 @@ class PlantSim(Node):
     def _finish(self) -> None:
         """The duration is over: end the process (pam-run waits for it) through the stop
         event of the spin loop, so the other nodes of a composed process close cleanly."""
-        self.get_logger().info(f'plant_sim: simulated {self.loop.t:.3f} s; shutting down')
+        self.get_logger().info(f'{self.NODE_NAME}: {self.loop.t:.3f} s of sim time; shutting '
+                               'down')
         self._running = False
         stop = getattr(self, 'stop_event', None)
         if stop is not None:
@@ -248,7 +256,7 @@ class PlantSim(Node):
         rate = (self.loop.published - n0) / max(now - t0, 1e-9)
         self._diag_prev = (now, self.loop.published)
         level, message, values = self.loop.report(rate)
-        st = DiagnosticStatus(name='plant_sim: valve and joint', hardware_id='pam_joint_sim',
+        st = DiagnosticStatus(name=self.DIAGNOSTIC[0], hardware_id=self.DIAGNOSTIC[1],
                               level=bytes([level]), message=message,
                               values=[KeyValue(key=k, value=v) for k, v in values])
         arr = DiagnosticArray(status=[st])
