@@ -22,8 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
-import select
 import signal
 import sys
 import time
@@ -31,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from pam_control.cli import interruptible
-from pam_control.core.device import FAULTS, PtyLink, ValveBoard
+from pam_control.core.device import FAULTS, DeviceServer, PtyLink, ValveBoard
 from pam_control.core.errors import ConfigError
 from pam_control.core.scenario import load_scenario
 
@@ -79,15 +77,6 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _stats(board: ValveBoard, link: PtyLink, disconnects: int) -> dict[str, Any]:
-    st = board.stats
-    return {'requests': st.requests, 'bad_frames': st.bad_frames, 'applied': st.applied,
-            'watchdog_trips': st.watchdog_trips, 'resets': st.resets,
-            'disconnects': disconnects, 'injected': dict(st.injected),
-            'time_s': board.time_s, 'x1': board.plant.x1, 'applied_voltage': board.plant.u,
-            'path': link.path}
-
-
 @interruptible('pam-fake-device')
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
@@ -102,89 +91,46 @@ def main(argv: list[str] | None = None) -> int:
                            late_s=args.late_s, seed=args.seed)
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    rng = random.Random(args.seed + 1)
     link = PtyLink(args.link)
+    server = DeviceServer(board, link, faults=faults, seed=args.seed,
+                          disconnect_s=args.disconnect_s)
     stop = {'now': False}
 
     def on_term(_sig: int, _frame: Any) -> None:
         stop['now'] = True
     old_term = signal.signal(signal.SIGTERM, on_term)
-    disconnects = 0
     try:
         path = link.open()
         cpr = board.plant_cfg.sensor.counts_per_rev
         print(f'pam-fake-device: {args.link} -> {path} (scenario {sc.name}, '
               f'{"step" if args.step else "wall"} mode, {cpr} counts/rev)', flush=True)
-        stdin = sys.stdin if not sys.stdin.closed and not sys.stdin.isatty() else None
-        stdin_fd = stdin.fileno() if stdin is not None else -1
-        reopen_at: float | None = None
+        stdin_fd = -1 if sys.stdin is None or sys.stdin.closed or sys.stdin.isatty() \
+            else sys.stdin.fileno()
         end = time.monotonic() + args.duration if args.duration > 0.0 else None
-        while not stop['now']:
-            now = time.monotonic()
-            if end is not None and now >= end:
-                break
-            if reopen_at is not None and now >= reopen_at:
-                link.open()
-                board.reader.reset()
-                reopen_at = None
-            waits = [0.1]
-            if not args.step:
-                waits.append(board.next_tick() - now)
-            due = board.next_due()
-            if due is not None:
-                waits.append(due - now)
-            if reopen_at is not None:
-                waits.append(reopen_at - now)
-            fds = [fd for fd in (link.master, stdin_fd) if fd is not None and fd >= 0]
-            try:
-                ready, _, _ = select.select(fds, [], [], max(0.0, min(waits)))
-            except InterruptedError:
+        while not stop['now'] and (end is None or time.monotonic() < end):
+            ready = server.step((stdin_fd,) if stdin_fd >= 0 else ())
+            if not ready:
                 continue
-            if link.master is not None and link.master in ready:
-                data = link.read()
-                if data:
-                    out = board.receive(data)
-                    link.write(out)
-                    for kind, p in faults.items():
-                        if rng.random() < p:
-                            if kind == 'disconnect':
-                                link.close()
-                                disconnects += 1
-                                reopen_at = time.monotonic() + args.disconnect_s
-                            else:
-                                board.inject(kind)
-            if stdin_fd >= 0 and stdin_fd in ready:
-                line = os.read(stdin_fd, 4096).decode(errors='replace')
-                if not line:            # stdin closed: no more commands
-                    stdin_fd = -1
-                for cmd in line.splitlines():
-                    words = cmd.split()
-                    if not words:
-                        continue
-                    if words[0] == 'quit':
-                        stop['now'] = True
-                    elif words[0] == 'stats':
-                        print(json.dumps(_stats(board, link, disconnects)), flush=True)
-                    elif words[0] == 'disconnect':
-                        link.close()
-                        disconnects += 1
-                        board.stats.injected['disconnect'] = \
-                            board.stats.injected.get('disconnect', 0) + 1
-                        reopen_at = time.monotonic() + (float(words[1]) if len(words) > 1
-                                                        else args.disconnect_s)
-                    else:
-                        try:
-                            board.inject(words[0], int(words[1]) if len(words) > 1 else 1)
-                        except ValueError as e:
-                            print(f'pam-fake-device: {e}', file=sys.stderr, flush=True)
-            board.tick(time.monotonic())
-            if link.master is not None:
-                link.write(board.due())
+            text = os.read(stdin_fd, 4096).decode(errors='replace')
+            if not text:            # stdin closed: no more commands
+                stdin_fd = -1
+            for cmd in text.splitlines():
+                word = cmd.split()[:1]
+                if word == ['quit']:
+                    stop['now'] = True
+                elif word == ['stats']:
+                    print(json.dumps(server.stats()), flush=True)
+                elif word:
+                    try:
+                        server.command(cmd)
+                    except ValueError as e:
+                        print(f'pam-fake-device: {e}', file=sys.stderr, flush=True)
     finally:
         signal.signal(signal.SIGTERM, old_term)
         link.remove()
+        server.close()
         if args.stats is not None:
-            args.stats.write_text(json.dumps(_stats(board, link, disconnects), indent=2))
+            args.stats.write_text(json.dumps(server.stats(), indent=2))
     return 0
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
+import select
 import math
 import os
 import random
@@ -338,3 +339,114 @@ class PtyLink:
             except OSError:
                 return
             view = view[n:]
+
+
+class DeviceServer:
+    """The board's main loop: its line (a :class:`PtyLink`), its ticks, late replies, random
+    faults (``faults``: kind -> probability per request) and commands (:meth:`command`, from
+    any thread: a fault ``KIND [N]``, ``disconnect [S]``). pam-fake-device runs it; a test runs
+    it on a thread."""
+
+    def __init__(self, board: ValveBoard, link: PtyLink, *, faults: dict[str, float] | None
+                 = None, seed: int = 0, disconnect_s: float = 0.5) -> None:
+        self.board, self.link = board, link
+        self.faults = dict(faults or {})
+        self._rng = random.Random(seed + 1)
+        self.disconnect_s = disconnect_s
+        self.disconnects = 0
+        self._reopen_at: float | None = None
+        self._commands: list[str] = []
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+
+    def command(self, line: str) -> None:
+        """Queue a command (thread-safe); ValueError for an unknown one, at once."""
+        words = line.split()
+        if not words:
+            return
+        if words[0] != 'disconnect':
+            if words[0] not in FAULTS:
+                raise ValueError(f'unknown fault {words[0]!r}; known: {", ".join(FAULTS)}')
+            if len(words) > 1 and (not words[1].isdigit() or int(words[1]) < 1):
+                raise ValueError(f'{line!r}: KIND [N] with N >= 1')
+        self._commands.append(line)
+        os.write(self._wake_w, b'x')
+
+    def disconnect(self, seconds: float | None = None) -> None:
+        self.link.close()
+        self.disconnects += 1
+        self.board.stats.injected['disconnect'] = self.board.stats.injected.get(
+            'disconnect', 0) + 1
+        self._reopen_at = time.monotonic() + (self.disconnect_s if seconds is None
+                                              else seconds)
+
+    def _run_commands(self) -> None:
+        while self._commands:
+            words = self._commands.pop(0).split()
+            if words[0] == 'disconnect':
+                self.disconnect(float(words[1]) if len(words) > 1 else None)
+            else:
+                self.board.inject(words[0], int(words[1]) if len(words) > 1 else 1)
+
+    def step(self, extra_fds: tuple[int, ...] = (), timeout: float = 0.1) -> list[int]:
+        """One pass: wait for bytes, a tick, a late reply or a command (at most timeout [s]);
+        serve them. Returns which of extra_fds are readable."""
+        board, link = self.board, self.link
+        now = time.monotonic()
+        if self._reopen_at is not None and now >= self._reopen_at:
+            link.open()
+            board.reader.reset()
+            self._reopen_at = None
+        waits = [timeout]
+        if not board.step_mode:
+            waits.append(board.next_tick() - now)
+        due = board.next_due()
+        if due is not None:
+            waits.append(due - now)
+        if self._reopen_at is not None:
+            waits.append(self._reopen_at - now)
+        fds = [fd for fd in (link.master, self._wake_r, *extra_fds) if fd is not None]
+        try:
+            ready, _, _ = select.select(fds, [], [], max(0.0, min(waits)))
+        except InterruptedError:
+            ready = []
+        if self._wake_r in ready:
+            try:
+                os.read(self._wake_r, 4096)
+            except BlockingIOError:
+                pass
+        self._run_commands()
+        if link.master is not None and link.master in ready:
+            data = link.read()
+            if data:
+                link.write(board.receive(data))
+                for kind, p in self.faults.items():
+                    if self._rng.random() < p:
+                        if kind == 'disconnect':
+                            self.disconnect()
+                        else:
+                            board.inject(kind)
+        board.tick(time.monotonic())
+        if link.master is not None:
+            link.write(board.due())
+        return [fd for fd in extra_fds if fd in ready]
+
+    def serve(self, running: Callable[[], bool]) -> None:
+        """:meth:`step` until ``running()`` is false."""
+        while running():
+            self.step()
+
+    def close(self) -> None:
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def stats(self) -> dict[str, object]:
+        st = self.board.stats
+        return {'requests': st.requests, 'bad_frames': st.bad_frames, 'applied': st.applied,
+                'watchdog_trips': st.watchdog_trips, 'resets': st.resets,
+                'disconnects': self.disconnects, 'injected': dict(st.injected),
+                'time_s': self.board.time_s, 'x1': self.board.plant.x1,
+                'applied_voltage': self.board.plant.u, 'path': self.link.path}

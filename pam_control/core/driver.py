@@ -47,6 +47,7 @@ class Reading:
     time_s: float         # the board's time [s], unwrapped
     status: int           # core.protocol's status flags
     bad_frames: int       # frames the board has dropped (wrapping u16)
+    seq: int = 0          # the request it answers
 
 
 class ValveBackend(abc.ABC):
@@ -168,7 +169,7 @@ class SerialBackend(ValveBackend):
         self._last_us = m.time_us
         return Reading(count=m.count, applied=m.applied,
                        time_s=1e-6 * (m.time_us + (self._time_wraps << 32)), status=m.status,
-                       bad_frames=m.bad_frames)
+                       bad_frames=m.bad_frames, seq=m.seq)
 
     def _next_seq(self) -> int:
         self._seq = (self._seq + 1) & 0xFFFF
@@ -225,6 +226,11 @@ class DriverLoop(PlantLoop):
         self.error = ''                 # why the link is in ERROR ('' when it is not)
 
     # -- the line ----------------------------------------------------------------------------
+    @property
+    def _slow_timeout(self) -> float:
+        """How long CONFIGURE and a read outside the loop wait for their reply [s]."""
+        return min(max(self.settings.reply_timeout, 0.05), 0.5)
+
     def connect(self) -> bool:
         """Open and configure the line if it is down and an attempt is due. True when up."""
         if self.link_up:
@@ -237,7 +243,7 @@ class DriverLoop(PlantLoop):
         try:
             self.backend.connect()
             r = self.backend.configure(s.safe_voltage, s.device_watchdog_timeout, self.u_M,
-                                       max(s.reply_timeout, 0.05))
+                                       self._slow_timeout)
         except BackendError as e:
             self.backend.close()
             self._set_error(f'line down: {e}')
@@ -315,7 +321,7 @@ class DriverLoop(PlantLoop):
                           'voltage until a fresh command)')
             try:
                 r2 = self.backend.configure(s.safe_voltage, s.device_watchdog_timeout,
-                                            self.u_M, max(s.reply_timeout, 0.05))
+                                            self.u_M, self._slow_timeout)
             except BackendError:
                 return False
             self._hold_safe()
@@ -365,7 +371,7 @@ class DriverLoop(PlantLoop):
         """Before the loop: connect and read until a reading comes (at most timeout [s])."""
         end = self._clock() + timeout
         while self._clock() < end:
-            if self.connect() and self._exchange(None, max(self.settings.reply_timeout, 0.05)):
+            if self.connect() and self._exchange(None, self._slow_timeout):
                 return True
             time.sleep(0.01)
         return False
