@@ -50,6 +50,7 @@ setup(
             'pam-identify = pam_control.cli.identify:main',
             'valve_driver = pam_control.nodes.valve_driver:main',
             'pam-fake-device = pam_control.cli.fake_device:main',
+            'pam-check-driver = pam_control.cli.check_driver:main',
         ],
     },
 )

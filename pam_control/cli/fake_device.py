@@ -14,7 +14,8 @@ Faults, on command: a line on stdin ``KIND [N]`` injects N of a kind (crc, drop,
 crc_in, reset, disconnect); ``stats`` prints the board's counts as JSON; ``quit`` ends. At random:
 ``--faults crc=0.01,drop=0.005`` injects each kind with that probability per request.
 
-Exit 0 at SIGINT, SIGTERM, ``quit`` or the end of ``--duration``; 2 on a bad option.
+Exit 0 at SIGINT, SIGTERM, ``quit`` or the end of ``--duration`` (the link removed); 2 on a
+bad option.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     def on_term(_sig: int, _frame: Any) -> None:
         stop['now'] = True
     old_term = signal.signal(signal.SIGTERM, on_term)
+    old_int = signal.signal(signal.SIGINT, on_term)       # a server's normal stop: exit 0
     try:
         path = link.open()
         cpr = board.plant_cfg.sensor.counts_per_rev
@@ -127,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                         print(f'pam-fake-device: {e}', file=sys.stderr, flush=True)
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
         link.remove()
         server.close()
         if args.stats is not None:

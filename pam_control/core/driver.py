@@ -224,6 +224,9 @@ class DriverLoop(PlantLoop):
         self._window_faults = 0
         self._faults_seen = 0
         self.error = ''                 # why the link is in ERROR ('' when it is not)
+        self._waiting_logged = True     # PlantLoop's "the joint rests" is not a board's
+        self.log.info('waiting for the first command; the board holds its safe voltage until '
+                      'then')
 
     # -- the line ----------------------------------------------------------------------------
     @property
