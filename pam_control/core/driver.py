@@ -224,6 +224,7 @@ class DriverLoop(PlantLoop):
         self._window_faults = 0
         self._faults_seen = 0
         self.error = ''                 # why the link is in ERROR ('' when it is not)
+        self._window_error = ''         # the last error of the report window
         self._waiting_logged = True     # PlantLoop's "the joint rests" is not a board's
         self.log.info('waiting for the first command; the board holds its safe voltage until '
                       'then')
@@ -278,7 +279,7 @@ class DriverLoop(PlantLoop):
     def _set_error(self, why: str) -> None:
         if why != self.error:
             self.log.error(f'valve_driver: {why}')
-        self.error = why
+        self.error = self._window_error = why
 
     def _got(self, r: Reading) -> None:
         """A valid reply."""
@@ -417,6 +418,7 @@ class DriverLoop(PlantLoop):
         f = self.faults()
         total = sum(v for k, v in f.items() if k not in ('reconnects', 'device_bad_frames'))
         new, self._faults_seen = total - self._faults_seen, total
+        window_error, self._window_error = self._window_error, ''
         values = [(k, v) for k, v in values if k not in ('sim_time_s',)]
         values += [('link', 'down' if not self.link_up else
                     ('no replies' if self.link_lost else 'up')),
@@ -427,6 +429,8 @@ class DriverLoop(PlantLoop):
         values += [(k, str(v)) for k, v in f.items()]
         if self.error:
             level, message = 2, self.error
+        elif window_error:              # an error the window saw, already recovered from
+            level, message = 2, f'{window_error} (recovered)'
         elif new and level < 1:
             level, message = 1, f'{new} line faults in the last report window'
         elif self._device_tripped and level < 1:

@@ -20,10 +20,11 @@ import dds
 pytestmark = pytest.mark.dds
 
 
-def start_device(tmp_path, *args: str) -> tuple[subprocess.Popen, str]:
-    """pam-fake-device on rig_sin (its stdin takes the fault commands); the link's path."""
+def start_device(tmp_path, *args: str, scenario: str = 'rig_sin'
+                 ) -> tuple[subprocess.Popen, str]:
+    """pam-fake-device (its stdin takes the fault commands); the link's path."""
     link = str(tmp_path / 'valve')
-    p = subprocess.Popen([sys.executable, '-m', 'pam_control.cli.fake_device', 'rig_sin',
+    p = subprocess.Popen([sys.executable, '-m', 'pam_control.cli.fake_device', scenario,
                           '--link', link, '--stats', str(tmp_path / 'device.json'), *args],
                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                          stderr=(tmp_path / 'device.log').open('wb'), env=dds.env(),
@@ -79,3 +80,131 @@ def test_lockstep_through_the_emulated_board_equals_the_offline_rig_run(tmp_path
     np.testing.assert_array_equal(np.round(x1 / q), np.round(off['x1_measured'][k] / q))
     np.testing.assert_allclose([got[t][1] for t in t_off[k]], off['x2_measured'][k], rtol=0,
                                atol=1e-9)
+
+
+def check_driver(tmp_path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'pam_control.cli.check_driver',
+                           '--json', str(tmp_path / 'check.json'), '--timeout', '60', *extra],
+                          env=dds.env(), capture_output=True, text=True, timeout=240)
+
+
+def failed(tmp_path) -> set[str]:
+    return {c['name'] for c in json.loads((tmp_path / 'check.json').read_text())['checks']
+            if not c['ok']}
+
+
+def test_check_driver_passes_plant_sim(tmp_path):
+    # margins of a loaded machine: the delay's p99 within 20 periods of 5 ms
+    params = {'plant_sim': {'scenario': 'case1_sin', 'node.publish_rate': 200.0,
+                            'node.physics_rate': 1000.0}}
+    p = dds.start_node('plant_sim', params, tmp_path)
+    try:
+        r = check_driver(tmp_path, '--max-voltage', '0.3', '--max-delay-periods', '20')
+    finally:
+        dds.stop(p)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert '8 of 8 checks passed' in r.stdout and failed(tmp_path) == set()
+
+
+def test_check_driver_passes_valve_driver_and_the_emulated_board(tmp_path):
+    # rig_step: a constant load the joint settles under, at rest on its friction
+    dev, link = start_device(tmp_path, scenario='rig_step')
+    params = {'valve_driver': {'scenario': 'rig_step', 'node.port': link,
+                               'node.publish_rate': 200.0}}
+    p = dds.start_node('valve_driver', params, tmp_path)
+    try:
+        time.sleep(2.0)
+        r = check_driver(tmp_path, '--max-voltage', '0.5', '--max-delay-periods', '20')
+    finally:
+        dds.stop(p)
+        stop_device(dev)
+    assert r.returncode == 0, r.stdout + r.stderr + dds.explain(tmp_path)
+    assert failed(tmp_path) == set()
+
+
+@pytest.mark.parametrize('publish_applied', [False, True], ids=['no-applied', 'applied'])
+def test_check_driver_fails_a_broken_driver_naming_each_check(tmp_path, publish_applied):
+    from pathlib import Path
+    helper = Path(__file__).resolve().parents[1] / 'helpers' / 'broken_driver.py'
+    p = subprocess.Popen([sys.executable, str(helper),
+                          *(['--publish-applied'] if publish_applied else [])],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dds.env(),
+                         start_new_session=True, text=True)
+    try:
+        assert 'broken driver ready' in p.stdout.readline()
+        r = check_driver(tmp_path, '--max-voltage', '0.5')
+    finally:
+        dds.stop(p)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert failed(tmp_path) == {'applied', 'delay', 'old command', 'out of order', 'watchdog'}
+    assert 'FAILED: applied, delay, old command, out of order, watchdog' in r.stdout
+    if publish_applied:      # seen applied, not only unverifiable
+        assert 'a command 0.2 s old was applied' in r.stdout
+        assert 'still the last command' in r.stdout
+
+
+def test_check_driver_refuses_without_max_voltage_or_a_still_joint(tmp_path):
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.check_driver'], env=dds.env(),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3 and '--max-voltage is missing' in r.stderr
+    # plant_sim integrating from the start at the safe voltage: case1's plant drifts away
+    params = {'plant_sim': {'scenario': 'case1_sin', 'node.publish_rate': 200.0,
+                            'node.hold_until_command': False}}
+    p = dds.start_node('plant_sim', params, tmp_path)
+    try:
+        time.sleep(1.0)
+        r = check_driver(tmp_path, '--max-voltage', '0.3')
+    finally:
+        dds.stop(p)
+    assert r.returncode == 3, r.stdout + r.stderr
+    assert 'refusing to run: the joint is not still' in r.stderr
+
+
+def test_each_fault_over_dds_is_counted_and_the_loop_recovers(tmp_path):
+    # the closed loop in wall mode at 200 Hz through the emulated board; each fault injected
+    # in turn on the board's stdin; /diagnostics counts each, and the loop goes on (after the
+    # disconnect: joint_states again, and commands applied again, without a restart)
+    dev, link = start_device(tmp_path)
+    params = {'/**': {'scenario': 'rig_sin'},
+              'valve_driver': {'node.port': link, 'node.publish_rate': 200.0,
+                               'node.reconnect_interval': 0.1,
+                               'node.stats_file': str(tmp_path / 'stats.json')},
+              'reference': {'node.start': 'now'}}
+    col = dds.Collector(tmp_path, topics=['joint_states', 'diagnostics', 'valve_applied'])
+    procs = [dds.start_node('valve_driver', params, tmp_path),
+             dds.start_node('adaptive_controller', params, tmp_path),
+             dds.start_node('reference', params, tmp_path)]
+    marks = {}
+    try:
+        assert dds.wait_for(lambda: col.count('joint_states') > 400, 90), dds.explain(tmp_path)
+        for kind in ('crc 20', 'drop 20', 'late 20', 'garbage 20', 'crc_in 20', 'reset',
+                     'disconnect 0.5'):
+            marks[kind.split()[0]] = time.monotonic()   # the collector's clock
+            dev.stdin.write(kind + '\n')
+            dev.stdin.flush()
+            time.sleep(2.0)
+        time.sleep(2.0)
+        alive = [p.poll() is None for p in procs]
+    finally:
+        data = col.stop()
+        dds.stop(*procs)
+        stop_device(dev)
+    assert all(alive), dds.explain(tmp_path)
+    diags = [d for d in data['diagnostics'] if d[2] == 'valve_driver: valve board']
+    last = diags[-1][5]
+    assert int(last['bad_frames']) >= 20 and int(last['missed_replies']) >= 20, last
+    assert int(last['stale_replies']) >= 10 and int(last['device_bad_frames']) >= 20, last
+    assert last['device_resets'] == '1' and last['disconnects'] == '1', last
+    assert last['reconnects'] == '1' and last['link'] == 'up', last
+    # each fault's ERROR reaches /diagnostics, though the report after it may find it over
+    assert any(d[3] == 2 and 'line down' in d[4] for d in diags), 'no ERROR at the cut'
+    assert sum(d[3] == 2 and 'no valid reply' in d[4] for d in diags) >= 3
+    # after the disconnect: joint states again within 1 s of the board's return (0.5 s)
+    back = marks['disconnect'] + 0.5
+    js = [r[0] for r in data['joint_states'] if r[0] > back]
+    assert js and js[0] - back < 1.0, js[:3]
+    # ... and the controller's commands applied again (the applied voltage moves)
+    late = {round(r[2], 6) for r in data['valve_applied'] if r[0] > back + 1.0}
+    assert len(late) > 10
+    board = json.loads((tmp_path / 'device.json').read_text())
+    assert board['disconnects'] == 1 and board['resets'] == 1
