@@ -40,7 +40,8 @@ REPO = Path(__file__).resolve().parents[1]
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 EXECUTABLES = {'adaptive_controller', 'excitation', 'loop', 'pam-identify', 'pam-montecarlo',
                'pam-report', 'pam-reproduce',
-               'pam-run', 'pam-sim', 'plant_sim', 'recorder', 'reference', 'replay'}
+               'pam-run', 'pam-sim', 'plant_sim', 'recorder', 'reference', 'replay',
+               'valve_driver', 'pam-fake-device', 'pam-check-driver'}
 
 
 def sh(cmd: list[str], *, env: dict[str, str], cwd: Path, timeout: float = 600.0
@@ -161,6 +162,36 @@ def close_the_loop(bindir: Path, share: Path, env: dict[str, str], out: Path) ->
     assert 'Traceback' not in dds.explain(out)
 
 
+def drive_a_board(bindir: Path, env: dict[str, str], out: Path) -> None:
+    """The installed valve_driver on the installed pam-fake-device (rig_step, its joint at
+    rest under a constant load), checked by the installed pam-check-driver; SIGINT ends both
+    cleanly and the emulator removes its link."""
+    out.mkdir(parents=True, exist_ok=True)
+    link = out / 'valve'
+    procs = {'pam-fake-device': start([str(bindir / 'pam-fake-device'), 'rig_step', '--link',
+                                       str(link)], env, out, out / 'pam-fake-device.log')}
+    try:
+        assert dds.wait_for(link.is_symlink, 60), dds.explain(out)
+        procs['valve_driver'] = start([str(bindir / 'valve_driver'), '--ros-args', '-p',
+                                       'scenario:=rig_step', '-p', f'node.port:={link}', '-p',
+                                       'node.publish_rate:=200.0'], env, out,
+                                      out / 'valve_driver.log')
+        time.sleep(2.0)
+        r = sh([str(bindir / 'pam-check-driver'), '--max-voltage', '0.5', '--timeout', '60',
+                '--max-delay-periods', '20'], env=env, cwd=out, timeout=300)
+        assert '8 of 8 checks passed' in r.stdout, r.stdout
+        for p in procs.values():
+            assert p.poll() is None, dds.explain(out)
+            os.killpg(p.pid, signal.SIGINT)
+        for n, p in procs.items():
+            assert p.wait(timeout=60) == 0, (n, dds.explain(out))
+    finally:
+        dds.stop(*procs.values())
+    assert 'board configured' in (out / 'valve_driver.log').read_text()
+    assert not link.is_symlink()
+    assert 'Traceback' not in dds.explain(out)
+
+
 def arm_by_hand(bindir: Path, env: dict[str, str], out: Path) -> None:
     """The installed controller as a managed node: started with node.autostart false it waits
     unconfigured; configure, activate and deactivate through the lifecycle services (what ros2
@@ -226,7 +257,7 @@ def test_wheel(venv, tmp_path):
         assert (work / 'report2' / 'metrics.json').exists()
         sh([str(b / 'replay'), 'run/bag', '--rate', '20', '--topics', 'joint_states'],
            env=env, cwd=work)
-        for name in (*NODES, 'excitation'):
+        for name in (*NODES, 'excitation', 'valve_driver'):
             text = sh([str(b / name), '--help'], env=env, cwd=work).stdout
             assert 'Parameters' in text and 'usage: ros2 run pam_control' in text, text
         assert 'one process' in sh([str(b / 'loop'), '--help'], env=env, cwd=work).stdout
@@ -279,6 +310,7 @@ def test_colcon_workspace(venv, tmp_path, symlink):
     close_the_loop(bindir, share, senv, out / 'loop')
     if not symlink:
         arm_by_hand(bindir, senv, out / 'armed')
+    drive_a_board(bindir, senv, out / 'board')
 
     # every executable, as ros2 run starts it, then SIGINT
     runs = out / 'each'

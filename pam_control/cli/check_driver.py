@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
               '|voltage| the rig may take while the checks command it)', file=sys.stderr)
         return 3
     if not (math.isfinite(args.max_voltage) and args.max_voltage > 0.0):
-        raise ConfigError(f'--max-voltage {args.max_voltage}: a positive voltage')
+        raise ConfigError('--max-voltage', f'{args.max_voltage}: a positive voltage')
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     rclpy.init(args=None)

@@ -40,14 +40,14 @@ def _faults(spec: str) -> dict[str, float]:
     for part in filter(None, (p.strip() for p in spec.split(','))):
         kind, sep, p = part.partition('=')
         if not sep or kind not in FAULTS:
-            raise ConfigError(f'--faults {part!r}: KIND=PROBABILITY with KIND one of '
+            raise ConfigError('--faults', f'{part!r}: KIND=PROBABILITY with KIND one of '
                               f'{", ".join(FAULTS)}')
         try:
             prob = float(p)
         except ValueError:
             prob = -1.0
         if not 0.0 <= prob <= 1.0:
-            raise ConfigError(f'--faults {part!r}: a probability in [0, 1]')
+            raise ConfigError('--faults', f'{part!r}: a probability in [0, 1]')
         out[kind] = prob
     return out
 
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     faults = _faults(args.faults)
     if args.rate <= 0.0 or args.late_s < 0.0 or args.disconnect_s < 0.0:
-        raise ConfigError('--rate must be > 0, --late-s and --disconnect-s >= 0')
+        raise ConfigError('', '--rate must be > 0, --late-s and --disconnect-s >= 0')
     sc = load_scenario(args.scenario, args.set)
     try:
         board = ValveBoard(sc.plant, control_rate=sc.sim.control_rate,
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                            step_mode=args.step, counts_per_rev=args.counts_per_rev,
                            late_s=args.late_s, seed=args.seed)
     except ValueError as e:
-        raise ConfigError(str(e)) from None
+        raise ConfigError('', str(e)) from None
     link = PtyLink(args.link)
     server = DeviceServer(board, link, faults=faults, seed=args.seed,
                           disconnect_s=args.disconnect_s)
@@ -121,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                 if word == ['quit']:
                     stop['now'] = True
                 elif word == ['stats']:
+                    server.run_commands()       # the commands before it, first
                     print(json.dumps(server.stats()), flush=True)
                 elif word:
                     try:

@@ -102,7 +102,9 @@ class ValveBoard:
         self.reader = proto.FrameReader()
         self.stats = BoardStats()
         self.record = record
-        self.applied_log: list[float] = []          # every voltage a SET applied
+        #: record: every voltage applied, when (monotonic) and why: 'set' (a SET_VOLTAGE),
+        #: 'watchdog' (its safe voltage), 'boot' (a reset's default safe voltage)
+        self.applied_log: list[tuple[float, str, float]] = []
         self.sent: dict[int, proto.State] = {}      # seq -> the last state sent with it
         self._faults: dict[str, int] = {}
         self._late: list[tuple[float, int, bytes]] = []     # (due, n, frame)
@@ -136,6 +138,8 @@ class ValveBoard:
         if kind == 'reset':
             self.stats.resets += 1
             self._boot()
+            if self.record:
+                self.applied_log.append((self._clock(), 'boot', self.plant.u))
         elif kind != 'disconnect':
             self._faults[kind] = self._faults.get(kind, 0) + n
 
@@ -226,7 +230,7 @@ class ValveBoard:
             self._last_set = self._clock()
             self.stats.applied += 1
             if self.record:
-                self.applied_log.append(m.voltage)
+                self.applied_log.append((self._clock(), 'set', m.voltage))
             if self.step_mode:
                 self._step()
             return self.state(m.seq)
@@ -253,6 +257,8 @@ class ValveBoard:
             self.tripped = True
             self.stats.watchdog_trips += 1
             self._apply_safe()
+            if self.record:
+                self.applied_log.append((now, 'watchdog', self.plant.u))
         target = now - self._t0
         if target - self.time_s > 0.1:       # far behind (a stall): do not catch up
             self._t0 = now - self.time_s
@@ -380,7 +386,8 @@ class DeviceServer:
         self._reopen_at = time.monotonic() + (self.disconnect_s if seconds is None
                                               else seconds)
 
-    def _run_commands(self) -> None:
+    def run_commands(self) -> None:
+        """Run the queued commands now (the loop runs them at each step)."""
         while self._commands:
             words = self._commands.pop(0).split()
             if words[0] == 'disconnect':
@@ -415,7 +422,7 @@ class DeviceServer:
                 os.read(self._wake_r, 4096)
             except BlockingIOError:
                 pass
-        self._run_commands()
+        self.run_commands()
         if link.master is not None and link.master in ready:
             data = link.read()
             if data:

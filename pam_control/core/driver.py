@@ -28,6 +28,7 @@ from typing import Any
 
 from pam_control.core import protocol as proto
 from pam_control.core.control_loop import Log
+from pam_control.core.errors import ConfigError
 from pam_control.core.model import PlantConfig
 from pam_control.core.plant_loop import PlantLoop
 from pam_control.core.rig import Encoder
@@ -204,8 +205,9 @@ class DriverLoop(PlantLoop):
         self.settings: DriverSettings = settings
         cpr = settings.counts_per_rev or plant_cfg.sensor.counts_per_rev
         if cpr <= 0:
-            raise ValueError('valve_driver: node.counts_per_rev is 0 and the scenario has no '
-                             "encoder (plant.sensor.counts_per_rev): set the board's counts")
+            raise ValueError('counts_per_rev is 0 and the scenario has no encoder '
+                             "(plant.sensor.counts_per_rev): set the board's counts per "
+                             'revolution')
         self.encoder = Encoder(dataclasses.replace(plant_cfg.sensor, counts_per_rev=cpr))
         self.valve = None               # the valve is the board's
         self.backend = backend
@@ -219,6 +221,7 @@ class DriverLoop(PlantLoop):
         self._safe_since = -math.inf    # commands accepted before this are not resumed
         self._sent_stamp = 0            # the stamp of the command last sent
         self.disconnects = self.reconnects = self.device_resets = 0
+        self.connect_attempts = 0
         self.device_watchdog_trips = self.reply_losses = 0
         self._device_tripped = False
         self._window_faults = 0
@@ -243,6 +246,7 @@ class DriverLoop(PlantLoop):
         if now < self._next_connect:
             return False
         self._next_connect = now + self.settings.reconnect_interval
+        self.connect_attempts += 1
         s = self.settings
         try:
             self.backend.connect()
@@ -256,6 +260,15 @@ class DriverLoop(PlantLoop):
             self.backend.close()
             self._set_error(f'{self.backend.describe()}: the board did not answer CONFIGURE')
             return False
+        lockstep = s.mode == 'lockstep'
+        if lockstep != bool(r.status & proto.STEP_MODE):
+            self.backend.close()
+            raise ConfigError(
+                'node.mode', f'{s.mode}: the board on {self.backend.describe()} is '
+                + ('not in step mode (lockstep needs one period per command: '
+                   'pam-fake-device --step)' if lockstep else
+                   'in step mode (it integrates one period per request: wall mode needs a '
+                   'board on its own clock; drop --step)'))
         was_down = bool(self.error) or self.disconnects
         self.link_up, self.link_lost = True, False
         self._last_reply = self._clock()
@@ -408,6 +421,7 @@ class DriverLoop(PlantLoop):
         """Every fault counted: the line's (backend), the link's and the board's."""
         c = dict(self.backend.counters)
         c.update(disconnects=self.disconnects, reconnects=self.reconnects,
+                 connect_attempts=self.connect_attempts,
                  device_resets=self.device_resets, reply_losses=self.reply_losses,
                  device_watchdog_trips=self.device_watchdog_trips,
                  device_bad_frames=self.reading.bad_frames if self.reading else 0)
@@ -416,7 +430,8 @@ class DriverLoop(PlantLoop):
     def report(self, publish_rate: float) -> tuple[int, str, list[tuple[str, str]]]:
         level, message, values = super().report(publish_rate)
         f = self.faults()
-        total = sum(v for k, v in f.items() if k not in ('reconnects', 'device_bad_frames'))
+        total = sum(v for k, v in f.items()
+                    if k not in ('reconnects', 'connect_attempts', 'device_bad_frames'))
         new, self._faults_seen = total - self._faults_seen, total
         window_error, self._window_error = self._window_error, ''
         values = [(k, v) for k, v in values if k not in ('sim_time_s',)]

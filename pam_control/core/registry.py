@@ -11,7 +11,8 @@ from typing import Any, NamedTuple
 
 from pam_control.core.limits import joint_limits
 from pam_control.core.params import walk
-from pam_control.core.runtime import (ControllerNodeSettings, ExcitationNodeSettings,
+from pam_control.core.runtime import (ControllerNodeSettings, DriverSettings,
+                                      ExcitationNodeSettings,
                                       PlantSimSettings, ReferenceNodeSettings)
 from pam_control.core.scenario import Scenario
 
@@ -80,6 +81,8 @@ def node_records(sc: Scenario) -> dict[str, list[tuple[Any, str]]]:
                                 (controller_node_settings(sc), 'node')],
         'reference': [(sc.reference, 'reference'), (reference_node_settings(sc), 'node')],
         'excitation': [(sc.excitation, 'excitation'), (ExcitationNodeSettings(), 'node')],
+        # plant_sim's contract; of the plant only u_M and the sensor are used (core.driver)
+        'valve_driver': [(sc.plant, 'plant'), (DriverSettings(), 'node')],
     }
 
 

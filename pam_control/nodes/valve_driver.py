@@ -46,13 +46,13 @@ class ValveDriver(PlantSim):
         backend = self._backend
         if backend is None:
             if not s.port:
-                raise ConfigError('node.port: the serial device of the valve board is required '
+                raise ConfigError('node.port', 'the serial device of the valve board is required '
                                   '(e.g. -p node.port:=/dev/pam_valve)')
             backend = SerialBackend(s.port, s.baud)
         try:
             return DriverLoop(self.plant_cfg, s, backend, log=self.get_logger())
         except ValueError as e:
-            raise ConfigError(str(e)) from None
+            raise ConfigError('node.counts_per_rev', str(e)) from None
 
     def _publish(self, stamp_s: float | None) -> None:
         lp: DriverLoop = self.loop          # type: ignore[assignment]

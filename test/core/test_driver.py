@@ -92,7 +92,7 @@ def test_no_bad_frame_is_applied_or_reported_over_10000_faults(tmp_path, sc):
     injected = dev.board.stats.injected
     assert sum(injected.values()) >= 10_000, injected
     sent = set(backend.sent)
-    assert set(dev.board.applied_log) <= sent
+    assert {v for _, why, v in dev.board.applied_log if why == 'set'} <= sent
     assert len(dev.board.applied_log) > 10_000
     for r in backend.readings:
         s = dev.board.sent[r.seq]
@@ -197,6 +197,9 @@ def test_a_disconnect_is_an_error_then_recovered_without_a_restart(tmp_path, sc)
     finally:
         dev.close()
     assert lp.disconnects == 1 and lp.reconnects == 1, lp.faults()
+    # reopened at a bounded rate: one attempt per reconnect_interval (0.05 s) of the 0.3 s cut,
+    # the first one at start
+    assert 2 <= lp.connect_attempts <= 1 + 0.3 / 0.05 + 2, lp.connect_attempts
     assert seen['down'] - seen['cut'] < 0.2
     # the board comes back at 0.6 s: the driver is up within the reconnect interval, and the
     # loop resumes (a reading at the commanded voltage) within 1 s
@@ -240,3 +243,16 @@ def test_a_driver_without_a_port_or_encoder_is_refused(tmp_path, sc):
     assert not lp.initial_reading(0.2)
     assert 'line down' in lp.error and 'none' in lp.error
     assert dataclasses.replace(lp.settings).reconnect_interval == 0.05
+
+
+@pytest.mark.parametrize('step', [False, True])
+def test_a_board_in_the_wrong_mode_is_a_configuration_error(tmp_path, sc, step):
+    from pam_control.core.errors import ConfigError
+    dev = Board(tmp_path, step=step)
+    s = DriverSettings(port=dev.path, mode='wall' if step else 'lockstep')
+    lp = DriverLoop(sc.plant, s, SerialBackend(dev.path))
+    try:
+        with pytest.raises(ConfigError, match='step mode'):
+            lp.initial_reading(2.0)
+    finally:
+        dev.close()
