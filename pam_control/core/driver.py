@@ -224,9 +224,11 @@ class DriverLoop(PlantLoop):
         self.connect_attempts = 0
         self.device_watchdog_trips = self.reply_losses = 0
         self._device_tripped = False
-        self._window_faults = 0
         self._faults_seen = 0
         self.error = ''                 # why the link is in ERROR ('' when it is not)
+        self._ever_up = False           # connected once: a later connect is a reconnect
+        self._board_configured = False  # the board's CONFIGURED flag, as last seen
+        self.lockstep_lost = 0          # lockstep: steps whose reply was lost (read again)
         self._window_error = ''         # the last error of the report window
         self._waiting_logged = True     # PlantLoop's "the joint rests" is not a board's
         self.log.info('waiting for the first command; the board holds its safe voltage until '
@@ -269,7 +271,8 @@ class DriverLoop(PlantLoop):
                    'pam-fake-device --step)' if lockstep else
                    'in step mode (it integrates one period per request: wall mode needs a '
                    'board on its own clock; drop --step)'))
-        was_down = bool(self.error) or self.disconnects
+        was_down, self._ever_up = self._ever_up, True
+        self._board_configured = True
         self.link_up, self.link_lost = True, False
         self._last_reply = self._clock()
         self._hold_safe()
@@ -333,17 +336,20 @@ class DriverLoop(PlantLoop):
                                 'voltage')
             return False
         if not r.status & proto.CONFIGURED:        # the board restarted: configure it again
-            self.device_resets += 1
-            self.log.warn('valve_driver: the board has reset; configuring it again (the safe '
-                          'voltage until a fresh command)')
+            if self._board_configured:             # once per reset, however many tries
+                self._board_configured = False
+                self.device_resets += 1
+                self.log.warn('valve_driver: the board has reset; configuring it again (the '
+                              'safe voltage until a fresh command)')
+            self._hold_safe()
             try:
                 r2 = self.backend.configure(s.safe_voltage, s.device_watchdog_timeout,
                                             self.u_M, self._slow_timeout)
             except BackendError:
                 return False
-            self._hold_safe()
-            if r2 is None:
+            if r2 is None or not r2.status & proto.CONFIGURED:
                 return False
+            self._board_configured = True
             r = r2
         self._got(r)
         return True
@@ -351,9 +357,12 @@ class DriverLoop(PlantLoop):
     def request_voltage(self) -> float | None:
         """What the next request sets: None (a read) before the first command; the safe voltage
         while the replies are lost, and after a recovery until a fresh command; else u."""
+        if self.settings.mode == 'lockstep':    # every step steps the board: u, or the safe
+            self._sent_stamp = self.u_stamp     # voltage of a step without its command
+            return self.u
         if self.v is None:
             return None
-        fresh = self.settings.mode == 'lockstep' or self._last_cmd > self._safe_since
+        fresh = self._last_cmd > self._safe_since
         if self.link_lost or self.safe or not fresh:
             self._sent_stamp = 0
             return self.settings.safe_voltage
@@ -377,11 +386,22 @@ class DriverLoop(PlantLoop):
         return None
 
     def advance(self, t: float, h: float, n: int) -> bool:
-        """Lockstep: the board (in step mode) integrates the period at the voltage sent."""
-        self.link_up or self.connect()
-        if self.link_up:
-            timeout = self.settings.exchange_timeout or self.settings.reply_timeout
-            self._exchange(self.request_voltage(), timeout)
+        """Lockstep: the board (in step mode) integrates the period at the voltage sent,
+        waiting for its reply up to ``exchange_timeout`` (0: ``lockstep_timeout``, a loaded
+        machine's stall is not a fault here). A reply lost all the same: the step happened on
+        the board, so its state is read again (READ_STATE does not step), with an ERROR."""
+        s = self.settings
+        if not (self.link_up or self.connect()):
+            return True
+        timeout = s.exchange_timeout or s.lockstep_timeout
+        if self._exchange(self.request_voltage(), timeout):
+            return True
+        self.lockstep_lost += 1
+        self.log.error(f'lockstep: no reply to step {self.k} within {timeout} s; reading the '
+                       "board's state again")
+        for _ in range(3):
+            if self.link_up and self._exchange(None, timeout):
+                return True
         return True
 
     def initial_reading(self, timeout: float) -> bool:
@@ -421,7 +441,7 @@ class DriverLoop(PlantLoop):
         """Every fault counted: the line's (backend), the link's and the board's."""
         c = dict(self.backend.counters)
         c.update(disconnects=self.disconnects, reconnects=self.reconnects,
-                 connect_attempts=self.connect_attempts,
+                 connect_attempts=self.connect_attempts, lockstep_lost=self.lockstep_lost,
                  device_resets=self.device_resets, reply_losses=self.reply_losses,
                  device_watchdog_trips=self.device_watchdog_trips,
                  device_bad_frames=self.reading.bad_frames if self.reading else 0)

@@ -129,7 +129,7 @@ class DriverSettings(PlantSimSettings):
                                  low=0.001, high=10.0, read_only=True)
     exchange_timeout: float = param(0.0, description='how long one request waits for its reply '
                                                      '(0: 0.8 publish periods; lockstep: '
-                                                     'reply_timeout)', unit='s', low=0.0,
+                                                     'lockstep_timeout)', unit='s', low=0.0,
                                     high=10.0, read_only=True)
     device_watchdog_timeout: float = param(0.05, description='configured into the board: its '
                                                              'own watchdog applies safe_voltage '

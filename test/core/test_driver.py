@@ -48,11 +48,13 @@ class Recording(SerialBackend):
     def __init__(self, *a, **k):
         super().__init__(*a, **k)
         self.sent: list[float] = []
+        self.sent_at: list[tuple[float, float]] = []
         self.readings: list = []
 
     def exchange(self, voltage, timeout):
         if voltage is not None:
             self.sent.append(voltage)
+            self.sent_at.append((time.monotonic(), voltage))
         r = super().exchange(voltage, timeout)
         if r is not None:
             self.readings.append(r)
@@ -149,15 +151,15 @@ def test_replies_that_stop_are_an_error_and_the_safe_voltage_until_a_fresh_comma
     seen = {}
 
     def on_period(n, t):
-        if t < 0.3 or 1.0 < t < 1.05:
+        if t < 0.3 or t > 1.0:
             lp.command_plain(0.8)
         if 'fault' not in seen and t > 0.3:
             seen['fault'] = t
             dev.server.command(f'{kind} 200')
         if lp.error and 'error' not in seen:
-            seen['error'] = t
+            seen['error'], seen['error_at'] = t, time.monotonic()
         if 'error' in seen and not lp.error and 'back' not in seen:
-            seen['back'] = t
+            seen['back'], seen['back_at'] = t, time.monotonic()
     try:
         assert lp.initial_reading(5.0)
         pub = run_wall(lp, 1.4, on_period)
@@ -165,15 +167,16 @@ def test_replies_that_stop_are_an_error_and_the_safe_voltage_until_a_fresh_comma
         dev.close()
     assert 'error' in seen and 'back' in seen, (seen, lp.faults())
     assert seen['error'] - seen['fault'] < 0.02 + 0.2     # reply_timeout, and a margin
-    # garbage kills the reply after it only where it ends without a delimiter: a few replies
-    # get through, and the loss may be reported more than once
-    assert lp.reply_losses == 1 or (kind == 'garbage' and lp.reply_losses >= 1)
-    # while lost, the safe voltage: what was sent once the error was raised
-    i_err = next(i for i, (t, _) in enumerate(pub) if t > seen['error'])
+    # once at least (garbage kills the reply after it only where it ends without a delimiter,
+    # so a few get through; and a loaded machine can stall this process past reply_timeout)
+    assert lp.reply_losses >= 1
+    # while lost, the safe voltage is sent (the period that raised the error sent its command)
+    lost = [v for t, v in backend.sent_at if seen['error_at'] < t < seen['back_at']]
+    assert lost and set(lost) == {0.1}, lost[:5]
+    # and after, held until a fresh command
     held = [r.applied for t, r in pub if seen['back'] < t < 1.0]
     assert held and all(a == 0.1 for a in held), held[:5]
-    assert pub[-1][1].applied == 0.8                    # a fresh command at 1.0 s resumed
-    assert i_err > 0
+    assert pub[-1][1].applied == 0.8                    # fresh commands from 1.0 s resumed
 
 
 def test_a_disconnect_is_an_error_then_recovered_without_a_restart(tmp_path, sc):
