@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import _thread
 import functools
+import os
 import sys
+import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from pam_control.core.errors import ConfigError
 from pam_control.process import ignore_sigint_at_exit
@@ -34,8 +37,7 @@ def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int
                 print(f'{prog}: configuration error: {exc}', file=sys.stderr)
                 return 2
             except KeyboardInterrupt:
-                print(f'{prog}: interrupted', file=sys.stderr)
-                return 130
+                return _interrupted(prog, main)
             except Exception as exc:
                 # a Ctrl-C during an import comes out as another exception caused by the
                 # KeyboardInterrupt: "ImportError: initialization failed" (an extension module,
@@ -43,12 +45,43 @@ def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int
                 # seconds of imports on a loaded machine. It is the same interrupt
                 if not _caused_by_interrupt(exc):
                     raise
-                print(f'{prog}: interrupted', file=sys.stderr)
-                return 130
+                return _interrupted(prog, main)
             finally:
                 sys.unraisablehook = hook
         return run
     return wrap
+
+
+def _interrupted(prog: str, main: Callable[..., int]) -> int:
+    """The interrupt's one line and exit code 130. When the process is this command (its console
+    script, or ``python -m`` of its module) it ends here, without the interpreter's
+    finalization: a Ctrl-C that landed inside an extension module's import or a finalizer can
+    leave a state that aborts it ("Fatal Python error: PyThreadState_Get", exit -6, seen once on
+    the CI host after pam-sim's "interrupted"). Its outputs are closed by then (the exception
+    has unwound every ``with``). Called in-process (a test, a notebook), it returns 130."""
+    print(f'{prog}: interrupted', file=sys.stderr)
+    if _is_entry_point(prog, main):
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(130)
+    return 130
+
+
+def _is_entry_point(prog: str, main: Callable[..., int]) -> bool:
+    """The process runs this command: argv[0] is its console script, or __main__ its module."""
+    spec = getattr(sys.modules.get('__main__'), '__spec__', None)
+    if not ((sys.argv and Path(sys.argv[0]).name == prog)
+            or (spec is not None and spec.name == getattr(main, '__module__', None))):
+        return False
+    # work the normal exit would still wait for or clean up: a thread that is not a daemon, a
+    # child process (multiprocessing terminates its children at exit)
+    if any(not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        return False
+    mp = sys.modules.get('multiprocessing')
+    return not (mp is not None and mp.active_children())
 
 
 def _caused_by_interrupt(exc: BaseException) -> bool:

@@ -22,6 +22,10 @@ safe voltage. Checks, each PASS or FAIL with its figures:
   ``--max-watchdog``;
 - lifecycle: where the driver's node offers lifecycle services, it reports itself active.
 
+``--contract ros2_control``: joint_state_broadcaster's ``/joint_states`` and a
+forward_command_controller's ``--command-topic``; rate, qos and lifecycle only (that contract has
+no stamps and no applied voltage: the other checks are not applicable, and nothing is commanded).
+
 Exit 0 only when every check passes; 1 names the failed ones; 3 a refusal (the joint not
 still, no driver, no --max-voltage); 2 a bad option.
 """
@@ -49,6 +53,7 @@ class Check:
     ok: bool
     detail: str
     figures: dict[str, Any] = field(default_factory=dict)
+    applicable: bool = True      # false: not part of the contract checked (not a failure)
 
 
 # -- the analyses (no ROS) -------------------------------------------------------------------
@@ -128,6 +133,11 @@ def parser() -> argparse.ArgumentParser:
                     help='the age of the old command that must be rejected [s]')
     ap.add_argument('--max-watchdog', type=float, default=1.0,
                     help='the longest time from the last command to the safe voltage [s]')
+    ap.add_argument('--contract', choices=('topics', 'ros2_control'), default='topics',
+                    help="topics: plant_sim's (docs/nodes.md); ros2_control: joint_state_"
+                         'broadcaster and a forward_command_controller (docs/ros2_control.md)')
+    ap.add_argument('--command-topic', default='/valve_controller/commands',
+                    help="ros2_control: the forward_command_controller's commands")
     ap.add_argument('--json', type=Path, help='write the report here as JSON')
     return ap
 
@@ -167,7 +177,9 @@ def _run(args: argparse.Namespace, rclpy: Any, executor_cls: Any) -> int:
     ex = executor_cls()
     ex.add_node(node)
     ns, joint = args.namespace, args.joint
-    t_js, t_cmd = _topic(ns, 'joint_states'), _topic(ns, 'valve_command_stamped')
+    r2c = args.contract == 'ros2_control'
+    t_js = _topic(ns, 'joint_states')
+    t_cmd = args.command_topic if r2c else _topic(ns, 'valve_command_stamped')
     t_app, t_apps = _topic(ns, 'valve_applied'), _topic(ns, 'valve_applied_stamped')
     js: list[tuple[float, int, float, float]] = []          # rx, stamp ns, x1, x2
     applied: list[tuple[float, float]] = []                  # rx, u
@@ -248,13 +260,24 @@ def _run(args: argparse.Namespace, rclpy: Any, executor_cls: Any) -> int:
     if not subs:
         problems.append(f'no subscription on {t_cmd}')
     for s in subs:
-        if s.qos_profile.reliability != ReliabilityPolicy.BEST_EFFORT:
+        if not r2c and s.qos_profile.reliability != ReliabilityPolicy.BEST_EFFORT:
             problems.append(f'{s.node_name} subscribes {t_cmd} reliable: a best-effort '
                             'controller never reaches it')
+    how = (f'{t_cmd} subscribed by {", ".join(sorted({x.node_name for x in subs}))}'
+           if r2c else 'commands subscribed best effort')
     checks.append(Check('qos', not problems, '; '.join(problems) or (
         f'joint_states from {pubs[0].node_name} '
-        f'({pubs[0].qos_profile.reliability.name.lower()}); commands subscribed best effort'),
+        f'({pubs[0].qos_profile.reliability.name.lower()}); {how}'),
         {'driver_node': pubs[0].node_name if pubs else ''}))
+    if r2c:
+        # ros2_control's topics carry no stamp and no applied voltage: what the hardware
+        # interface does with an old command, or when commands stop, cannot be seen from them
+        why = ('n/a: the ros2_control contract has no stamps and no applied voltage; the '
+               'hardware interface must check them itself')
+        for name in ('applied', 'delay', 'old command', 'out of order', 'watchdog'):
+            checks.append(Check(name, True, why, applicable=False))
+        checks.append(_lifecycle(node, ex, pubs[0] if pubs else None))
+        return _report(args, node, checks)
 
     # the pattern: each level held 0.25 s, every joint state answered
     m = args.max_voltage
@@ -328,12 +351,19 @@ def _run(args: argparse.Namespace, rclpy: Any, executor_cls: Any) -> int:
                             f'(at most {args.max_watchdog} s)', {'time_s': dt,
                                                                  'safe_voltage': left[1]}))
     checks.append(_lifecycle(node, ex, pubs[0] if pubs else None))
+    return _report(args, node, checks)
 
+
+def _report(args: argparse.Namespace, node: Any, checks: list[Check]) -> int:
     ok = all(c.ok for c in checks)
     for c in checks:
-        print(f'{"PASS" if c.ok else "FAIL"}  {c.name}: {c.detail}')
+        print(f'{"N/A " if not c.applicable else "PASS" if c.ok else "FAIL"}  {c.name}: '
+              f'{c.detail}')
     failed = [c.name for c in checks if not c.ok]
-    print(f'pam-check-driver: {len(checks) - len(failed)} of {len(checks)} checks passed'
+    done = [c for c in checks if c.applicable]
+    na = len(checks) - len(done)
+    print(f'pam-check-driver: {len(done) - len(failed)} of {len(done)} checks passed'
+          + (f' ({na} not applicable to the {args.contract} contract)' if na else '')
           + (f'; FAILED: {", ".join(failed)}' if failed else ''), flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps({'ok': ok, 'checks': [c.__dict__ for c in checks]},

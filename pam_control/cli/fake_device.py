@@ -102,7 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     old_term = signal.signal(signal.SIGTERM, on_term)
     old_int = signal.signal(signal.SIGINT, on_term)       # a server's normal stop: exit 0
     try:
-        path = link.open()
+        try:
+            path = link.open()
+        except OSError as e:
+            raise ConfigError('--link', f'{args.link}: {e.strerror or e}') from None
         cpr = board.plant_cfg.sensor.counts_per_rev
         print(f'pam-fake-device: {args.link} -> {path} (scenario {sc.name}, '
               f'{"step" if args.step else "wall"} mode, {cpr} counts/rev)', flush=True)

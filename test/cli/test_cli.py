@@ -75,6 +75,28 @@ sys.exit(main())
     assert r.stderr.strip() == 't: interrupted', r.stderr
 
 
+def test_an_interrupted_command_ends_its_process_without_finalization():
+    # run as its console script (argv[0] is the command), an interrupted command exits 130 at
+    # once: the interpreter's finalization, which a Ctrl-C inside an extension's import can
+    # make abort (-6), does not run (no atexit handler either); what it printed is flushed
+    code = """
+import atexit, sys
+sys.argv[0] = '/somewhere/bin/t'
+from pam_control.cli import interruptible
+atexit.register(lambda: print('finalized'))
+
+@interruptible('t')
+def main():
+    print('working')
+    raise KeyboardInterrupt
+
+sys.exit(main())
+"""
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 130, r
+    assert r.stdout.strip() == 'working' and r.stderr.strip() == 't: interrupted', r
+
+
 def test_ctrl_c_during_an_extension_import_is_an_interrupt(capsys):
     # seen in CI: SIGINT while scipy's extension modules initialised (pam-identify, 8 s after
     # its start on a loaded machine) came out as "ImportError: initialization failed" caused

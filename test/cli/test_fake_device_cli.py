@@ -22,6 +22,8 @@ def test_bad_options_are_one_line_and_exit_2(capsys):
     assert 'a probability in [0, 1]' in capsys.readouterr().err
     assert fake_device.main(['rig_sin', '--faults', 'fire=0.1']) == 2
     assert 'KIND one of crc, drop' in capsys.readouterr().err
+    assert fake_device.main(['rig_sin', '--link', '/nonexistent/dir/valve']) == 2
+    assert '--link: /nonexistent/dir/valve' in capsys.readouterr().err
 
 
 def test_sigint_ends_it_cleanly_and_removes_the_link(tmp_path):

@@ -154,3 +154,28 @@ def test_joint_states_without_the_controllers_joint_get_a_warn_and_no_command(tm
     assert int(ctrl[-1][5]['rejected_inputs']) > 200 and ctrl[-1][3] == 1     # WARN
     assert 'applying the safe voltage 0.0 V until then' in \
         (tmp_path / 'plant_sim.log').read_text()
+
+
+def test_check_driver_on_the_ros2_control_contract(tmp_path):
+    # pam-check-driver --contract ros2_control against the stand-in of joint_state_broadcaster
+    # and forward_command_controller: the rate of /joint_states (the joint picked by name) and
+    # the commands' subscription pass; the checks that need stamps or an applied voltage are
+    # not applicable, said so, and do not fail
+    params = {'/**': {'scenario': 'physical_sin'},
+              'plant_sim': {'node.publish_rate': 200.0, 'node.command_input': 'plain'}}
+    standin = start_standin(tmp_path, lockstep=False)
+    p = dds.start_node('plant_sim', params, tmp_path, remaps=PLANT_REMAPS)
+    try:
+        r = subprocess.run([sys.executable, '-m', 'pam_control.cli.check_driver',
+                            '--max-voltage', '0.5', '--contract', 'ros2_control', '--timeout',
+                            '60', '--json', str(tmp_path / 'check.json')], env=dds.env(),
+                           capture_output=True, text=True, timeout=240)
+    finally:
+        dds.stop(p)
+        standin_counts(standin)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert '3 of 3 checks passed (5 not applicable to the ros2_control contract)' in r.stdout
+    checks = {c['name']: c for c in json.loads((tmp_path / 'check.json').read_text())['checks']}
+    assert checks['rate']['ok'] and 190 < checks['rate']['figures']['rate_hz'] < 210
+    assert 'ros2_control_standin' in checks['qos']['detail']
+    assert not checks['watchdog']['applicable']
