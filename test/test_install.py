@@ -178,7 +178,9 @@ def drive_a_board(bindir: Path, env: dict[str, str], out: Path) -> None:
                                       out / 'valve_driver.log')
         time.sleep(2.0)
         r = sh([str(bindir / 'pam-check-driver'), '--max-voltage', '0.5', '--timeout', '60',
-                '--max-delay-periods', '20'], env=env, cwd=out, timeout=300)
+                '--max-delay-periods', '20', '--max-jitter-periods', '10', '--settle', '10'],
+               env=env, cwd=out,
+               timeout=300)
         assert '8 of 8 checks passed' in r.stdout, r.stdout
         for p in procs.values():
             assert p.poll() is None, dds.explain(out)

@@ -127,6 +127,8 @@ def parser() -> argparse.ArgumentParser:
                     help='the joint is still when |x2| stays below this [rad/s]')
     ap.add_argument('--still-position', type=float, default=0.01,
                     help='... and x1 moves less than this over 1 s [rad]')
+    ap.add_argument('--settle', type=float, default=0.0,
+                    help='wait up to this long for the joint to be still before refusing [s]')
     ap.add_argument('--max-jitter-periods', type=float, default=2.0)
     ap.add_argument('--max-delay-periods', type=float, default=5.0)
     ap.add_argument('--old-age', type=float, default=0.2,
@@ -233,14 +235,19 @@ def _run(args: argparse.Namespace, rclpy: Any, executor_cls: Any) -> int:
         print(f'pam-check-driver: refusing to run: no joint_states with {joint!r} on {t_js} '
               f'within {args.timeout} s', file=sys.stderr)
         return 3
-    n0 = len(js)
-    spin(1.0)
-    window = js[n0:]
-    x1s = [r[2] for r in window]
-    vmax = max(abs(r[3]) for r in window)
-    span = max(x1s) - min(x1s) if x1s else math.inf
-    if not all(map(math.isfinite, x1s)) or vmax > args.still_velocity or \
-            span > args.still_position:
+    settle_end = time.monotonic() + args.settle
+    while True:                 # 1 s windows until one is still, or --settle is over
+        n0 = len(js)
+        spin(1.0)
+        window = js[n0:] or js[-1:]
+        x1s = [r[2] for r in window]
+        vmax = max(abs(r[3]) for r in window)
+        span = max(x1s) - min(x1s)
+        still = all(map(math.isfinite, x1s)) and vmax <= args.still_velocity and \
+            span <= args.still_position
+        if still or time.monotonic() >= settle_end:
+            break
+    if not still:
         print(f'pam-check-driver: refusing to run: the joint is not still (|x2| up to '
               f'{vmax:.4f} rad/s, x1 moved {span:.4f} rad in 1 s; limits '
               f'{args.still_velocity} rad/s, {args.still_position} rad)', file=sys.stderr)

@@ -168,7 +168,8 @@ def test_check_driver_on_the_ros2_control_contract(tmp_path):
     try:
         r = subprocess.run([sys.executable, '-m', 'pam_control.cli.check_driver',
                             '--max-voltage', '0.5', '--contract', 'ros2_control', '--timeout',
-                            '60', '--json', str(tmp_path / 'check.json')], env=dds.env(),
+                            '60', '--max-jitter-periods', '10',
+                            '--json', str(tmp_path / 'check.json')], env=dds.env(),
                            capture_output=True, text=True, timeout=240)
     finally:
         dds.stop(p)

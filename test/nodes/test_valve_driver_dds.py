@@ -83,8 +83,12 @@ def test_lockstep_through_the_emulated_board_equals_the_offline_rig_run(tmp_path
 
 
 def check_driver(tmp_path, *extra: str) -> subprocess.CompletedProcess:
+    # the margins of a loaded 2-core machine for what each test does not test: the stamps'
+    # jitter (p99 within 10 periods, not the default 2: a stalled publisher thread is not a
+    # broken contract here), and up to 10 s for a joint to settle before the checks
     return subprocess.run([sys.executable, '-m', 'pam_control.cli.check_driver',
-                           '--json', str(tmp_path / 'check.json'), '--timeout', '60', *extra],
+                           '--json', str(tmp_path / 'check.json'), '--timeout', '60',
+                           '--max-jitter-periods', '10', '--settle', '10', *extra],
                           env=dds.env(), capture_output=True, text=True, timeout=240)
 
 
