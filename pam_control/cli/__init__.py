@@ -1,4 +1,5 @@
-"""Console scripts: pam-sim, pam-reproduce, pam-run, pam-report, pam-montecarlo, pam-identify."""
+"""Console scripts: pam-sim, pam-reproduce, pam-run, pam-report, pam-montecarlo, pam-identify,
+pam-fake-device, pam-check-driver."""
 
 from __future__ import annotations
 

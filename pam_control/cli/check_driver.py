@@ -340,16 +340,17 @@ def _run(args: argparse.Namespace, rclpy: Any, executor_cls: Any) -> int:
     # the watchdog: commands stop; the applied voltage must leave the last command
     state['level'] = None
     t_stop = time.time()
-    spin(args.max_watchdog + 0.5, lambda: any(rx > t_stop and a != level
+    last = applied[-1][1] if applied else level     # the last command as applied (saturated)
+    spin(args.max_watchdog + 0.5, lambda: any(rx > t_stop and a != last
                                               for rx, a in applied[-50:]))
     after = [(rx, a) for rx, a in applied if rx > t_stop]
-    left = next(((rx, a) for rx, a in after if a != level), None)
+    left = next(((rx, a) for rx, a in after if a != last), None)
     if not applied:
         checks.append(Check('watchdog', False, 'no valve_applied: the safe voltage cannot be '
                             'seen'))
     elif left is None:
         checks.append(Check('watchdog', False, f'commands stopped; {len(after)} valve_applied '
-                            f'later, still the last command {level} V after '
+                            f'later, still the last command {last} V after '
                             f'{args.max_watchdog + 0.5} s'))
     else:
         dt = left[0] - t_stop
