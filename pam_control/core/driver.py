@@ -30,7 +30,7 @@ from pam_control.core import protocol as proto
 from pam_control.core.control_loop import Log
 from pam_control.core.errors import ConfigError
 from pam_control.core.model import PlantConfig
-from pam_control.core.plant_loop import PlantLoop
+from pam_control.core.plant_loop import PlantLoop, pace
 from pam_control.core.rig import Encoder
 from pam_control.core.runtime import DriverSettings
 
@@ -429,12 +429,7 @@ class DriverLoop(PlantLoop):
                     publish()
             if s.duration > 0.0 and self.t >= s.duration:
                 break
-            deadline += h
-            delay = deadline - time.monotonic()
-            if delay > 0.0:
-                time.sleep(delay)
-            elif delay < -0.1:
-                deadline = time.monotonic()
+            deadline = pace(deadline, h)
 
     # -- reports -----------------------------------------------------------------------------
     def faults(self) -> dict[str, int]:

@@ -27,6 +27,19 @@ from pam_control.core.rig import Encoder, Friction, ValveLine
 from pam_control.core.runtime import PlantSimSettings, PlantWindow, plant_health
 
 
+def pace(deadline: float, h: float) -> float:
+    """Sleep until the next absolute deadline, h after ``deadline`` (monotonic), and return it:
+    a late period does not shift the later ones; more than 0.1 s behind, the schedule restarts
+    from now (no catching up)."""
+    deadline += h
+    delay = deadline - time.monotonic()
+    if delay > 0.0:
+        time.sleep(delay)
+    elif delay < -0.1:
+        deadline = time.monotonic()
+    return deadline
+
+
 class PlantLoop:
     """The valve (saturation (12), watchdog, command checks) and the joint's integration.
 
@@ -292,12 +305,7 @@ class PlantLoop:
             k += 1
             if s.duration > 0.0 and self.t >= s.duration:
                 break
-            deadline += h
-            delay = deadline - time.monotonic()
-            if delay > 0.0:
-                time.sleep(delay)
-            elif delay < -0.1:
-                deadline = time.monotonic()
+            deadline = pace(deadline, h)
 
     def lockstep_command(self, v: float | None, ns: int) -> bool:
         """Lockstep: the command of the awaited step (its stamp, to the microsecond) is kept;
