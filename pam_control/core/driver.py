@@ -379,6 +379,10 @@ class DriverLoop(PlantLoop):
     def u_valve(self) -> float:
         return self.applied
 
+    def reported(self) -> tuple[float, int]:
+        """The voltage the board reports applying, and the stamp of the command it answers."""
+        return self.applied, self.applied_stamp
+
     def effort(self) -> float:
         return float('nan')             # no torque sensor: the node publishes no effort
 

@@ -191,6 +191,11 @@ class PlantLoop:
         self.apply(v, stamp)
         return self.advance(t, h, n)
 
+    def reported(self) -> tuple[float, int]:
+        """What valve_applied(_stamped) reports: the voltage applied and the stamp of the
+        command it answers (0: the safe voltage)."""
+        return self.u, self.u_stamp
+
     def effort(self) -> float:
         """The joint torque now [N m]."""
         return self.plant.effort(self.t, self.x1, self.x2, self.u_valve)

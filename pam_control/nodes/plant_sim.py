@@ -146,8 +146,9 @@ class PlantSim(Node):
         x1, x2 = lp.measure(lp.t)          # what a driver reports (the encoder's counts)
         js.position = [x1]
         js.velocity = [x2]
-        js.effort = [lp.effort()]
-        self._publish_applied(lp.u, lp.u_stamp)
+        effort = lp.effort()
+        js.effort = [effort] if effort == effort else []    # NaN: not measured (a board)
+        self._publish_applied(*lp.reported())
         lp.published_sample(time.monotonic())
         self.pub_js.publish(js)
 
@@ -223,7 +224,7 @@ class PlantSim(Node):
         if not self._running:
             return
         if over:
-            self._publish_applied(lp.u, lp.u_stamp)   # the last period's, for recorders
+            self._publish_applied(*lp.reported())     # the last period's, for recorders
             self._finish()
             return
         self._lockstep_publish()

@@ -15,16 +15,12 @@ control period per command, so the loop equals the offline run.
 
 from __future__ import annotations
 
-import time
 from typing import Any
-
-from sensor_msgs.msg import JointState
 
 from pam_control.core.driver import DriverLoop, SerialBackend, ValveBackend
 from pam_control.core.errors import ConfigError
 from pam_control.core.runtime import DriverSettings
 from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.messages import s_to_stamp
 from pam_control.nodes.parameters import usage
 from pam_control.nodes.plant_sim import PlantSim
 
@@ -53,23 +49,6 @@ class ValveDriver(PlantSim):
             return DriverLoop(self.plant_cfg, s, backend, log=self.get_logger())
         except ValueError as e:
             raise ConfigError('node.counts_per_rev', str(e)) from None
-
-    def _publish(self, stamp_s: float | None) -> None:
-        lp: DriverLoop = self.loop          # type: ignore[assignment]
-        if lp.reading is None:
-            return
-        js = JointState()
-        if stamp_s is None:
-            js.header.stamp = self.get_clock().now().to_msg()
-        else:
-            s_to_stamp(stamp_s, js.header.stamp)
-        js.name = self._names
-        x1, x2 = lp.measure(lp.t)
-        js.position = [x1]
-        js.velocity = [x2]
-        self._publish_applied(lp.applied, lp.applied_stamp)
-        lp.published_sample(time.monotonic())
-        self.pub_js.publish(js)
 
     def _lockstep_start(self) -> None:
         lp: DriverLoop = self.loop          # type: ignore[assignment]
