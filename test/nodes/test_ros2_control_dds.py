@@ -140,7 +140,7 @@ def test_joint_states_without_the_controllers_joint_get_a_warn_and_no_command(tm
              dds.start_node('reference', params, tmp_path),
              dds.start_node('plant_sim', params, tmp_path, remaps=PLANT_REMAPS)]
     try:
-        assert dds.wait_for(lambda: col.count('diagnostics:adaptive_controller') >= 3, 90)
+        assert dds.wait_for(lambda: col.count('diagnostics:/adaptive_controller') >= 3, 90)
         alive = all(p.poll() is None for p in procs)
     finally:
         data = col.stop()
@@ -150,7 +150,7 @@ def test_joint_states_without_the_controllers_joint_get_a_warn_and_no_command(tm
     assert counts['commands'] == 0 and counts['joint_states'] > 200, counts
     log = (tmp_path / 'adaptive_controller.log').read_text()
     assert "input not used: joint_states without 'elbow'" in log
-    ctrl = [d for d in data['diagnostics'] if d[2] == 'adaptive_controller: loop']
+    ctrl = [d for d in data['diagnostics'] if d[2] == '/adaptive_controller: loop']
     assert int(ctrl[-1][5]['rejected_inputs']) > 200 and ctrl[-1][3] == 1     # WARN
     assert 'applying the safe voltage 0.0 V until then' in \
         (tmp_path / 'plant_sim.log').read_text()
@@ -168,7 +168,7 @@ def test_check_driver_on_the_ros2_control_contract(tmp_path):
     try:
         r = subprocess.run([sys.executable, '-m', 'pam_control.cli.check_driver',
                             '--max-voltage', '0.5', '--contract', 'ros2_control', '--timeout',
-                            '60', '--max-jitter-periods', '10',
+                            '60',
                             '--json', str(tmp_path / 'check.json')], env=dds.env(),
                            capture_output=True, text=True, timeout=240)
     finally:

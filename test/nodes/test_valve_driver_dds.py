@@ -83,13 +83,16 @@ def test_lockstep_through_the_emulated_board_equals_the_offline_rig_run(tmp_path
 
 
 def check_driver(tmp_path, *extra: str) -> subprocess.CompletedProcess:
-    # the margins of a loaded 2-core machine for what each test does not test: the stamps'
-    # jitter (p99 within 10 periods, not the default 2: a stalled publisher thread is not a
-    # broken contract here), and up to 10 s for a joint to settle before the checks
+    # the default thresholds; up to 10 s for a joint to settle before the checks
     return subprocess.run([sys.executable, '-m', 'pam_control.cli.check_driver',
                            '--json', str(tmp_path / 'check.json'), '--timeout', '60',
-                           '--max-jitter-periods', '10', '--settle', '10', *extra],
+                           '--settle', '10', *extra],
                           env=dds.env(), capture_output=True, text=True, timeout=240)
+
+
+def verdicts(tmp_path) -> dict[str, str]:
+    return {c['name']: c['verdict']
+            for c in json.loads((tmp_path / 'check.json').read_text())['checks']}
 
 
 def failed(tmp_path) -> set[str]:
@@ -97,33 +100,49 @@ def failed(tmp_path) -> set[str]:
             if not c['ok']}
 
 
+def passes_or_cannot_judge(r: subprocess.CompletedProcess, tmp_path) -> None:
+    """A reference driver at 1 kHz with the default thresholds: every check passes, or (the
+    suite's load on this 2-core machine) the checker says it was too slow to judge a timing
+    check (exit 4), never that one failed; what needs no timing passes in any case."""
+    assert r.returncode in (0, 4), r.stdout + r.stderr
+    v = verdicts(tmp_path)
+    assert 'FAIL' not in v.values() and 'SKIP' not in v.values(), v
+    assert all(v[c] == 'PASS' for c in ('qos', 'old command', 'out of order', 'watchdog',
+                                        'lifecycle')), v
+    if r.returncode == 4:
+        assert v['checker'] == 'INCONCLUSIVE' and 'too busy' in r.stdout, r.stdout
+    else:
+        assert '8 of 8 checks passed' in r.stdout and failed(tmp_path) == set()
+
+
+# 500 Hz: the margins of a machine that runs the suite (at 1 kHz valve_driver's worst quiet run
+# was 0.34 periods inside the delay limit: benchmarks/check_driver.py, docs/protocol.md)
+RATE = 500.0
+
+
 def test_check_driver_passes_plant_sim(tmp_path):
-    # margins of a loaded machine: the delay's p99 within 20 periods of 5 ms
-    params = {'plant_sim': {'scenario': 'case1_sin', 'node.publish_rate': 200.0,
+    params = {'plant_sim': {'scenario': 'case1_sin', 'node.publish_rate': RATE,
                             'node.physics_rate': 1000.0}}
     p = dds.start_node('plant_sim', params, tmp_path)
     try:
-        r = check_driver(tmp_path, '--max-voltage', '0.3', '--max-delay-periods', '20')
+        r = check_driver(tmp_path, '--max-voltage', '0.3')
     finally:
         dds.stop(p)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert '8 of 8 checks passed' in r.stdout and failed(tmp_path) == set()
+    passes_or_cannot_judge(r, tmp_path)
 
 
 def test_check_driver_passes_valve_driver_and_the_emulated_board(tmp_path):
     # rig_step: a constant load the joint settles under, at rest on its friction
     dev, link = start_device(tmp_path, scenario='rig_step')
     params = {'valve_driver': {'scenario': 'rig_step', 'node.port': link,
-                               'node.publish_rate': 200.0}}
+                               'node.publish_rate': RATE}}
     p = dds.start_node('valve_driver', params, tmp_path)
     try:
-        time.sleep(2.0)
-        r = check_driver(tmp_path, '--max-voltage', '0.5', '--max-delay-periods', '20')
+        r = check_driver(tmp_path, '--max-voltage', '0.5')
     finally:
         dds.stop(p)
         stop_device(dev)
-    assert r.returncode == 0, r.stdout + r.stderr + dds.explain(tmp_path)
-    assert failed(tmp_path) == set()
+    passes_or_cannot_judge(r, tmp_path)
 
 
 @pytest.mark.parametrize('publish_applied', [False, True], ids=['no-applied', 'applied'])
@@ -141,10 +160,15 @@ def test_check_driver_fails_a_broken_driver_naming_each_check(tmp_path, publish_
         dds.stop(p)
     assert r.returncode == 1, r.stdout + r.stderr
     assert failed(tmp_path) == {'applied', 'delay', 'old command', 'out of order', 'watchdog'}
-    assert 'FAILED: applied, delay, old command, out of order, watchdog' in r.stdout
+    assert 'not passed: applied, delay, old command, out of order, watchdog' in r.stdout
+    v = verdicts(tmp_path)
     if publish_applied:      # seen applied, not only unverifiable
         assert 'a command 0.2 s old was applied' in r.stdout
         assert 'still the last command' in r.stdout
+        assert v['old command'] == v['watchdog'] == 'FAIL', v
+    else:                    # one cause, reported once: the rest is not judged
+        assert v['applied'] == 'FAIL' and v['old command'] == v['watchdog'] == 'SKIP', v
+        assert 'not judged: no valve_applied' in r.stdout
 
 
 def test_check_driver_refuses_without_max_voltage_or_a_still_joint(tmp_path):
@@ -194,7 +218,7 @@ def test_each_fault_over_dds_is_counted_and_the_loop_recovers(tmp_path):
         dds.stop(*procs)
         stop_device(dev)
     assert all(alive), dds.explain(tmp_path)
-    diags = [d for d in data['diagnostics'] if d[2] == 'valve_driver: valve board']
+    diags = [d for d in data['diagnostics'] if d[2] == '/valve_driver: valve board']
     last = diags[-1][5]
     assert int(last['bad_frames']) >= 20 and int(last['missed_replies']) >= 20, last
     assert int(last['stale_replies']) >= 10 and int(last['device_bad_frames']) >= 20, last
