@@ -84,6 +84,7 @@ _NONE: tuple[StepResult, ...] = ()
 _new_result = tuple.__new__     # a StepResult without the Python-level NamedTuple __new__
 #: positions in Signals read on every step (a tuple index is cheaper than a field name)
 _V_CMD, _MARGIN = SIGNAL_NAMES.index('v_cmd'), SIGNAL_NAMES.index('margin')
+_E = SIGNAL_NAMES.index('e')
 
 
 def left_bounds(x1: float, x2: float, sig: Signals, state_bound: float,
@@ -186,6 +187,8 @@ class ControllerLoop:
         self._last_warn = -math.inf
         self.last_signals: Signals | None = None
         self._margin_min = 1.0                # over the report window
+        #: the tracking error e = x1 - y_r over the report window: sum of squares, steps, max |e|
+        self._e2, self._e_n, self._e_max = 0.0, 0, 0.0
         self._outside = 0                     # steps outside the region, in the window
         self.outside_total = 0
         self._filtered = 0                    # steps the remedy changed the command
@@ -256,6 +259,7 @@ class ControllerLoop:
         command: the node refuses to deactivate there."""
         self.active = False
         self._pending.clear()
+        self._sat_window.clear()        # what the valve did of our commands: none now
         ns = self.last_stamp or 0
         self.log.info(f'disarmed: safe voltage {self.settings.safe_voltage} V, then no command '
                       'until armed again; estimates kept')
@@ -473,7 +477,8 @@ class ControllerLoop:
             hi, lo = max(hi, v), min(lo, v)
         self._clip = (lo, hi)
         self._pair = (v, u)
-        self._sat_window.append(abs(u - v) > tol)
+        if self.active:     # disarmed, the valve applies the safe voltage: not a saturation
+            self._sat_window.append(abs(u - v) > tol)
 
     def joint_state(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
                     velocities: Sequence[float], now_ns: int = 0) -> tuple[StepResult, ...]:
@@ -685,6 +690,11 @@ class ControllerLoop:
                     self.log.info(f'end-stop latch cleared: the joint moves or the valve is no '
                                   f'longer saturated (x1={x1:.4g}, x2={x2:.4g})')
         self.last_signals = sig
+        e = sig[_E]
+        self._e2 += e * e
+        self._e_n += 1
+        if e > self._e_max or -e > self._e_max:
+            self._e_max = abs(e)
         # a latch that engaged here with its safe_voltage action acts from the next step on
         r = _new_result(StepResult, (sig[_V_CMD], sig, ns, due))
         return r if lockstep else self._sent_as(r)
@@ -812,6 +822,8 @@ class ControllerLoop:
         c = self.ctrl
         drift = max(abs(c.d1_hat - a.d10), abs(c.d2_hat - a.d20), abs(c.D_hat - a.D0))
         sat_frac = sum(self._sat_window) / len(self._sat_window) if self._sat_window else 0.0
+        e_rms = math.sqrt(self._e2 / self._e_n) if self._e_n else 0.0
+        e_max = self._e_max
         last = self.last_signals
         margin_now = last.margin if last is not None else 1.0
         m_min = self._margin_min if self.steps != n0 else margin_now
@@ -821,7 +833,7 @@ class ControllerLoop:
             gap=(f'{self.missing()} for {now - self._last_rx:.2f} s' if self.in_gap else None),
             rejected_window=self._rejected_window, offset_max=self._offset_max,
             gaps_window=self._gaps_window, drift=drift, stepped=self.steps != n0,
-            settings=self.settings)
+            settings=self.settings, tracking_rms=e_rms)
         region = getattr(c, 'region', None)
         values: list[tuple[str, Any]] = [
             ('recoverable_region', region.kind if region is not None else 'unknown'),
@@ -832,6 +844,7 @@ class ControllerLoop:
             ('remedy', self.cfg.saturation.remedy),
             ('remedy_active_steps', self._filtered),
             ('loop_rate_hz', f'{rate:.1f}'), ('steps', self.steps),
+            ('tracking_rms', f'{e_rms:.4g}'), ('tracking_max', f'{e_max:.4g}'),
             ('saturation_fraction', f'{sat_frac:.3f}'), ('rejected_inputs', self.rejected),
             ('rejected_inputs_window', self._rejected_window), ('input_gaps', self.gaps),
             ('input_gaps_window', self._gaps_window),
@@ -851,6 +864,7 @@ class ControllerLoop:
             self._margin_min = margin_now
         self._outside = 0
         self._filtered = 0
+        self._e2, self._e_n, self._e_max = 0.0, 0, 0.0
         return level, message, [(k, str(v)) for k, v in values]
 
 
@@ -858,7 +872,7 @@ def controller_health(*, diverged: str | None, latched: bool, margin_min: float,
                       gap: str | None, rejected_window: int, offset_max: float,
                       gaps_window: int, drift: float, stepped: bool,
                       settings: ControllerNodeSettings, active: bool = True,
-                      clamped_window: int = 0) -> tuple[int, str]:
+                      clamped_window: int = 0, tracking_rms: float = 0.0) -> tuple[int, str]:
     """The controller's diagnostic level and message for one report window, the most serious
     finding first (a pure function of the window's figures)."""
     s = settings
@@ -887,6 +901,9 @@ def controller_health(*, diverged: str | None, latched: bool, margin_min: float,
                       'in the last second')
     if margin_min < s.margin_warn:
         return WARN, f'near the edge of the recoverable region (margin {margin_min:.3g})'
+    if tracking_rms > s.tracking_warn:
+        return WARN, (f'tracking error {tracking_rms:.3g} rad RMS over the last second '
+                      f'(node.tracking_warn {s.tracking_warn:g})')
     if drift > s.drift_warn:
         return WARN, f'estimate drift {drift:.3g}'
     if not stepped:

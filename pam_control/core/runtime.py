@@ -190,6 +190,12 @@ class ControllerNodeSettings:
     drift_warn: float = param(100.0, description='WARN when an estimate is farther than this '
                                                  'from its leakage centre', low=0.0,
                               low_open=True)
+    tracking_warn: float = param(0.3, description='WARN when the tracking error e = x1 - y_r '
+                                                  'has more than this RMS over a report '
+                                                  'window (1 s). 0.3: twice the worst window '
+                                                  "of the physical joints' healthy loops "
+                                                  '(benchmarks/tracking_windows.py)',
+                                 unit='rad', low=0.0, low_open=True, allow_inf=True)
     margin_warn: float = param(0.2, description='WARN when the margin to the recoverable '
                                                 'region (controller.saturation) falls below '
                                                 'this; below 0 is ERROR', low=0.0, high=1.0)

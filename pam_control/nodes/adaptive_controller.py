@@ -39,7 +39,7 @@ import time
 from array import array
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
@@ -58,7 +58,7 @@ from pam_control.core.runtime import ControllerNodeSettings
 from pam_control.core.scenario import resolve_b0
 from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
                                          start_managed)
-from pam_control.nodes.messages import FORWARD_QOS, LOOP_QOS, stream_qos
+from pam_control.nodes.messages import FORWARD_QOS, LOOP_QOS, diagnostics, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, parameter_overrides, rebuild, usage,
                                           validated_updates, warn_unknown_parameters)
@@ -348,12 +348,8 @@ class AdaptiveController(LifecycleNode):
 
     def _diagnostics(self) -> None:
         level, message, values = self.loop.report()
-        st = DiagnosticStatus(name='adaptive_controller: loop', hardware_id='pam_joint',
-                              level=bytes([level]), message=message,
-                              values=[KeyValue(key=k, value=v) for k, v in values])
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(diagnostics(self, 'loop', self.settings.joint, level, message,
+                                          values))
 
 
 def _help() -> str:

@@ -29,17 +29,17 @@ import math
 from array import array
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from pam_control.bag_io import stamp_ns
 from pam_control.core.excitation import Excitation, ExcitationConfig
-from pam_control.core.runtime import ExcitationNodeSettings
+from pam_control.core.runtime import ERROR, OK, WARN, ExcitationNodeSettings
 from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
                                          start_managed)
-from pam_control.nodes.messages import JOINT, stream_qos
+from pam_control.nodes.messages import JOINT, diagnostics, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, rebuild, usage,
                                           warn_unknown_parameters)
@@ -183,26 +183,21 @@ class ExcitationNode(LifecycleNode):
 
     def _diagnostics(self) -> None:
         e = self.exc
-        st = DiagnosticStatus(name='excitation: experiment', hardware_id=JOINT)
         if e.stopped:
-            st.level, st.message = DiagnosticStatus.ERROR, f'stopped: {e.stopped}'
+            level, message = ERROR, f'stopped: {e.stopped}'
         elif e.done:
-            st.level, st.message = DiagnosticStatus.OK, 'complete: holding the safe voltage'
+            level, message = OK, 'complete: holding the safe voltage'
         elif not self.active:
-            st.level, st.message = DiagnosticStatus.OK, 'inactive: not commanding'
+            level, message = OK, 'inactive: not commanding'
         elif not self._steps:
-            st.level, st.message = DiagnosticStatus.WARN, 'waiting for joint_states'
+            level, message = WARN, 'waiting for joint_states'
         else:
-            st.level = DiagnosticStatus.OK
-            st.message = f'running: {e.t:.1f} of {self.cfg.duration} s'
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            level, message = OK, f'running: {e.t:.1f} of {self.cfg.duration} s'
+        self.pub_diag.publish(diagnostics(self, 'experiment', JOINT, level, message, (
             ('t', f'{e.t:.3f}'), ('steps', self._steps), ('command_v', f'{self._v:.6g}'),
             ('rejected_inputs', self._rejected), ('done', 'yes' if e.done else 'no'),
             ('stopped', e.stopped or 'no'), ('form', self.cfg.form),
-            ('active', 'yes' if self.active else 'no'))]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+            ('active', 'yes' if self.active else 'no'))))
 
 
 def _help() -> str:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterable
 from typing import Any
 
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -54,3 +55,19 @@ def s_to_stamp(t: float, msg_stamp: Any) -> None:
     """Write t [s] into a builtin_interfaces/Time, rounding to the nanosecond."""
     ns = int(round(t * 1e9))
     msg_stamp.sec, msg_stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
+def diagnostics(node: Any, task: str, hardware_id: str, level: int, message: str,
+                values: Iterable[tuple[str, Any]], stamp: Any = None) -> Any:
+    """A diagnostic_msgs/DiagnosticArray of one status of ``node``, named as
+    diagnostic_updater names them: ``<the node's fully qualified name>: <task>``, so that loops
+    in two namespaces (``/left/adaptive_controller: loop``, ``/right/...``) are told apart;
+    ``hardware_id`` the joint or the device. Stamped ``stamp`` (a builtin_interfaces/Time: the
+    loop's time in lockstep, the time the other nodes stamp with), else the node's clock."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    st = DiagnosticStatus(name=f'{node.get_fully_qualified_name()}: {task}',
+                          hardware_id=hardware_id, level=bytes([level]), message=message,
+                          values=[KeyValue(key=k, value=str(v)) for k, v in values])
+    arr = DiagnosticArray(status=[st])
+    arr.header.stamp = node.get_clock().now().to_msg() if stamp is None else stamp
+    return arr

@@ -27,7 +27,7 @@ import threading
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -38,7 +38,7 @@ from pam_control.core.plant_loop import PlantLoop
 from pam_control.core.runtime import PlantSimSettings
 from pam_control.bag_io import stamp_ns
 from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.messages import JOINT, LOOP_QOS, s_to_stamp, stream_qos
+from pam_control.nodes.messages import JOINT, LOOP_QOS, diagnostics, s_to_stamp, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, rebuild, usage, validated_updates,
                                           warn_unknown_parameters)
@@ -50,7 +50,8 @@ class PlantSim(Node):
 
     NODE_NAME = 'plant_sim'
     SETTINGS: type[PlantSimSettings] = PlantSimSettings
-    DIAGNOSTIC = ('plant_sim: valve and joint', 'pam_joint_sim')
+    #: its /diagnostics status: the task, after the node's name
+    DIAGNOSTIC = 'valve and joint'
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NODE_NAME, **kwargs)     # kwargs: rclpy Node's
@@ -257,12 +258,16 @@ class PlantSim(Node):
         rate = (self.loop.published - n0) / max(now - t0, 1e-9)
         self._diag_prev = (now, self.loop.published)
         level, message, values = self.loop.report(rate)
-        st = DiagnosticStatus(name=self.DIAGNOSTIC[0], hardware_id=self.DIAGNOSTIC[1],
-                              level=bytes([level]), message=message,
-                              values=[KeyValue(key=k, value=v) for k, v in values])
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        stamp = None
+        if self.settings.mode == 'lockstep':      # the loop's time, the one /clock carries
+            stamp = Clock().clock
+            s_to_stamp(self.loop.t, stamp)
+        self.pub_diag.publish(diagnostics(self, self.DIAGNOSTIC, self.hardware_id(), level,
+                                          message, values, stamp))
+
+    def hardware_id(self) -> str:
+        """What its /diagnostics status is of: the joint it simulates."""
+        return JOINT
 
     def stats(self) -> dict[str, Any]:
         """:meth:`PlantLoop.stats`, and how the messages travelled."""

@@ -10,7 +10,7 @@ still gets the exact y_r at each control step.
 
 Samples beyond ``node.position_limits`` or ``node.velocity_limit`` (default: the scenario's
 joint limits, core.limits) are published clamped, with a WARN once per excursion; the counts
-are on ``/diagnostics`` (``reference: limits``, once a second of wall time).
+are on ``/diagnostics`` (``/reference: limits``, once a second: of wall time, or of sim time).
 
 Wall clock: ``rate`` messages per second, t counted from the loop's first command
 (``node.start: first_command``: the stamp of the first valve_command_stamped, the moment
@@ -25,7 +25,7 @@ from __future__ import annotations
 from typing import Any
 
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock as RclpyClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
@@ -40,7 +40,8 @@ from pam_control.core.reference import ReferenceConfig, make_reference
 from pam_control.core.registry import reference_node_settings
 from pam_control.core.runtime import OK, WARN, ReferenceNodeSettings
 from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.messages import CONTROL_QOS, JOINT, LOOP_QOS, stamp_to_s, stream_qos
+from pam_control.nodes.messages import (CONTROL_QOS, JOINT, LOOP_QOS, diagnostics, stamp_to_s,
+                                        stream_qos)
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
                                           load_node_scenario, rebuild, usage, validated_updates,
                                           warn_unknown_parameters)
@@ -79,11 +80,15 @@ class Reference(Node):
                                    f'the {1.0 / st.rate:.4g} s between messages: the controller '
                                    'will extrapolate or wait')
         self._joint_names = [JOINT]
-        # limits and clamp counts, once a second of wall time (a steady timer: the events
-        # executor misfires a timer on a sim clock set from callbacks)
+        # limits and clamp counts, once a second: of wall time (a steady timer), or in sim
+        # time at each whole second of /clock, stamped with it (a timer on a sim clock set
+        # from callbacks misfires on the events executor, and a steady one starved in a busy
+        # composed process: 2 reports in 80 s of sim time)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._clamped_reported = 0
-        self.create_timer(1.0, self._diagnostics, clock=SteadyClock())
+        self._next_report_ns = 1_000_000_000
+        if not self.get_parameter('use_sim_time').value:
+            self.create_timer(1.0, self._diagnostics, clock=SteadyClock())
         self._from_start = [Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
                             for ns in (int(round(i * st.point_period * 1e9))
                                        for i in range(st.points))]
@@ -116,24 +121,19 @@ class Reference(Node):
         self.settings = st
         self.limiter.set(st.position_limits, st.velocity_limit)
 
-    def _diagnostics(self) -> None:
+    def _diagnostics(self, stamp: Any = None) -> None:
         lim = self.limiter
         clamped = lim.clamped - self._clamped_reported
         self._clamped_reported = lim.clamped
-        st = DiagnosticStatus(
-            name='reference: limits', hardware_id=JOINT,
-            level=bytes([WARN if clamped else OK]),
-            message=(f'y_r beyond the joint limits: {clamped} samples clamped in the last '
-                     'second' if clamped else 'y_r within the joint limits'),
-            values=[KeyValue(key=k, value=str(v)) for k, v in (
-                ('position_limits', list(self.settings.position_limits)),
-                ('velocity_limit', self.settings.velocity_limit),
-                ('reference_clamped_samples', lim.clamped),
-                ('reference_clamped_window', clamped),
-                ('reference_excursions', lim.excursions))])
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(diagnostics(
+            self, 'limits', JOINT, WARN if clamped else OK,
+            (f'y_r beyond the joint limits: {clamped} samples clamped in the last second'
+             if clamped else 'y_r within the joint limits'),
+            (('position_limits', list(self.settings.position_limits)),
+             ('velocity_limit', self.settings.velocity_limit),
+             ('reference_clamped_samples', lim.clamped),
+             ('reference_clamped_window', clamped),
+             ('reference_excursions', lim.excursions)), stamp))
 
     def _publish(self, t: float, stamp, on_grid: bool = False) -> None:  # noqa: ANN001
         """The window [t, t + (points - 1) * point_period], stamped ``stamp`` (time t).
@@ -174,6 +174,9 @@ class Reference(Node):
     def _on_clock(self, msg: Clock) -> None:
         self.time_source.clock_callback(msg)
         ns = stamp_ns(msg.clock)
+        if ns >= self._next_report_ns:
+            self._next_report_ns = (ns // 1_000_000_000 + 1) * 1_000_000_000
+            self._diagnostics(msg.clock)
         if self._next_ns is None or ns >= self._next_ns - 1000:     # 1 us: stamps are rounded
             self._next_ns = ns + self._period_ns
             self._publish(stamp_to_s(msg.clock), msg.clock, on_grid=True)

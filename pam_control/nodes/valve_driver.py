@@ -31,7 +31,7 @@ class ValveDriver(PlantSim):
 
     NODE_NAME = 'valve_driver'
     SETTINGS = DriverSettings
-    DIAGNOSTIC = ('valve_driver: valve board', 'pam_valve_board')
+    DIAGNOSTIC = 'valve board'
 
     def __init__(self, backend: ValveBackend | None = None, **kwargs: Any) -> None:
         self._backend = backend
@@ -49,6 +49,10 @@ class ValveDriver(PlantSim):
             return DriverLoop(self.plant_cfg, s, backend, log=self.get_logger())
         except ValueError as e:
             raise ConfigError('node.counts_per_rev', str(e)) from None
+
+    def hardware_id(self) -> str:
+        """The board: its serial device (an injected backend: its class)."""
+        return self.settings.port or type(self.loop.backend).__name__
 
     def _lockstep_start(self) -> None:
         lp: DriverLoop = self.loop          # type: ignore[assignment]

@@ -274,3 +274,42 @@ def test_the_first_arming_changes_nothing_of_the_first_steps():
             out += loop.applied(0.3)              # a valve that clips: delta_u != 0
         runs.append([r.command for r in out])
     assert runs[0] == runs[1] and len(runs[0]) == 20
+
+
+def test_a_disarmed_controller_reports_no_saturation():
+    # seen over DDS: every report after deactivate read saturation_fraction 0.496 (the safe
+    # voltage the valve applies, paired with the last commands), against 0.000 while active
+    loop, clock, _ = make(safe_voltage=0.0)
+    for k in range(1, 200):
+        clock.t += 1e-3
+        loop.reference([(k * MS, [0.0], [0.0], [0.0])])
+        (r,) = loop.joint_state(k * MS, [JOINT], [0.05], [0.0], k * MS)
+        loop.applied_stamped(k * MS, [r.command * 0.5])     # clipped: saturated while active
+    assert float(dict(loop.report()[2])['saturation_fraction']) > 0.9
+    loop.deactivate()
+    for k in range(200, 400):
+        clock.t += 1e-3
+        loop.joint_state(k * MS, [JOINT], [0.05], [0.0], k * MS)
+        loop.applied_stamped(0, [0.0])                      # the safe voltage, applied
+        loop.applied_stamped(199 * MS, [0.0])               # ... against our last command
+    level, message, values = loop.report()
+    assert 'inactive' in message and float(dict(values)['saturation_fraction']) == 0.0
+
+
+def test_the_tracking_error_is_reported_and_warns_above_its_threshold():
+    loop, clock, _ = make()
+    feed(loop, clock, 1, 101, x1=0.05, y=0.0)         # e = 0.05 rad for 100 steps
+    level, message, values = loop.report()
+    v = dict(values)
+    assert float(v['tracking_rms']) == pytest.approx(0.05, rel=1e-3)
+    assert float(v['tracking_max']) == pytest.approx(0.05, rel=1e-3)
+    assert level == OK, message                        # under the default 0.1 rad
+    loop, clock, _ = make(tracking_warn=0.02)
+    feed(loop, clock, 1, 101, x1=0.05, y=0.0)
+    level, message, _ = loop.report()
+    assert level == WARN and 'tracking error 0.05 rad RMS' in message
+    # a new window: the figures start again
+    feed(loop, clock, 101, 201, x1=0.001, y=0.0)
+    level, message, values = loop.report()
+    assert float(dict(values)['tracking_max']) == pytest.approx(0.001, rel=1e-3)
+    assert level == OK, message

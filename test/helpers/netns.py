@@ -227,6 +227,6 @@ def run_matrix(tmp: Path, rate: float = 200.0, scenario: str = 'physical_sin'
     out['max_command_age_ms'] = 1e3 * 5.0 / rate
     out['rejected_stale'] = stats['rejected_stale']
     out['rejected_out_of_order'] = stats['rejected_out_of_order']
-    diag = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    diag = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     out['controller_input_gaps'] = max((int(d[5]['input_gaps']) for d in diag), default=0)
     return out

@@ -80,7 +80,7 @@ def test_the_excitation_node_stops_at_its_position_limit(tmp_path):
         data = col.stop()
     log = (tmp_path / 'run' / 'excitation.log').read_text()
     assert 'experiment stopped' in log and 'position_limit' in log, log
-    diag = [d for d in data['diagnostics'] if d[2].startswith('excitation')]
+    diag = [d for d in data['diagnostics'] if d[2].startswith('/excitation')]
     assert any(d[3] == 2 and 'position_limit' in d[4] for d in diag), diag
     # the collector is best effort, outside the loop: on a loaded machine it may miss some
     cmds = [c[2] for c in data['valve_command']]
@@ -106,7 +106,7 @@ def test_the_controller_reports_an_end_stop_latch(tmp_path, action):
         data = col.stop()
     log = (tmp_path / 'run' / 'loop.log').read_text()
     assert 'end-stop latch: the joint has been still' in log, log[-3000:]
-    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     assert any(d[3] == 2 and 'end-stop latch' in d[4] for d in ctrl), ctrl
     assert max(int(d[5]['latch_events']) for d in ctrl) >= 1
     cmds = [c[2] for c in data['valve_command']]

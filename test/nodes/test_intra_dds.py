@@ -82,12 +82,15 @@ PROBE = textwrap.dedent("""
     order = [0]
     def on_diag(m):
         for st in m.status:
-            if st.name.startswith('plant_sim'):
+            if st.name.startswith('/plant_sim'):
                 kv = {k.key: k.value for k in st.values}
                 order[0] = int(kv.get('rejected_out_of_order', 0))
     n.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     stale = n.create_publisher(JointState, '/valve_command_stamped', 10)
-    ex = rclpy.executors.SingleThreadedExecutor()
+    # the events executor: the default one took 330-400 us a sample, and on a loaded machine
+    # the probe heard 648 of 3000 joint states (its own slowness, not the loop's)
+    from rclpy.experimental import EventsExecutor
+    ex = EventsExecutor()
     ex.add_node(n)
     end = time.monotonic() + 60
     want = {'/plant_sim', '/adaptive_controller', '/reference'}

@@ -131,7 +131,7 @@ def test_reset_clears_a_divergence_and_refuses_while_unsafe(tmp_path):
     assert alive, dds.explain(tmp_path)
     after = [c[2][0] for c in data['valve_command_stamped'] if c[0] > t_reset + 0.5]
     assert len(after) > 200 and any(v != 0.0 for v in after)       # controlling again
-    diag = [d for d in data['diagnostics'] if d[2] == 'adaptive_controller: loop'
+    diag = [d for d in data['diagnostics'] if d[2] == '/adaptive_controller: loop'
             and d[0] > t_reset + 1.5]
     assert diag and all(d[3] != 2 for d in diag), [d[4] for d in diag]
     assert int(diag[-1][5]['resets']) == 1

@@ -41,7 +41,7 @@ def test_a_reference_beyond_the_limits_is_clamped_by_both_nodes(tmp_path):
     last = {}
     for d in data['diagnostics']:
         last[d[2]] = d
-    ref, ctrl = last['reference: limits'], last['adaptive_controller: loop']
+    ref, ctrl = last['/reference: limits'], last['/adaptive_controller: loop']
     assert ref[5]['reference_excursions'] == '1' and int(ref[5]['reference_clamped_samples']) > 0
     assert ctrl[5]['reference_excursions'] == '1'
     assert int(ctrl[5]['reference_clamped_steps']) > 200 * 3

@@ -49,7 +49,7 @@ def test_old_commands_are_rejected_and_do_not_feed_the_watchdog(tmp_path):
     # never for the 5 s of old ones (1000 samples more)
     n_on = applied.count(3.0)
     assert 100 < n_on < 400, n_on
-    plant_diag = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    plant_diag = [d for d in data['diagnostics'] if d[2].startswith('/plant_sim')]
     # every report of the old phase counts its rejections (before the first accepted command
     # the level stays OK, "waiting"; the WARN of the report that straddles the first fresh one
     # depends on where the 1 Hz report falls: under 10 % rejected when it falls late, seen
@@ -111,9 +111,9 @@ def test_bumpless_recovery_after_a_3_s_gap(tmp_path, stopped):
     assert rx[k + 1] - t_back < 1.0 + 0.1, rx[k + 1] - t_back
     log = (tmp_path / 'adaptive_controller.log').read_text()
     assert 'input gap' in log and 'resuming with r1, r2' in log
-    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     assert max(int(d[5]['input_gaps']) for d in ctrl) >= 1
-    plant = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    plant = [d for d in data['diagnostics'] if d[2].startswith('/plant_sim')]
     if stopped == 'adaptive_controller':
         assert max(int(d[5]['watchdog_trips']) for d in plant) >= 1
         assert any(d[3] == 1 and 'watchdog' in d[4] for d in plant)
@@ -136,14 +136,14 @@ def test_warm_start_from_saved_estimates(tmp_path, content):
                             (tmp_path / 'adaptive_controller.log').read_text(), 60)
         # two reports received, not a time: on a loaded CI host 3 s after the start gave the
         # collector none (discovery had not matched yet)
-        dds.wait_for(lambda: col.count('diagnostics:adaptive_controller') >= 2, 60)
+        dds.wait_for(lambda: col.count('diagnostics:/adaptive_controller') >= 2, 60)
         alive = ctrl.poll() is None
     finally:
         data = col.stop()
         dds.stop(ctrl)
     assert alive, dds.explain(tmp_path)
     log = (tmp_path / 'adaptive_controller.log').read_text()
-    diag = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    diag = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     assert diag, dds.explain(tmp_path)
     if content.startswith('{"d1_hat": -150.5'):
         assert 'warm start from' in log

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -111,7 +112,7 @@ def test_wall_clock_loop_runs_at_200_hz_for_10_s(tmp_path):
     rate = (len(t) - 1) / (t[-1] - t[0])
     assert 180.0 < rate < 210.0, rate
     assert 0.004 < np.median(np.diff(t)) < 0.006
-    plant = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    plant = [d for d in data['diagnostics'] if d[2].startswith('/plant_sim')]
     assert any(180.0 < float(d[5]['publish_rate_hz']) < 210.0 for d in plant)
     # the controller commands from the moment discovery has matched it with the reference
     # (seconds, on a loaded machine); from then on it answers every joint state
@@ -122,7 +123,7 @@ def test_wall_clock_loop_runs_at_200_hz_for_10_s(tmp_path):
     x1 = np.array([m[2][0] for m in data['joint_states']])
     assert np.all(np.abs(x1) < 1.3)
     # OK at the end of the run (its very end is an input gap: the plant has stopped)
-    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')
             and d[0] <= data['joint_states'][-1][0]]
     assert ctrl and ctrl[-1][3] == 0, ctrl[-1:]
 
@@ -150,7 +151,7 @@ def test_plant_watchdog_engages_when_the_controller_is_killed(tmp_path):
     assert all(u == 0.0 for u in after)                           # the safe voltage
     js_after = [r for r in data['joint_states'] if r[0] > t_kill + 1.5]
     assert len(js_after) > 100
-    plant = [d for d in data['diagnostics'] if d[2].startswith('plant_sim')]
+    plant = [d for d in data['diagnostics'] if d[2].startswith('/plant_sim')]
     assert any(d[3] == 1 and 'watchdog' in d[4] for d in plant)
 
 
@@ -172,7 +173,7 @@ def test_corrupted_joint_states_and_references_are_dropped_and_flagged(tmp_path)
     assert alive, dds.explain(tmp_path)
     cmds = [r[2] for r in data['valve_command']]
     assert all(math.isfinite(c) for c in cmds)
-    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     rejected = max(int(d[5]['rejected_inputs']) for d in ctrl)
     assert rejected >= 180                      # 20 rounds of 5 bad joint states, 4 bad windows
     assert any(d[3] == 1 for d in ctrl)         # WARN raised
@@ -366,7 +367,7 @@ def test_recoverable_margin_on_diagnostics(tmp_path, action):
         assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
     finally:
         data = col.stop()
-    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     assert len(ctrl) >= 2, ctrl
     assert all(d[5]['recoverable_region'] == 'strip' for d in ctrl)
     margins = [float(d[5]['recoverable_margin_min']) for d in ctrl]
@@ -410,10 +411,17 @@ def test_composed_lockstep_plant_reports_diagnostics_every_sim_second(tmp_path):
         dds.stop(proc)
     data = col.stop()
     names = [d[2] for d in data['diagnostics']]
-    plant = [n for n in names if n.startswith('plant_sim')]
-    ctrl = [n for n in names if n.startswith('adaptive_controller')]
-    # 8 whole sim seconds: one report each (a margin of 2 for the collector's best effort)
-    assert len(plant) >= 6 and len(ctrl) >= 6, (len(plant), len(ctrl), dds.explain(log))
+    plant = [n for n in names if n.startswith('/plant_sim')]
+    ctrl = [n for n in names if n.startswith('/adaptive_controller')]
+    ref = [n for n in names if n.startswith('/reference')]
+    # 8 whole sim seconds: one report each (a margin of 2 for the collector's best effort); the
+    # reference too (seen: 2 reports in 80 s of sim time, its wall timer starved)
+    assert len(plant) >= 6 and len(ctrl) >= 6 and len(ref) >= 6, \
+        (len(plant), len(ctrl), len(ref), dds.explain(log))
+    # every status on the one clock of the run, sim time (seen: plant_sim in wall time,
+    # 1797727499.8, beside the controller's 31.0)
+    stamps = [d[1] for d in data['diagnostics']]
+    assert all(0.0 < s <= 9.0 for s in stamps), sorted(stamps)
 
 
 @pytest.mark.parametrize('scenario, order', [
@@ -447,7 +455,7 @@ def test_nodes_started_in_any_order_seconds_apart_close_the_loop(tmp_path, scena
     # of 1822 commands late); what this test asks is that the loop starts at t = 0 and tracks
     assert stats['watchdog_trips'] <= 2, stats
     assert 3.0 < stats['sim_time_s'] < 12.0, stats        # from the first command, not the start
-    ctrl = [d for d in data['diagnostics'] if d[2].startswith('adaptive_controller')]
+    ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     assert not any('diverged' in d[4] for d in ctrl), [d[4] for d in ctrl]
     t, e = series(data, 'controller_state', 'e')
     assert len(t) > 1000 and np.all(np.abs(e) < 4.0), float(np.max(np.abs(e)))
@@ -497,7 +505,7 @@ def test_wall_mode_saturation_counts_only_real_saturation(tmp_path):
     _, v_cmd = series(data, 'controller_state', 'v_cmd')
     assert len(v_cmd) > 1000 and float(np.max(np.abs(v_cmd))) < 5.0    # never saturated
     fractions = [float(d[5]['saturation_fraction']) for d in data['diagnostics']
-                 if d[2].startswith('adaptive_controller') and 'saturation_fraction' in d[5]]
+                 if d[2].startswith('/adaptive_controller') and 'saturation_fraction' in d[5]]
     assert len(fractions) >= 4 and max(fractions) == 0.0, fractions
     _, du = series(data, 'controller_state', 'delta_u')
     assert float(np.max(np.abs(du))) < 1e-6, float(np.max(np.abs(du)))   # (14) sees no deficit
@@ -536,3 +544,36 @@ def test_lockstep_starts_when_the_reference_matches_after_the_first_clock(tmp_pa
         dds.stop(*procs.values())
     stats = json.loads((tmp_path / 'stats.json').read_text())
     assert stats['lockstep_timeouts'] == 0 and stats['commands_received'] == 2001, stats
+
+
+def test_two_loops_in_two_namespaces_are_told_apart_on_diagnostics(tmp_path):
+    # seen: with -r __ns:=/left and /right, /diagnostics carried two identical entries
+    # "adaptive_controller: loop" [pam_joint]; the status is now named after the node's fully
+    # qualified name (diagnostic_updater's convention), its hardware_id the joint
+    params = {'/**': {'scenario': 'case1_sin', 'node.publish_rate': 200.0}}
+    col = dds.Collector(tmp_path, topics=['diagnostics'])
+    procs = []
+    try:
+        for ns in ('left', 'right'):
+            (tmp_path / ns).mkdir()
+            procs += [dds.start_node(n, params, tmp_path / ns, remaps=[f'__ns:=/{ns}'])
+                      for n in ('plant_sim', 'adaptive_controller', 'reference')]
+        want = {f'/{ns}/{n}' for ns in ('left', 'right')
+                for n in ('plant_sim: valve and joint', 'adaptive_controller: loop',
+                          'reference: limits')}
+
+        def seen() -> set[str]:
+            try:
+                counts = json.loads(Path(str(col.out) + '.progress').read_text())
+            except (OSError, ValueError):
+                return set()
+            return {k.split(':', 1)[1] for k in counts if k.startswith('diagnostics:')}
+        assert dds.wait_for(lambda: want <= seen(), 90), (seen(), dds.explain(tmp_path))
+    finally:
+        data = col.stop()
+        dds.stop(*procs)
+    by_name = {d[2]: d for d in data['diagnostics']}
+    assert want <= set(by_name), sorted(by_name)
+    assert not any(n.startswith(('adaptive_controller', 'plant_sim')) for n in by_name)
+    for ns in ('left', 'right'):
+        assert 'tracking_rms' in by_name[f'/{ns}/adaptive_controller: loop'][5]
