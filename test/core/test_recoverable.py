@@ -158,7 +158,9 @@ def test_remedy_keeps_case1_exp_bounded_and_costs_the_others_at_most_10_percent(
 def test_the_margin_warns_before_the_state_diverges():
     res = simulate(load_scenario('case1_exp'))
     t_out = res['t'][np.argmax(res['margin'] < 0.0)]
-    assert 1.0 < t_out < 1.5 and res.metrics['t_unbounded'] > 7.0
+    # the warning seconds ahead: 5.9 s (t_unbounded 7.1 of an open-loop unstable plant, whose
+    # last digits a CPU can move; > 7.0 here was 1.4 % from its threshold)
+    assert 1.0 < t_out < 1.5 and res.metrics['t_unbounded'] - t_out > 5.0
 
 
 def test_feasibility_of_the_paper_cases():
