@@ -8,10 +8,44 @@ end, while the interpreter shuts down, is set at interpreter exit (atexit), neve
 from __future__ import annotations
 
 import atexit
+import functools
+import os
 import signal
+import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
+
+#: the exit code of a command whose reader went away (``--help | head``): 128 + SIGPIPE, as a
+#: program that the signal ended
+EXIT_BROKEN_PIPE = 128 + 13
+
+
+def pipe_safe(main: Callable[..., int]) -> Callable[..., int]:
+    """A command's entry point whose output's reader closed the pipe (``plant_sim --help |
+    head -2``) ends quietly with :data:`EXIT_BROKEN_PIPE`, not a BrokenPipeError traceback:
+    standard output is pointed at /dev/null first, so the interpreter's last flush of what is
+    still buffered cannot raise again (the Python documentation's recipe, signal module)."""
+    @functools.wraps(main)
+    def run(*args: object, **kwargs: object) -> int:
+        try:
+            return main(*args, **kwargs)
+        except BrokenPipeError:
+            return broken_pipe()
+    return run
+
+
+def broken_pipe() -> int:
+    """Standard output to /dev/null (its reader is gone); :data:`EXIT_BROKEN_PIPE`."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):       # no real file behind stdout (a test's capture)
+        pass
+    finally:
+        os.close(devnull)
+    return EXIT_BROKEN_PIPE
 
 def ignore_sigint_at_exit() -> None:
     """Ignore SIGINT once the interpreter is exiting (from the main thread; idempotent).

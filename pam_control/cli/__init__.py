@@ -13,12 +13,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from pam_control.core.errors import ConfigError
-from pam_control.process import ignore_sigint_at_exit
+from pam_control.process import broken_pipe, ignore_sigint_at_exit
 
 
 def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
     """Ctrl-C (SIGINT) ends a batch command with one line and exit code 130, not a traceback;
     a :class:`ConfigError` from anywhere in it, with one line and exit code 2.
+    Its output's reader gone (``--help | head``): quietly, exit 141.
     A Ctrl-C that lands inside a finalizer (a weakref callback of matplotlib, say) is not
     swallowed with an "Exception ignored" report: it is delivered again to the main flow. The
     command leaves the process as it found it (SIGINT handler, unraisable hook): called
@@ -39,6 +40,8 @@ def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int
                 return 2
             except KeyboardInterrupt:
                 return _interrupted(prog, main)
+            except BrokenPipeError:         # its reader went away: `pam-sim --help | head`
+                return broken_pipe()
             except Exception as exc:
                 # a Ctrl-C during an import comes out as another exception caused by the
                 # KeyboardInterrupt: "ImportError: initialization failed" (an extension module,

@@ -31,6 +31,7 @@ from pam_control.core.registry import float_parameter_names, mode_parameters
 from pam_control.core.limits import check_position_limits
 from pam_control.core.scenario import (limit_warning, load_scenario, params_file_overrides,
                                        parse_override)
+from pam_control.process import pipe_safe
 
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 #: ROS_DOMAIN_IDs that are safe on Linux: the DDS ports of the others reach into the kernel's
@@ -271,6 +272,7 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     return code
 
 
+@pipe_safe
 def main(argv: list[str] | None = None) -> int:
     """Entry point of pam-run."""
     ap = argparse.ArgumentParser(prog='pam-run', description=__doc__,

@@ -20,7 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from pam_control.bag_io import BagError
 from pam_control.core.errors import ConfigError
-from pam_control.process import ignore_sigint_at_exit, restore_after
+from pam_control.process import broken_pipe, ignore_sigint_at_exit, restore_after
 
 
 def split_ros_args(args: list[str] | None) -> tuple[list[str], list[str]]:
@@ -68,7 +68,10 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
         callback raised (logged with its traceback; the other nodes are closed all the same).
     """
     if help_text is not None and wants_help(args):
-        print(help_text())
+        try:
+            print(help_text(), flush=True)
+        except BrokenPipeError:         # `ros2 run pam_control plant_sim --help | head -2`
+            return broken_pipe()
         return 0
     stop = install_stop_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

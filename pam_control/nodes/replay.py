@@ -29,6 +29,7 @@ from rosgraph_msgs.msg import Clock
 from pam_control.bag_io import BagError, topic_matches
 from pam_control.nodes.lifecycle import install_stop_handlers, split_ros_args
 from pam_control.nodes.messages import msg_class
+from pam_control.process import pipe_safe
 
 
 def read_raw(bag: Path, topics: list[str] | None) -> tuple[list[tuple[str, str, int, bytes]],
@@ -68,6 +69,7 @@ def _qos(profile: Any) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
+@pipe_safe
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control replay BAG ...``."""
     argv, ros_args = split_ros_args(argv)

@@ -207,3 +207,23 @@ def test_pam_run_takes_the_node_limits_from_set_and_params_files():
         _node_limits(['node.position_limits=[1, 0]'])
     with pytest.raises(ConfigError, match=r'expected \[lower, upper\]'):
         _node_limits(['node.position_limits=0.4'])
+
+
+def test_help_into_a_closed_pipe_ends_quietly():
+    # `ros2 run pam_control plant_sim --help | head -2`: the reader gone before the help is
+    # written; seen as a BrokenPipeError traceback from every executable. The read end is
+    # closed before the child starts, so the first write fails (whatever the text's length)
+    import os
+    for module in ('pam_control.nodes.plant_sim', 'pam_control.nodes.adaptive_controller',
+                   'pam_control.nodes.recorder', 'pam_control.nodes.replay',
+                   'pam_control.cli.sim', 'pam_control.cli.run', 'pam_control.cli.check_driver'):
+        r, w = os.pipe()
+        os.close(r)
+        try:
+            p = subprocess.run([sys.executable, '-m', module, '--help'], stdout=w,
+                               stderr=subprocess.PIPE, text=True, timeout=120)
+        finally:
+            os.close(w)
+        assert 'Traceback' not in p.stderr and 'BrokenPipe' not in p.stderr, (module, p.stderr)
+        # 141 (128 + SIGPIPE); argparse's own --help swallows the write's error and exits 0
+        assert p.returncode in (0, 141), (module, p.returncode, p.stderr)
