@@ -314,6 +314,27 @@ def _regressors(x1: np.ndarray, x2: np.ndarray, u: np.ndarray, T: float, delay: 
     return a[delay:], A[delay:], names
 
 
+def refusal_hint(o: FitOptions, structure: dict[str, Any]) -> str:
+    """What a fit (48) refuses for too little R^2 says of its residual, and the options, off in
+    ``o``, that model it (pam-identify's flags of the same names): the residual following the
+    direction of motion is dry friction (``--friction``) or hysteresis (``--hysteresis``); a
+    valve's lag or delay (``--valve``) leaves a residual of no direction."""
+    hint = ''
+    directional = structure['direction_share'] > 0.1 or structure['split_to_drive'] > 0.02
+    if directional:
+        hint = (f'; the residual follows the direction of motion (a split of '
+                f'{100 * structure["split_to_drive"]:.0f} % of the drive): dry friction or '
+                'hysteresis, larger than this excitation moves the joint through')
+    off = [flag for flag, on, fits in (('--valve', o.valve, True),
+                                       ('--friction', o.friction, directional),
+                                       ('--hysteresis', o.hysteresis, directional))
+           if fits and not on]
+    if off:
+        hint += (f'; fit what the model lacks: {" ".join(off)} (a valve lag or delay'
+                 + (', dry friction, hysteresis' if directional else '') + ')')
+    return hint
+
+
 def residual_structure(res: np.ndarray, x1: np.ndarray, x2: np.ndarray, scale: float,
                        bins: int = 8) -> dict[str, Any]:
     """What is left in a residual that depends on the direction of motion.
@@ -640,14 +661,10 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
     structure = residual_structure(res, A[:, 0], A[:, 1], est['b0'] * float(np.std(u)))
     structure['friction_velocity'] = fv
     if r2 < o.min_r2:
-        hint = ''
-        if structure['direction_share'] > 0.1 or structure['split_to_drive'] > 0.02:
-            hint = (f'; the residual follows the direction of motion (a split of '
-                    f'{100 * structure["split_to_drive"]:.0f} % of the drive): dry friction or '
-                    'hysteresis, larger than this excitation moves the joint through')
         raise IdentificationError(f'(48) explains only R^2 = {r2:.3f} of the acceleration (at '
                                   f'least {o.min_r2}): the joint is not linear over this '
-                                  'range, or the data are not from one loop' + hint)
+                                  'range, or the data are not from one loop'
+                                  + refusal_hint(o, structure))
     p = Fit(d1=est['d1'], d2=est['d2'], b0=est['b0'], c=est.get('c', 0.0), b2=est.get('b2'),
             delay=d,
             se=se, r2=r2, residual_std=float(np.std(res)), n_samples=n,
@@ -681,7 +698,7 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
                 f'the fit predicts the held-out data poorly: {p.validation_fit:.1f} % (at least '
                 f'{o.min_validation_fit:.0f} %; b0 = {p.b0:.4g}, R^2 {p.r2:.3f}): the joint is '
                 'not (48) over this range, or the experiment changed part-way; excite longer '
-                'or within a smaller range')
+                'or within a smaller range' + refusal_hint(o, p.structure))
     return p
 
 

@@ -104,6 +104,24 @@ def test_the_whole_rig_at_1_v_is_refused_not_fitted():
         fit(t, x1, x2, u, v, FitOptions(valve=True, highpass=1.0, friction=True))
 
 
+def test_a_refusal_names_the_options_that_model_what_its_residual_shows():
+    # the whole rig (valve lag, friction, hysteresis) fitted with (48) alone, as a new user
+    # would first: refused (here by its held-out prediction, 46 %; R^2 0.80), and the refusal
+    # names the flags to try
+    t, x1, x2, u, v = excite()
+    with pytest.raises(IdentificationError, match='predicts the held-out data poorly') as e:
+        fit(t, x1, x2, u, v, FitOptions(highpass=1.0))
+    assert '--valve --friction --hysteresis' in str(e.value), e.value
+    # an option already on is not named again
+    from pam_control.core.identify import refusal_hint
+    directional = {'direction_share': 0.3, 'split_to_drive': 0.1}
+    assert 'fit what the model lacks: --hysteresis (' in \
+        refusal_hint(FitOptions(valve=True, friction=True), directional)
+    flat = {'direction_share': 0.0, 'split_to_drive': 0.0}
+    assert refusal_hint(FitOptions(), flat).endswith('--valve (a valve lag or delay)')
+    assert refusal_hint(FitOptions(valve=True), flat) == ''
+
+
 def test_the_whole_rig_is_brought_up_from_data(tmp_path):
     # the chain, offline: rig_sin's excitation (2 V) -> the fit with the valve, the
     # friction and the hysteresis -> the loop from the identified parameters alone
