@@ -309,6 +309,21 @@ def loop_series(messages: list[Message]) -> dict[str, np.ndarray]:
     return data
 
 
+def recorded_span(data: dict[str, np.ndarray]) -> tuple[int, int]:
+    """The rows [first, last) of :func:`loop_series` where every topic has data: x1 (the joint
+    states), y_r (the reference, or x1 - e) and, when the reference was recorded, its y_r_dot
+    finite. A recorder that matched a best-effort
+    writer late (seen once: joint_states and the reference 2.2 s after controller_state, under
+    discovery's load) leaves NaN there; the report begins where all topics have begun."""
+    ok = np.isfinite(data['x1']) & np.isfinite(data['y_r'])
+    if np.isfinite(data['y_r_dot']).any():      # the reference recorded: from its first sample
+        ok &= np.isfinite(data['y_r_dot'])
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return 0, 0
+    return int(idx[0]), int(idx[-1]) + 1
+
+
 def trajectory_points(msg: Any) -> list[tuple[int, Any]]:
     """A JointTrajectory's points with their absolute times [ns]: stamp + time_from_start."""
     t0 = stamp_ns(msg.header.stamp)

@@ -124,3 +124,65 @@ def test_pam_report_on_a_bad_bag_exits_2_with_a_message(tmp_path):
                         str(tmp_path / 'nostate'), '--out', str(tmp_path / 'o')],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and 'controller_state' in r.stderr
+
+
+def test_pam_report_begins_where_every_topic_has_data(tmp_path):
+    # seen once: a recorder started into a running loop got controller_state from 0 s but
+    # joint_states and the reference from 2.21 s (best-effort writers matched late), and the
+    # report had NaN x1 and y_r for the 2155 rows before; it now covers the span where every
+    # topic has data, and says so. Here joint_states from 1 s, the reference from 1.2 s
+    import numpy as np
+    from pam_control.core.controller import SIGNAL_NAMES
+    ts = _typestore()
+    JT = ts.types['trajectory_msgs/msg/JointTrajectory']
+    JTP = ts.types['trajectory_msgs/msg/JointTrajectoryPoint']
+    JointState = ts.types['sensor_msgs/msg/JointState']
+    Header = ts.types['std_msgs/msg/Header']
+    Time = ts.types['builtin_interfaces/msg/Time']
+    Duration = ts.types['builtin_interfaces/msg/Duration']
+    w = BagWriter(tmp_path / 'late', 'mcap', {'scenario': 'case1_sin'})
+    w.add_topic('controller_state', 'trajectory_msgs/msg/JointTrajectory', QosSpec())
+    w.add_topic('joint_states', 'sensor_msgs/msg/JointState', QosSpec(reliable=False))
+    w.add_topic('reference', 'trajectory_msgs/msg/JointTrajectory', QosSpec(reliable=False))
+    e = SIGNAL_NAMES.index('e')
+    for b in range(300):                                  # 3 s of 1 ms steps, 10 a message
+        t0 = b * 10_000_000
+        pts = []
+        for i in range(10):
+            vals = np.zeros(len(SIGNAL_NAMES))
+            vals[e] = 0.01
+            pts.append(JTP(positions=vals, velocities=np.array([]), accelerations=np.array([]),
+                           effort=np.array([]), time_from_start=Duration(sec=0,
+                                                                          nanosec=i * 1_000_000)))
+        msg = JT(header=Header(stamp=Time(sec=0, nanosec=t0), frame_id=''),
+                 joint_names=list(SIGNAL_NAMES), points=pts)
+        w.write('controller_state', t0,
+                ts.serialize_cdr(msg, 'trajectory_msgs/msg/JointTrajectory'))
+        if t0 >= 1_200_000_000:                           # the reference matched at 1.2 s
+            ref = JT(header=Header(stamp=Time(sec=t0 // 1_000_000_000,
+                                              nanosec=t0 % 1_000_000_000), frame_id=''),
+                     joint_names=['pam_joint'], points=[
+                         JTP(positions=np.array([0.19]), velocities=np.array([0.0]),
+                             accelerations=np.array([0.0]), effort=np.array([]),
+                             time_from_start=Duration(sec=0, nanosec=i * 1_000_000))
+                         for i in range(12)])
+            w.write('reference', t0 + 2,
+                    ts.serialize_cdr(ref, 'trajectory_msgs/msg/JointTrajectory'))
+        for i in range(10):
+            k = b * 10 + i
+            if k < 1000:                                  # joint_states matched at 1 s
+                continue
+            t = k * 1_000_000
+            js = JointState(header=Header(stamp=Time(sec=t // 1_000_000_000,
+                                                     nanosec=t % 1_000_000_000), frame_id=''),
+                            name=['pam_joint'], position=np.array([0.2]),
+                            velocity=np.array([0.0]), effort=np.array([0.0]))
+            w.write('joint_states', t + 1, ts.serialize_cdr(js, 'sensor_msgs/msg/JointState'))
+    w.close()
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.report', str(tmp_path / 'late'),
+                        '--no-plots', '--out', str(tmp_path / 'rep')], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert 'recorded from 1.200 s to 2.999 s' in r.stderr and '1200 steps left out' in r.stderr
+    text = (tmp_path / 'rep' / 'timeseries.csv').read_text()
+    assert 'nan' not in text.lower() and len(text.splitlines()) == 1801

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from pam_control.cli import interruptible
-from pam_control.bag_io import BagError, describe, loop_series, read_bag
+from pam_control.bag_io import BagError, describe, loop_series, read_bag, recorded_span
 from pam_control.cli.sim import write_outputs
 from pam_control.core.errors import ConfigError
 from pam_control.core.latch import longest_pinned
@@ -54,6 +54,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if info.recovered:
         print(f'pam-report: warning: {info.recovered}', file=sys.stderr)
+    first, last = recorded_span(data)
+    if last == 0:
+        print('pam-report: the bag has no step with both joint_states and the reference '
+              'recorded: nothing to report', file=sys.stderr)
+        return 2
+    if (first, last) != (0, len(data['t'])):
+        t0 = data['t'][0]
+        print(f'pam-report: warning: the joint states or the reference were recorded from '
+              f'{data["t"][first] - t0:.3f} s to {data["t"][last - 1] - t0:.3f} s of the '
+              f"controller's steps only (a recorder that matched them late): the report "
+              f'covers that span, {first + len(data["t"]) - last} steps left out',
+              file=sys.stderr)
+        data = {k: v[first:last] for k, v in data.items()}
     t = data['t'] - data['t'][0]
     data['t'] = t
     m = compute_metrics(t, data['e'], data['u_applied'], data['v_cmd'],
