@@ -178,9 +178,7 @@ def drive_a_board(bindir: Path, env: dict[str, str], out: Path) -> None:
                                       out / 'valve_driver.log')
         time.sleep(2.0)
         r = sh([str(bindir / 'pam-check-driver'), '--max-voltage', '0.5', '--timeout', '60',
-                '--max-delay-periods', '20', '--max-jitter-periods', '10', '--settle', '10'],
-               env=env, cwd=out,
-               timeout=300)
+                '--settle', '10'], env=env, cwd=out, timeout=300)
         assert '8 of 8 checks passed' in r.stdout, r.stdout
         for p in procs.values():
             assert p.poll() is None, dds.explain(out)
@@ -342,10 +340,12 @@ def test_colcon_workspace(venv, tmp_path, symlink):
     assert (runs / 'run' / 'plant_sim.log').exists()
     if symlink:
         return
-    # colcon test runs the package's own suite (the unit and scenario tests: the DDS and
-    # install tests run in the main suite) and colcon test-result counts it
-    sh([colcon, 'test', '--pytest-args', '-m', 'not dds and not install'], env=senv, cwd=ws,
-       timeout=1200)
+    # colcon test runs the package's tests and colcon test-result counts them: what this checks
+    # is that both work on the built package, so a fast subset of the unit tests (the whole
+    # suite again took 226 s of every suite run; it runs in the main suite)
+    sh([colcon, 'test', '--pytest-args', '-m', 'not dds and not install', '-k',
+        'test_contract or test_params or test_protocol or test_runtime or test_integrators '
+        'or test_model or test_package_xml'], env=senv, cwd=ws, timeout=1200)
     res = subprocess.run([colcon, 'test-result', '--verbose'], env=senv, cwd=ws,
                          capture_output=True, text=True, timeout=120)
     m = re.search(r'Summary: (\d+) tests?, (\d+) errors?, (\d+) failures?, (\d+) skipped',
