@@ -88,7 +88,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument('--min-answered', type=float, default=0.6,
                     help='the fraction of the commands sent in time that the driver must '
                          'answer (default %(default)s: a driver applying every other one, '
-                         '50 %%, fails; the Python reference drivers answered 79-100 %% on a '
+                         '50 %%, fails; the Python reference drivers answered 75-98 %% on a '
                          '2-core machine, docs/protocol.md)')
     ap.add_argument('--max-checker-lag-periods', type=float, default=3.0,
                     help="p99 of the checker's own lag beyond which it cannot judge timing "
