@@ -111,7 +111,10 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
         data = col.stop()
     _, msgs = read_bag(lockstep_bag / 'bag', ['valve_command'])
     want = [m.msg.data for m in msgs if m.t_ns >= 9_000_000_000]
-    assert len(want) == 3001
+    # steps 9000..12000 give 3001, give or take the one on the boundary: the bag's time is the
+    # recorder's receive time on the sim clock, and DDS orders nothing across writers, so the
+    # command of step 8999 may be heard after /clock(9.000) (3002 seen in the clean-clone suite)
+    assert 3000 <= len(want) <= 3002, len(want)
     # the values are the bag's, in its order: the collector's subscription is best effort and
     # may miss a sample, never reorder. Its head may be missed: --wait-subscribers sees the
     # replay's side of the match, and the collector's side may come later (20 samples, 40 ms,

@@ -140,7 +140,9 @@ def test_joint_states_without_the_controllers_joint_get_a_warn_and_no_command(tm
              dds.start_node('reference', params, tmp_path),
              dds.start_node('plant_sim', params, tmp_path, remaps=PLANT_REMAPS)]
     try:
-        assert dds.wait_for(lambda: col.count('diagnostics:/adaptive_controller') >= 3, 90)
+        # 8 reports, 8 s: the stand-in forwarded 155 joint states in the 3 s of 3 reports under
+        # the suite's load (52 a second, of 200); 8 s gives the > 200 below twice over there
+        assert dds.wait_for(lambda: col.count('diagnostics:/adaptive_controller') >= 8, 120)
         alive = all(p.poll() is None for p in procs)
     finally:
         data = col.stop()
