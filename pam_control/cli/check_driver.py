@@ -350,7 +350,7 @@ def _cause(ls: Listener, p: Any, n_ap: int, levels: set[float], qos: Check) -> s
     all, or no command of the checker's seen applied (one cause, reported once)."""
     if not ls.applied and not ls.applied_st:
         return 'no valve_applied: what the driver applies cannot be seen'
-    if p.answered > 0 or any(h.value in levels for h in ls.applied[n_ap:]):
+    if p.pairs or any(h.value in levels for h in ls.applied[n_ap:]):   # a command answered
         return None
     return 'no command of the checker reached the driver' + (' (see qos)' if not qos.ok else '')
 

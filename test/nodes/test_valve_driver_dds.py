@@ -145,6 +145,26 @@ def test_check_driver_passes_valve_driver_and_the_emulated_board(tmp_path):
     passes_or_cannot_judge(r, tmp_path)
 
 
+def test_a_command_subscription_no_controller_reaches_is_one_failure(tmp_path):
+    # seen: plant_sim with node.loop_qos reliable, which no best-effort command reaches, failed
+    # qos, and applied, delay and watchdog too ("still the last command 0.0 V after 1.5 s",
+    # though no command was ever applied): one cause, four failures. Now qos fails, and what
+    # depends on a command reaching the driver is not judged
+    params = {'plant_sim': {'scenario': 'case1_sin', 'node.publish_rate': RATE,
+                            'node.loop_qos': 'reliable'}}
+    p = dds.start_node('plant_sim', params, tmp_path)
+    try:
+        r = check_driver(tmp_path, '--max-voltage', '0.3')
+    finally:
+        dds.stop(p)
+    assert r.returncode == 1, r.stdout + r.stderr
+    v = verdicts(tmp_path)
+    assert v['qos'] == 'FAIL' and 'reliable' in r.stdout, r.stdout
+    assert {v[c] for c in ('applied', 'delay', 'old command', 'out of order', 'watchdog')} == \
+        {'SKIP'}, v
+    assert 'not judged: no command of the checker reached the driver (see qos)' in r.stdout
+
+
 @pytest.mark.parametrize('publish_applied', [False, True], ids=['no-applied', 'applied'])
 def test_check_driver_fails_a_broken_driver_naming_each_check(tmp_path, publish_applied):
     from pathlib import Path
