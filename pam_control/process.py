@@ -47,6 +47,7 @@ def broken_pipe() -> int:
         os.close(devnull)
     return EXIT_BROKEN_PIPE
 
+
 def ignore_sigint_at_exit() -> None:
     """Ignore SIGINT once the interpreter is exiting (from the main thread; idempotent).
 

@@ -49,6 +49,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pam_control.bag_io import stamp_ns
 from pam_control.cli import interruptible
 from pam_control.core.contract import (FAIL, INCONCLUSIVE, NOT_APPLICABLE, PASS, Check, Heard,
                                        Sent, applied_check, checker_check, delay_check, pair,
@@ -134,10 +135,6 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown()
 
 
-def _stamp(h: Any) -> int:
-    return int(h.sec) * 1_000_000_000 + int(h.nanosec)
-
-
 class Listener:
     """The checker's ROS side: every sample heard with its DDS figures, every command sent with
     its time; ``level`` set, each joint state heard is answered with it at once."""
@@ -197,7 +194,7 @@ class Listener:
             return
         x1 = m.position[i] if i < len(m.position) else math.nan
         x2 = m.velocity[i] if i < len(m.velocity) else 0.0
-        h = self._heard(info, _stamp(m.header.stamp), x1, x2)
+        h = self._heard(info, stamp_ns(m.header.stamp), x1, x2)
         self.js.append(h)
         if self.level is not None:
             self.command(h.stamp, self.level, h.recv)
@@ -207,7 +204,7 @@ class Listener:
 
     def _on_applied_st(self, m: Any, info: dict[str, Any]) -> None:
         if m.effort:
-            self.applied_st.append(self._heard(info, _stamp(m.header.stamp), m.effort[0]))
+            self.applied_st.append(self._heard(info, stamp_ns(m.header.stamp), m.effort[0]))
 
     def spin(self, seconds: float, until: Any = None) -> None:
         """Hear for ``seconds`` (or until ``until()``): one wait on the subscriptions, then every

@@ -27,6 +27,7 @@ import threading
 import time
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -260,7 +261,7 @@ class PlantSim(Node):
         level, message, values = self.loop.report(rate)
         stamp = None
         if self.settings.mode == 'lockstep':      # the loop's time, the one /clock carries
-            stamp = Clock().clock
+            stamp = Time()
             s_to_stamp(self.loop.t, stamp)
         self.pub_diag.publish(diagnostics(self, self.DIAGNOSTIC, self.hardware_id(), level,
                                           message, values, stamp))
