@@ -106,10 +106,13 @@ def test_the_whole_rig_at_1_v_is_refused_not_fitted():
 
 def test_a_refusal_names_the_options_that_model_what_its_residual_shows():
     # the whole rig (valve lag, friction, hysteresis) fitted with (48) alone, as a new user
-    # would first: refused (here by its held-out prediction, 46 %; R^2 0.80), and the refusal
-    # names the flags to try
+    # would first: refused, and the refusal names the flags to try. Which refusal: R^2 is
+    # 0.803 against its 0.80 (a CPU's last bits can take either), so either; the held-out
+    # prediction (46 % of 60) then refuses here. The flags follow from the residual's split,
+    # 0.055 of the drive against 0.02
     t, x1, x2, u, v = excite()
-    with pytest.raises(IdentificationError, match='predicts the held-out data poorly') as e:
+    with pytest.raises(IdentificationError,
+                       match='explains only|predicts the held-out data poorly') as e:
         fit(t, x1, x2, u, v, FitOptions(highpass=1.0))
     assert '--valve --friction --hysteresis' in str(e.value), e.value
     # an option already on is not named again
