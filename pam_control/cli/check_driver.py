@@ -60,7 +60,7 @@ from pam_control.core.errors import ConfigError
 JOINT = 'pam_joint'
 EXIT = {PASS: 0, FAIL: 1, INCONCLUSIVE: 4}
 #: the depth of the checker's readers: a burst its process was descheduled through is kept (a
-#: best-effort reader of depth 5 lost up to a quarter of the samples here, counted as the driver's)
+#: best-effort reader of depth 5 dropped them: 62-75 % of the commands came out answered, docs/protocol.md)
 READ_DEPTH = 1000
 
 
@@ -208,9 +208,9 @@ class Listener:
 
     def spin(self, seconds: float, until: Any = None) -> None:
         """Hear for ``seconds`` (or until ``until()``): one wait on the subscriptions, then every
-        sample each holds taken at once. The executor's spin_once took 330-400 us a sample here
-        and fell behind at 3 kHz (a lag of 20-35 ms); this takes 135 us, with a lag p99 of
-        0.35 ms (benchmarks/check_driver.py)."""
+        sample each holds taken at once. The executor's spin_once took 340-380 us a sample and
+        took 2.2-2.7 k of plant_sim's 3 k samples a second, falling behind; this takes 140-150 us
+        and all of them (benchmarks/check_driver_cost.py)."""
         from contextlib import ExitStack
 
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy

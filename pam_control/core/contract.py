@@ -11,8 +11,8 @@ what the driver did from what the checker's own process did:
 - the checker's own lag is its callback's time minus the sample's reception time (the wait in
   its executor's queue); the driver's part of the loop delay runs from the checker's sending of a
   command to the driver's publishing of its answer (the answer's source timestamp), so neither
-  the checker's queueing nor its reception is in it (a starved checker received answers up to
-  300 ms late here);
+  the checker's queueing nor its reception is in it (a starved checker's callbacks lagged up to
+  300 ms here with both cores busy);
 - a command the checker sent late (more than one period after its joint state's stamp, where a
   controller of that rate would have sent it), or that a newer command of the checker's
   overtook before the driver's next period, is not one the driver failed to answer: it may
