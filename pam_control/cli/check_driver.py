@@ -60,7 +60,8 @@ from pam_control.core.errors import ConfigError
 JOINT = 'pam_joint'
 EXIT = {PASS: 0, FAIL: 1, INCONCLUSIVE: 4}
 #: the depth of the checker's readers: a burst its process was descheduled through is kept (a
-#: best-effort reader of depth 5 dropped them: 62-75 % of the commands came out answered, docs/protocol.md)
+#: best-effort reader of depth 5 dropped them: 62-75 % of the commands came out answered;
+#: docs/protocol.md)
 READ_DEPTH = 1000
 
 
