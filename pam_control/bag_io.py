@@ -336,6 +336,23 @@ def stamp_ns(st: Any) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
+def stored_counts(path: Path | str) -> dict[str, int]:
+    """Messages per topic, as a closed bag's metadata.yaml says (no message is read).
+
+    Raises:
+        BagError: no metadata.yaml (a bag not closed) or not a rosbag2 one.
+    """
+    import yaml
+    meta_path = Path(path) / 'metadata.yaml'
+    try:
+        meta = yaml.safe_load(meta_path.read_text())['rosbag2_bagfile_information']
+        return {str(t['topic_metadata']['name']): int(t['message_count'])
+                for t in meta.get('topics_with_message_count') or []}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        raise BagError(f'{meta_path}: not a closed rosbag2 bag: {type(exc).__name__}: '
+                       f'{exc}') from exc
+
+
 def describe(info: BagInfo) -> str:
     """One paragraph on a bag: topics, counts, custom data, recovery."""
     lines = [f'{info.path}:']

@@ -186,3 +186,25 @@ def test_pam_report_begins_where_every_topic_has_data(tmp_path):
     assert 'recorded from 1.200 s to 2.999 s' in r.stderr and '1200 steps left out' in r.stderr
     text = (tmp_path / 'rep' / 'timeseries.csv').read_text()
     assert 'nan' not in text.lower() and len(text.splitlines()) == 1801
+
+
+def test_stored_counts_are_the_metadata_of_a_closed_bag(tmp_path):
+    from pam_control.bag_io import stored_counts
+    _write_bag(tmp_path / 'b', n=50)
+    assert stored_counts(tmp_path / 'b') == {'valve_command': 50, 'joint_states': 50}
+    _write_bag(tmp_path / 'open', n=50, close=False)
+    with pytest.raises(BagError, match='not a closed rosbag2 bag'):
+        stored_counts(tmp_path / 'open')
+
+
+def test_pam_run_names_what_its_bag_lacks_of_the_run(tmp_path):
+    # the plant's loop_stats.json against the bag: the warning a late recorder gets
+    import json
+    from pam_control.cli.run import bag_shortfall
+    _write_bag(tmp_path / 'b', n=50)
+    stats = tmp_path / 'loop_stats.json'
+    stats.write_text(json.dumps({'joint_states_published': 50, 'commands_received': 50}))
+    assert bag_shortfall(tmp_path / 'b', stats) == ''
+    stats.write_text(json.dumps({'joint_states_published': 52, 'commands_received': 60}))
+    assert bag_shortfall(tmp_path / 'b', stats) == '2 of 52 joint states and 10 of 60 commands'
+    assert bag_shortfall(tmp_path / 'missing', stats) == ''        # said elsewhere

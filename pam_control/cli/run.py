@@ -26,6 +26,7 @@ from typing import Any
 
 import yaml
 
+from pam_control.bag_io import BagError, role, stored_counts
 from pam_control.core.errors import ConfigError
 from pam_control.core.registry import float_parameter_names, mode_parameters
 from pam_control.core.limits import check_position_limits
@@ -40,6 +41,11 @@ NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 SAFE_DOMAIN_IDS = tuple(range(0, 102)) + tuple(range(215, 233))
 LAUNCHER_DOMAINS = SAFE_DOMAIN_IDS[1:61]
 TEST_DOMAINS = SAFE_DOMAIN_IDS[61:]
+#: a topic each node of the loop always publishes in lockstep: the recorder of pam-run --record
+#: waits until it has matched them (and what the graph then shows of the nodes' others)
+_NODE_TOPICS = {'plant_sim': ('valve_applied', '/clock'), 'adaptive_controller':
+                ('controller_state',), 'reference': ('reference',),
+                'excitation': ('valve_command_stamped',)}
 
 
 def node_params(scenario: str, mode: str, duration: float, overrides: list[str],
@@ -192,11 +198,19 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         if (out / 'bag').exists():
             raise ConfigError('--record', f'{out / "bag"} exists; a bag is never overwritten')
         extra['plant_sim'].setdefault('node.wait_for_subscribers', 2)
+        # lockstep, a process a node: the plant waits for the recorder's joint_states
+        # subscription, which the recorder makes once it has matched every other node's
+        # publishers, so the bag holds the run from step 0 (a recorder that matched the
+        # controller 0.9 s late lost 882 commands). Composed, the process's own delivery
+        # (intra-process) is wired once, to the subscriptions that exist at the start
+        hold = ({'hold': 'joint_states', 'hold_until': list(_NODE_TOPICS['plant_sim']) + [
+            t for n in (('excitation',) if excite else ('adaptive_controller', 'reference'))
+            for t in _NODE_TOPICS[n]]} if mode == 'lockstep' and not composed else {})
         # wall mode's control QoS is best effort: a reliable subscription would match nothing
         best_effort = mode == 'wall' and 'node.loop_qos=reliable' not in overrides
         extra['recorder'] = {'output': str((out / 'bag').resolve()), 'storage': storage,
                              **mode_parameters(mode)['recorder'],
-                             'qos': 'best_effort' if best_effort else 'reliable',
+                             'qos': 'best_effort' if best_effort else 'reliable', **hold,
                              'custom_data': json.dumps({
                                  'scenario': scenario, 'mode': mode,
                                  'overrides': json.dumps(overrides),
@@ -269,7 +283,28 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
                 code = code or 1
         for s, h in old.items():
             signal.signal(s, h)
+    if record and code == 0:
+        short = bag_shortfall(out / 'bag', out / 'loop_stats.json')
+        if short:
+            print(f'pam-run: warning: the bag lacks {short} (the recorder matched them late; '
+                  'see docs/bags.md)', file=sys.stderr)
     return code
+
+
+def bag_shortfall(bag: Path, stats_file: Path) -> str:
+    """What a recorded run's bag lacks of what the plant published and received ('' when
+    nothing, or when either file cannot be read: the run has said why already)."""
+    try:
+        counts = stored_counts(bag)
+        st = json.loads(stats_file.read_text())
+    except (BagError, OSError, ValueError):
+        return ''
+    have = {role(t): n for t, n in counts.items()}
+    commands = max(have.get('valve_command', 0), have.get('valve_command_stamped', 0))
+    gaps = [f'{want - got} of {want} {what}' for what, got, want in (
+        ('joint states', have.get('joint_states', 0), st['joint_states_published']),
+        ('commands', commands, st['commands_received'])) if got < want]
+    return ' and '.join(gaps)
 
 
 @pipe_safe

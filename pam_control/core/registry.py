@@ -54,6 +54,15 @@ RECORDER_SETTINGS: tuple[Setting, ...] = (
                            'known, else best effort, which matches every publisher), reliable '
                            '(every sample of a reliable publisher: lockstep), or best_effort',
             ('auto', 'reliable', 'best_effort')),
+    Setting('hold', '', "one of topics, subscribed to last: once every topic of hold_until has "
+                        'a matched publisher and every other one as many as the ROS graph knows '
+                        "of (at most hold_timeout). A peer that waits for this topic's "
+                        "subscribers (plant_sim waits for joint_states' in lockstep) then "
+                        "starts with the recorder hearing every topic. '': all at once"),
+    Setting('hold_until', [], 'with hold: topics that must have a matched publisher first, one '
+                              'a node (pam-run --record names each node of the loop by one)'),
+    Setting('hold_timeout', 20.0, 'with hold: the longest wait; then it subscribes all the same '
+                                  'and warns, naming the topics not matched [s]'),
 )
 
 #: the nodes whose clock and synchronisation follow the plant's node.mode

@@ -23,6 +23,7 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_control.bag_io import LOOP_TYPES, BagError, BagWriter, QosSpec, role
@@ -36,11 +37,13 @@ class Recorder(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)     # kwargs: rclpy Node's
-        values = [self.declare_parameter(p.name, p.default, ParameterDescriptor(
-            description=p.description, read_only=True, additional_constraints=(
-                'one of: ' + ', '.join(p.choices) if p.choices else ''))).value
-            for p in RECORDER_SETTINGS]
-        output, topics, storage, period, custom, qos_choice = values
+        values = [self.declare_parameter(
+            p.name, Parameter.Type.STRING_ARRAY if p.default == [] else p.default,
+            ParameterDescriptor(description=p.description, read_only=True,
+                                additional_constraints=(
+                                    'one of: ' + ', '.join(p.choices) if p.choices else ''))
+        ).value for p in RECORDER_SETTINGS]
+        output, topics, storage, period, custom, qos_choice, hold, until, hold_timeout = values
         if qos_choice not in ('auto', 'reliable', 'best_effort'):
             raise BagError(f'qos must be auto, reliable or best_effort, got {qos_choice!r}')
         if not output:
@@ -49,6 +52,18 @@ class Recorder(Node):
             custom_data = {str(k): str(v) for k, v in json.loads(custom).items()}
         except (ValueError, AttributeError) as exc:
             raise BagError(f'custom_data must be a JSON object: {exc}') from exc
+        held = self.resolve_topic_name(hold) if hold else None
+        resolved = [self.resolve_topic_name(t) for t in topics]
+        if held is not None and held not in resolved:
+            raise BagError(f'hold: {hold!r} is not one of topics ({", ".join(topics)})')
+        self._until = [self.resolve_topic_name(t) for t in until or []]
+        if held is None and self._until:
+            raise BagError('hold_until is given without hold (the topic subscribed to last)')
+        if not set(self._until) <= set(resolved) - {held}:
+            raise BagError(f'hold_until: {", ".join(until)} must be among topics, '
+                           f'{hold!r} excluded')
+        if not hold_timeout > 0.0:
+            raise BagError(f'hold_timeout must be > 0 s, got {hold_timeout!r}')
         self.writer = BagWriter(Path(output), storage, custom_data)
         #: qos: reliable / best_effort force the subscriptions' reliability; auto takes the
         #: publishers' (the bag stores what the publishers offered in every case)
@@ -57,6 +72,9 @@ class Recorder(Node):
         self._unadded: dict[str, tuple[str, QosSpec]] = {}
         self._closed = False
         self._last = time.monotonic()
+        #: the subscriptions, by the resolved name; the held one is made last (see _hold)
+        self._subs: dict[str, Any] = {}
+        self._held: tuple[str, Any, QoSProfile] | None = None
         for topic in topics:
             name = self.resolve_topic_name(topic)     # namespace and remapping applied
             msgtype = LOOP_TYPES.get(topic) or LOOP_TYPES.get(role(name)) \
@@ -74,13 +92,56 @@ class Recorder(Node):
             # stored as rosbag2 stores it: the fully qualified name subscribed to; added to the
             # bag with its first message, when the publishers it came from are matched
             self._unadded[name] = (msgtype, qos)
-            self.create_subscription(msg_class(msgtype), name, self._writer_for(name), sub_qos,
-                                     raw=True)
+            if name == held:
+                self._held = (name, msg_class(msgtype), sub_qos)
+            else:
+                self._subs[name] = self.create_subscription(
+                    msg_class(msgtype), name, self._writer_for(name), sub_qos, raw=True)
         # on the steady clock: the flush protects data against a crash in wall time (and a
         # sim-time timer misfires under rclpy's events executor in a composed lockstep run)
-        self.create_timer(period, self.writer.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(period, self.writer.flush, clock=steady)
         self.get_logger().info(f'recording {", ".join(self._unadded)} to {output} '
-                               f'({storage})')
+                               f'({storage})' + (f'; {held} once the others are matched'
+                                                 if self._held else ''))
+        if self._held is not None:
+            self._hold_end = time.monotonic() + hold_timeout
+            self._hold_timer = self.create_timer(0.05, self._hold, clock=steady)
+
+    def unmatched(self) -> list[str]:
+        """The topics the held one waits for, each as 'name (matched of wanted)': one of
+        hold_until with no matched publisher, or one with fewer matched than the ROS graph
+        knows of. The graph (ros_discovery_info) and the DDS matching travel apart: a publisher
+        the graph shows and DDS has not matched yet would lose its first samples here."""
+        out = []
+        for name, sub in self._subs.items():
+            matched = sub.get_publisher_count()
+            known = len([i for i in self.get_publishers_info_by_topic(name)
+                         if i.node_name != self.get_name()])
+            wanted = max(known, 1) if name in self._until else known
+            if matched < wanted:
+                out.append(f'{name} ({matched} of {wanted})')
+        return out
+
+    def _hold(self) -> None:
+        """Every 50 ms while a topic is held: subscribe to it once nothing is unmatched (or at
+        hold_timeout, with a warning naming what is not)."""
+        assert self._held is not None
+        missing = self.unmatched()
+        late = time.monotonic() > self._hold_end
+        if missing and not late:
+            return
+        self._hold_timer.cancel()
+        name, cls, sub_qos = self._held
+        self._held = None
+        self._subs[name] = self.create_subscription(cls, name, self._writer_for(name), sub_qos,
+                                                    raw=True)
+        if missing:
+            self.get_logger().warn(f'{name}: subscribed after hold_timeout with publishers '
+                                   f'not matched (matched of wanted): {", ".join(missing)}; '
+                                   'their first messages may be missing from the bag')
+        else:
+            self.get_logger().info(f'{name}: subscribed; every other topic is matched')
 
     def _discover(self, topic: str) -> str | None:
         for name, types in self.get_topic_names_and_types():

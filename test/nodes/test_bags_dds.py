@@ -110,21 +110,25 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
     finally:
         data = col.stop()
     _, msgs = read_bag(lockstep_bag / 'bag', ['valve_command'])
-    want = [m.msg.data for m in msgs if m.t_ns >= 9_000_000_000]
-    # steps 9000..12000 give 3001, give or take the one on the boundary: the bag's time is the
-    # recorder's receive time on the sim clock, and DDS orders nothing across writers, so the
-    # command of step 8999 may be heard after /clock(9.000) (3002 seen in the clean-clone suite)
-    assert 3000 <= len(want) <= 3002, len(want)
+    # --start counts from the first message replayed (the recorder's clock stamped the first
+    # command a few sim ms into the run)
+    want = [m.msg.data for m in msgs if m.t_ns >= msgs[0].t_ns + 9_000_000_000]
+    # the last 3 s of the bag: about 3001 commands, give or take a few. The bag's time is the
+    # recorder's receive time on its sim clock, which follows /clock a few steps behind now and
+    # then (3002 and 2998 seen), and DDS orders nothing across writers
+    assert abs(len(want) - 3001) <= 10, len(want)
+    # playback starts at --start: the replay published exactly the bag's messages from there
+    assert f'replayed {len(want)} messages' in r.stderr, r.stderr
     # the values are the bag's, in its order: the collector's subscription is best effort and
     # may miss a sample, never reorder. Its head may be missed: --wait-subscribers sees the
-    # replay's side of the match, and the collector's side may come later (20 samples, 40 ms,
-    # were missed so on the CI host). Playback starts at --start all the same: the first value
-    # heard is within the first 0.5 s of wall time (250 samples), and at most 1 % after it is lost
+    # replay's side of the match, and the collector's side may come
+    # later: 20 samples (40 ms) were missed so on the CI host once, 887 (1.8 s) another time.
+    # The timing is measured on what was heard: at least the last 2 s, at most 1 % lost
     got = [c[2] for c in data['valve_command']]
     it = iter(want)
     assert all(any(g == w for w in it) for g in got), "not the bag's values in its order"
     i0 = want.index(got[0])
-    assert i0 < 250, f'the first {i0} samples from --start were not heard'
+    assert i0 < len(want) - 1000, f'the first {i0} samples from --start were not heard'
     t = np.array([c[0] for c in data['valve_command']])
     assert len(t) >= 0.99 * (len(want) - i0)
     err = np.abs(np.diff(t) - 0.002)
@@ -213,6 +217,80 @@ def test_the_recorder_stores_the_names_it_subscribed_to(tmp_path):
                                    '/rig/controller_state', '/rig/joint_states',
                                    '/rig/reference', '/rig/valve_applied',
                                    '/rig/valve_applied_stamped', '/rig/valve_command_stamped']
+
+
+def _recorder_params(tmp_path, **hold):
+    return {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 200.0},
+            'recorder': {'output': str(tmp_path / 'bag'), 'hold': 'joint_states', **hold}}
+
+
+def test_the_recorder_holds_a_topic_until_the_others_are_matched(tmp_path):
+    # the CI host (2026-12-20): pam-run --record's recorder matched the controller 0.9 s after
+    # the plant had started the lockstep loop, and the bag lacked the first 882 commands. With
+    # hold, joint_states (which the lockstep plant waits for) is subscribed to only once the
+    # others are matched: here no joint state enters the bag before the controller exists
+    params = _recorder_params(tmp_path, hold_until=['controller_state'], hold_timeout=120.0)
+    col = dds.Collector(tmp_path, topics=['joint_states'])
+    log = tmp_path / 'recorder.log'
+    procs = [dds.start_node(n, params, tmp_path) for n in ('recorder', 'plant_sim')]
+    try:
+        assert dds.wait_for(lambda: 'recording' in log.read_text(), 60), dds.explain(tmp_path)
+        # the plant publishes (400 samples heard: 2 s) and the recorder does not take them
+        assert dds.wait_for(lambda: col.count('joint_states') >= 400, 60), dds.explain(tmp_path)
+        assert 'subscribed' not in log.read_text(), dds.explain(tmp_path)
+        t_controller = time.time_ns()
+        procs.append(dds.start_node('adaptive_controller', params, tmp_path))
+        assert dds.wait_for(lambda: 'every other topic is matched' in log.read_text(), 60), \
+            dds.explain(tmp_path)
+        n0 = col.count('joint_states')
+        assert dds.wait_for(lambda: col.count('joint_states') >= n0 + 200, 60)
+        procs[0].send_signal(signal.SIGINT)
+        assert procs[0].wait(timeout=30) == 0, dds.explain(tmp_path)
+    finally:
+        col.stop()
+        dds.stop(*procs)
+    # (the controller, without a reference, publishes no state: its publisher is what counts)
+    info, msgs = read_bag(tmp_path / 'bag', ['joint_states'])
+    js = [m.t_ns for m in msgs]
+    assert len(js) >= 100, info.counts
+    assert js[0] > t_controller, (js[0] - t_controller) * 1e-9
+
+
+def test_the_recorder_subscribes_at_hold_timeout_and_says_what_is_unmatched(tmp_path):
+    # no reference runs: at hold_timeout joint_states is subscribed to all the same (losing
+    # nothing more), with a warning that names the topic not matched
+    params = _recorder_params(tmp_path, hold_until=['reference'], hold_timeout=2.0)
+    log = tmp_path / 'recorder.log'
+    procs = [dds.start_node(n, params, tmp_path) for n in ('recorder', 'plant_sim')]
+    try:
+        assert dds.wait_for(lambda: 'hold_timeout' in log.read_text(), 60), dds.explain(tmp_path)
+        text = log.read_text()
+        assert 'WARN' in text and '/reference (0 of 1)' in text, text
+        assert dds.wait_for(lambda: (tmp_path / 'bag').exists(), 10)
+        time.sleep(1.0)
+        procs[0].send_signal(signal.SIGINT)
+        assert procs[0].wait(timeout=30) == 0, dds.explain(tmp_path)
+    finally:
+        dds.stop(*procs)
+    info, _ = read_bag(tmp_path / 'bag', ['joint_states'])
+    assert info.count('joint_states') > 0, info.counts
+
+
+@pytest.mark.parametrize('hold, why', [
+    ({'hold': 'jointstates'}, "hold: 'jointstates' is not one of topics"),
+    ({'hold_until': ['reference']}, 'hold_until is given without hold'),
+    ({'hold': 'joint_states', 'hold_until': ['joint_states']}, 'must be among topics'),
+    ({'hold': 'joint_states', 'hold_timeout': 0.0}, 'hold_timeout must be > 0 s')])
+def test_the_recorder_refuses_a_hold_it_cannot_keep(tmp_path, hold, why):
+    params = {'recorder': {'output': str(tmp_path / 'bag'), **hold}}
+    p = dds.start_node('recorder', params, tmp_path)
+    try:
+        rc = p.wait(timeout=60)
+    finally:
+        dds.stop(p)
+    text = (tmp_path / 'recorder.log').read_text()
+    assert rc != 0 and why in text and 'Traceback' not in text, text
+    assert not (tmp_path / 'bag').exists()
 
 
 def test_composed_recording_holds_every_step(tmp_path):
