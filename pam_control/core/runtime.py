@@ -260,11 +260,33 @@ class ControllerNodeSettings:
                                                             'controller.saturation.u_M (inf: '
                                                             'delta_u = 0)',
                                choices=('valve_applied', 'command'), read_only=True)
+    unbounded_command: bool = param(False, description='command_output '
+                                                       'forward_command_controller or both: '
+                                                       'allow controller.v_limit inf. false: '
+                                                       'such a configuration is refused, as a '
+                                                       'hardware interface may pass any '
+                                                       'number to the valve',
+                                    read_only=True)
 
     def validate(self, path: str) -> None:
         check_position_limits(self.position_limits, f'{path}.position_limits')
         if not self.joint:
             raise ConfigError(f'{path}.joint', 'the joint name must not be empty')
+
+    def check_command_bound(self, v_limit: float, u_M: float) -> None:
+        """A command that goes to ros2_control is bounded: its hardware interface may pass
+        any number to the valve (-48.8 V was seen with no valve closing the loop). So with
+        command_output forward_command_controller or both, controller.v_limit must be finite,
+        unless unbounded_command says otherwise. pam_control's own topics go to a driver that
+        bounds the command itself: plant_sim and valve_driver's board saturate it at u_M."""
+        if self.command_output != 'pam_control' and math.isinf(v_limit) \
+                and not self.unbounded_command:
+            hint = (f' (controller.saturation.u_M, the bound the controller knows, is {u_M:g} V)'
+                    if math.isfinite(u_M) else '')
+            raise ConfigError('controller.v_limit', f'inf, with node.command_output '
+                              f'{self.command_output}: the command to ros2_control would be '
+                              "unbounded. Set it to the valve input's range in V"
+                              f'{hint}, or node.unbounded_command: true')
 
 
 @dataclass(frozen=True)

@@ -112,6 +112,7 @@ class AdaptiveController(LifecycleNode):
         self.settings: ControllerNodeSettings = rebuild(
             ControllerNodeSettings, self._set_names, 'node',
             {n: self.get_parameter(n).value for n in self._set_names})
+        self.settings.check_command_bound(self.cfg.v_limit, self.cfg.saturation.u_M)
         self._lockstep = self.settings.sync == 'lockstep'        # read-only: fixed
         self.loop = ControllerLoop(self.cfg, self.settings, lockstep=self._lockstep,
                                    log=self.get_logger())
@@ -256,6 +257,7 @@ class AdaptiveController(LifecycleNode):
 
     def _reconfigure(self, cfg: ControllerConfig) -> None:
         """A validated runtime change: new gains, same state (r1, r2, estimates)."""
+        self.settings.check_command_bound(cfg.v_limit, cfg.saturation.u_M)   # before a change
         self.cfg = dataclasses.replace(cfg, b0=resolve_b0(self._sc, cfg))
         self.loop.reconfigure(self.cfg)
 

@@ -43,3 +43,22 @@ def test_the_watchdog_message_counts_what_it_says():
 def test_before_the_first_command_is_ok():
     assert plant_health(window(commanded=False, rejected=500), S, P) == (
         OK, 'waiting for the first command')
+
+
+def test_a_command_to_ros2_control_must_be_bounded():
+    import math
+
+    import pytest
+
+    from pam_control.core.errors import ConfigError
+    from pam_control.core.runtime import ControllerNodeSettings
+    for out in ('forward_command_controller', 'both'):
+        with pytest.raises(ConfigError, match=r'v_limit.*u_M.*is 0\.75 V.*unbounded_command'):
+            ControllerNodeSettings(command_output=out).check_command_bound(math.inf, 0.75)
+        with pytest.raises(ConfigError, match=r'range in V, or node\.unbounded'):  # u_M unknown
+            ControllerNodeSettings(command_output=out).check_command_bound(math.inf, math.inf)
+        ControllerNodeSettings(command_output=out).check_command_bound(10.0, 0.75)
+        ControllerNodeSettings(command_output=out,
+                               unbounded_command=True).check_command_bound(math.inf, 0.75)
+    # valve_driver and plant_sim bound their own input
+    ControllerNodeSettings().check_command_bound(math.inf, math.inf)

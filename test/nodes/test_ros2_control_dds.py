@@ -182,3 +182,46 @@ def test_check_driver_on_the_ros2_control_contract(tmp_path):
     assert checks['rate']['ok'] and 190 < checks['rate']['figures']['rate_hz'] < 210
     assert 'ros2_control_standin' in checks['qos']['detail']
     assert not checks['watchdog']['applicable']
+
+
+def test_a_command_to_ros2_control_is_bounded_unless_asked_otherwise(tmp_path):
+    # seen: forward_command_controller output with v_limit inf (case1_sin's default) and no
+    # valve closing the loop sent -48.8 V; the hardware interface may pass any number on
+    log = tmp_path / 'adaptive_controller.log'
+    p = dds.start_node('adaptive_controller', {'/**': {'scenario': 'case1_sin'},
+                                               'adaptive_controller': CONTROLLER}, tmp_path)
+    try:
+        rc = p.wait(timeout=60)
+    finally:
+        dds.stop(p)
+    text = log.read_text()
+    assert rc == 2 and 'configuration error: controller.v_limit' in text, text
+    assert '0.75 V' in text and 'node.unbounded_command' in text and 'Traceback' not in text
+    # physical_sin bounds it (10 V); setting it to inf at run time is refused with the reason,
+    # and asked for at start (node.unbounded_command) an unbounded one runs
+    p = dds.start_node('adaptive_controller', {'/**': {'scenario': 'physical_sin'},
+                                               'adaptive_controller': CONTROLLER}, tmp_path)
+    try:
+        r = subprocess.run([sys.executable, str(HERE / 'set_param.py'), 'adaptive_controller',
+                            'controller.v_limit', '.inf'], env=dds.env(), capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0, r.stdout + r.stderr
+        out = json.loads(r.stdout.splitlines()[-1])
+        assert out['successful'] is False and 'unbounded' in out['reason'], out
+        r = subprocess.run([sys.executable, str(HERE / 'set_param.py'), 'adaptive_controller',
+                            'controller.v_limit', '8.0'], env=dds.env(), capture_output=True,
+                           text=True, timeout=120)
+        assert json.loads(r.stdout.splitlines()[-1])['successful'] is True, r.stdout
+    finally:
+        dds.stop(p)
+    (tmp_path / 'asked').mkdir()
+    p = dds.start_node('adaptive_controller', {'/**': {'scenario': 'case1_sin'},
+                                               'adaptive_controller': {
+                                                   **CONTROLLER, 'node.unbounded_command': True}},
+                       tmp_path / 'asked')
+    try:
+        assert dds.wait_for(lambda: 'armed' in (tmp_path / 'asked' / 'adaptive_controller.log')
+                            .read_text(), 60), dds.explain(tmp_path / 'asked')
+        assert p.poll() is None
+    finally:
+        dds.stop(p)
