@@ -95,3 +95,30 @@ def test_a_burst_of_sigints_during_shutdown_does_not_kill_the_node(tmp_path):
         finally:
             dds.stop(p)
     assert all(c == 0 for c, _ in codes), codes
+
+
+@pytest.mark.dds
+def test_a_teardown_that_hangs_ends_with_the_stacks_in_the_log():
+    # seen once in a clean-clone suite: a recorder closed its bag on SIGINT, then its process
+    # did not exit in 60 s. A node whose close never returns stands in for that hang here
+    code = """
+import sys, threading
+from rclpy.node import Node
+from pam_control.nodes import lifecycle
+lifecycle.TEARDOWN_LIMIT = 1.0
+
+class Stuck(Node):
+    def __init__(self):
+        super().__init__('stuck')
+        self.create_timer(0.2, lambda: self.stop_event.set())
+
+    def close(self):
+        threading.Event().wait()          # never
+
+sys.exit(lifecycle.spin(Stuck, [], lambda: ''))
+"""
+    import dds
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                       timeout=60, env=dds.env())
+    assert r.returncode == 1 and 'Timeout (0:00:01)!' in r.stderr, r
+    assert 'in close' in r.stderr, r.stderr

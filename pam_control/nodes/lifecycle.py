@@ -116,6 +116,7 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
         # (the recorder, with idle_for) drains what has arrived, until 0.1 s of quiet, at most
         # 0.5 s (a loop still running at 1 kHz is never quiet, and a recorder must close its
         # bag promptly on SIGINT), and closes last
+        _exit_if_teardown_hangs()
         keepers = [n for n in nodes if hasattr(n, 'idle_for')]
         for node in [n for n in nodes if n not in keepers]:
             _close(node)
@@ -140,6 +141,23 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
         gc.collect()
         stop.restore()
     return code
+
+
+#: the longest the end of a node process may take, from the end of its spin to its exit
+TEARDOWN_LIMIT = 30.0
+
+
+def _exit_if_teardown_hangs() -> None:
+    """Seen once (a clean-clone suite, 2026-12-20): a recorder closed its bag on SIGINT and
+    its process then did not exit in 60 s, somewhere in the teardown of the nodes, rclpy or
+    DDS. Such a hang ends at TEARDOWN_LIMIT: every thread's stack is written to stderr (the
+    node's log) and the process exits with 1, whatever was saved stays saved. Armed from here
+    on, never cancelled: a normal exit comes long before."""
+    import faulthandler
+    try:
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT, exit=True)
+    except (RuntimeError, ValueError, OSError):    # no usable stderr: nothing to dump into
+        pass
 
 
 def _close(node: Node) -> None:
