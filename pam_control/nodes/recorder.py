@@ -53,6 +53,7 @@ class Recorder(Node):
         except (ValueError, AttributeError) as exc:
             raise BagError(f'custom_data must be a JSON object: {exc}') from exc
         held = self.resolve_topic_name(hold) if hold else None
+        # namespace and remapping applied
         resolved = [self.resolve_topic_name(t) for t in topics]
         if held is not None and held not in resolved:
             raise BagError(f'hold: {hold!r} is not one of topics ({", ".join(topics)})')
@@ -75,8 +76,7 @@ class Recorder(Node):
         #: the subscriptions, by the resolved name; the held one is made last (see _hold)
         self._subs: dict[str, Any] = {}
         self._held: tuple[str, Any, QoSProfile] | None = None
-        for topic in topics:
-            name = self.resolve_topic_name(topic)     # namespace and remapping applied
+        for topic, name in zip(topics, resolved):
             msgtype = LOOP_TYPES.get(topic) or LOOP_TYPES.get(role(name)) \
                 or self._discover(name)
             if msgtype is None:
@@ -116,8 +116,7 @@ class Recorder(Node):
         out = []
         for name, sub in self._subs.items():
             matched = sub.get_publisher_count()
-            known = len([i for i in self.get_publishers_info_by_topic(name)
-                         if i.node_name != self.get_name()])
+            known = len(self._graph_publishers(name))
             wanted = max(known, 1) if name in self._until else known
             if matched < wanted:
                 out.append(f'{name} ({matched} of {wanted})')
@@ -149,11 +148,15 @@ class Recorder(Node):
                 return types[0]
         return None
 
+    def _graph_publishers(self, topic: str) -> list[Any]:
+        """The topic's publishers the ROS graph knows of, but this node's own."""
+        return [i for i in self.get_publishers_info_by_topic(topic)
+                if i.node_name != self.get_name()]
+
     def _offered_qos(self, topic: str) -> QosSpec | None:
         """What the topic's publishers offer (None: none is known): reliable (transient local)
         only if all of them do, as ros2 bag play's subscribers must match every one."""
-        infos = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)
-                 if i.node_name != self.get_name()]
+        infos = [i.qos_profile for i in self._graph_publishers(topic)]
         if not infos:
             return None
         # discovery does not carry the history depth (it reads 0): keep the loop's
