@@ -242,8 +242,10 @@ def test_the_recorder_holds_a_topic_until_the_others_are_matched(tmp_path):
         procs.append(dds.start_node('adaptive_controller', params, tmp_path))
         assert dds.wait_for(lambda: 'every other topic is matched' in log.read_text(), 60), \
             dds.explain(tmp_path)
+        # 5 s more (1000 samples heard) for the 100 asked of the bag: room for the plant's side
+        # of the new match to come seconds late, as a match's other side did on the CI host
         n0 = col.count('joint_states')
-        assert dds.wait_for(lambda: col.count('joint_states') >= n0 + 200, 60)
+        assert dds.wait_for(lambda: col.count('joint_states') >= n0 + 1000, 60)
         procs[0].send_signal(signal.SIGINT)
         assert procs[0].wait(timeout=30) == 0, dds.explain(tmp_path)
     finally:
@@ -261,16 +263,19 @@ def test_the_recorder_subscribes_at_hold_timeout_and_says_what_is_unmatched(tmp_
     # nothing more), with a warning that names the topic not matched
     params = _recorder_params(tmp_path, hold_until=['reference'], hold_timeout=2.0)
     log = tmp_path / 'recorder.log'
+    col = dds.Collector(tmp_path, topics=['joint_states'])
     procs = [dds.start_node(n, params, tmp_path) for n in ('recorder', 'plant_sim')]
     try:
         assert dds.wait_for(lambda: 'hold_timeout' in log.read_text(), 60), dds.explain(tmp_path)
         text = log.read_text()
         assert 'WARN' in text and '/reference (0 of 1)' in text, text
-        assert dds.wait_for(lambda: (tmp_path / 'bag').exists(), 10)
-        time.sleep(1.0)
+        # then 5 s of the plant publishing (1000 samples heard), not a fixed sleep
+        n0 = col.count('joint_states')
+        assert dds.wait_for(lambda: col.count('joint_states') >= n0 + 1000, 60)
         procs[0].send_signal(signal.SIGINT)
         assert procs[0].wait(timeout=30) == 0, dds.explain(tmp_path)
     finally:
+        col.stop()
         dds.stop(*procs)
     info, _ = read_bag(tmp_path / 'bag', ['joint_states'])
     assert info.count('joint_states') > 0, info.counts
