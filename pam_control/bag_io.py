@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from pam_control.core.base import stamp_ns
 from pam_control.core.registry import LOOP_TOPICS
 
 
@@ -327,13 +328,8 @@ def recorded_span(data: dict[str, np.ndarray]) -> tuple[int, int]:
 def trajectory_points(msg: Any) -> list[tuple[int, Any]]:
     """A JointTrajectory's points with their absolute times [ns]: stamp + time_from_start."""
     t0 = stamp_ns(msg.header.stamp)
-    return [(t0 + int(p.time_from_start.sec) * 1_000_000_000 + int(p.time_from_start.nanosec),
+    return [(t0 + stamp_ns(p.time_from_start),
              p) for p in msg.points]
-
-
-def stamp_ns(st: Any) -> int:
-    """A builtin_interfaces/Time (message or rosbags record) in integer nanoseconds."""
-    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
 def stored_counts(path: Path | str) -> dict[str, int]:

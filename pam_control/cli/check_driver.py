@@ -49,7 +49,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pam_control.bag_io import stamp_ns
+from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.cli import interruptible
 from pam_control.core.contract import (FAIL, INCONCLUSIVE, NOT_APPLICABLE, PASS, Check, Heard,
                                        Sent, applied_check, checker_check, delay_check, pair,
@@ -181,7 +181,7 @@ class Listener:
 
     def command(self, stamp: int, v: float, heard: float) -> None:
         m = self._JointState()
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        set_stamp(m.header.stamp, stamp)
         m.name = [self.joint]
         m.effort = [v]
         at = time.time()

@@ -38,7 +38,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pam_control.bag_io import BagError, read_bag, role, stamp_ns
+from pam_control.bag_io import BagError, read_bag, role
+from pam_control.core.base import stamp_ns
 from pam_control.cli import interruptible
 from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
                                        controller_parameters, fit)

@@ -22,15 +22,15 @@ Plain values in, plain values out. The node turns messages into calls of
 from __future__ import annotations
 
 import json
-import logging
 import math
 import os
 import time
 from bisect import bisect_left, bisect_right
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple
 
+from pam_control.core.base import NS_PER_S, SAME_STEP_NS, Log, PythonLog
 from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
                                          ControllerConfig, Signals, margin_of)
 from pam_control.core.errors import NumericalError
@@ -40,34 +40,8 @@ from pam_control.core.runtime import ERROR, OK, WARN, ControllerNodeSettings
 
 #: the joint the loop controls by default (``node.joint``)
 JOINT = 'pam_joint'
-#: stamps within this of each other are the same step (both sides round to the nanosecond)
-SAME_STEP_NS = 1000
 #: a reference sample older than this at the step is not current [ns]
 HOLD_NS = 100_000_000
-
-
-class Log(Protocol):
-    """What the loop logs through: an rclpy logger, or :class:`PythonLog`."""
-
-    def info(self, msg: str) -> Any: ...
-    def warn(self, msg: str) -> Any: ...
-    def error(self, msg: str) -> Any: ...
-
-
-class PythonLog:
-    """:class:`Log` on the standard logging module (the simulator, the tests)."""
-
-    def __init__(self, name: str = 'pam_control.loop') -> None:
-        self._log = logging.getLogger(name)
-
-    def info(self, msg: str) -> None:
-        self._log.info(msg)
-
-    def warn(self, msg: str) -> None:
-        self._log.warning(msg)
-
-    def error(self, msg: str) -> None:
-        self._log.error(msg)
 
 
 class StepResult(NamedTuple):
@@ -209,7 +183,7 @@ class ControllerLoop:
         self._offset_max = 0.0                # largest |clock - stamp| in the window [s]
         self._report_prev = (now, 0)
         #: lockstep: the next whole second of the stamps at which a report is due
-        self._next_report_ns = 1_000_000_000 if lockstep else None
+        self._next_report_ns = NS_PER_S if lockstep else None
         #: the reference within the joint's limits
         self.limiter = ReferenceLimiter(s.position_limits, s.velocity_limit)
         self._clamped_window = 0              # clamped steps in the report window
@@ -617,7 +591,7 @@ class ControllerLoop:
         nxt = self._next_report_ns
         due = nxt is not None and ns >= nxt
         if due:
-            self._next_report_ns = (ns // 1_000_000_000 + 1) * 1_000_000_000
+            self._next_report_ns = (ns // NS_PER_S + 1) * NS_PER_S
         self.steps += 1
         if self.from_command:
             last_sig = self.last_signals

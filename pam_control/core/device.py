@@ -33,7 +33,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from pam_control.core import protocol as proto
-from pam_control.core.control_loop import PythonLog
+from pam_control.core.base import PythonLog
 from pam_control.core.model import PlantConfig, sat
 from pam_control.core.plant_loop import PlantLoop
 from pam_control.core.rig import Encoder

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from typing import Any
 
 from pam_control.core import protocol as proto
-from pam_control.core.control_loop import Log
+from pam_control.core.base import Log
 from pam_control.core.errors import ConfigError
 from pam_control.core.model import PlantConfig
 from pam_control.core.plant_loop import PlantLoop, pace

@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from pam_control.core.control_loop import SAME_STEP_NS, Log, PythonLog
+from pam_control.core.base import SAME_STEP_NS, Log, PythonLog
 from pam_control.core.integrators import rk4_step2
 from pam_control.core.model import PlantConfig, make_plant, sat
 from pam_control.core.rig import Encoder, Friction, ValveLine

@@ -50,7 +50,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_control.bag_io import stamp_ns, trajectory_points
+from pam_control.bag_io import trajectory_points
+from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.core.control_loop import ControllerLoop, StepResult
 from pam_control.core.controller import SIGNAL_NAMES, ControllerConfig
 from pam_control.core.registry import controller_node_settings
@@ -300,7 +301,7 @@ class AdaptiveController(LifecycleNode):
             # new messages: in a composed process the plant gets them as they are
             if self.pub_cmd_stamped is not None:
                 m = JointState()
-                m.header.stamp.sec, m.header.stamp.nanosec = divmod(r.stamp_ns, 1_000_000_000)
+                set_stamp(m.header.stamp, r.stamp_ns)
                 m.name = self._joint_names
                 m.effort = array('d', (r.command,))
                 self.pub_cmd_stamped.publish(m)
@@ -318,7 +319,7 @@ class AdaptiveController(LifecycleNode):
             d = r.stamp_ns - self._batch_ns
             p = self._state_msg.points[self._n_batch]
             p.positions = array('d', sig)      # the setter checks a list item by item
-            p.time_from_start.sec, p.time_from_start.nanosec = divmod(d, 1_000_000_000)
+            set_stamp(p.time_from_start, d)
             self._n_batch += 1
             if self._n_batch >= len(self._state_msg.points):
                 self.flush_state()
@@ -329,7 +330,7 @@ class AdaptiveController(LifecycleNode):
         if not n:
             return
         m = self._state_msg
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(self._batch_ns, 1_000_000_000)
+        set_stamp(m.header.stamp, self._batch_ns)
         self._n_batch = 0
         if n == len(m.points):
             self.pub_state.publish(m)

@@ -34,7 +34,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from pam_control.bag_io import stamp_ns
+from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.core.excitation import Excitation, ExcitationConfig
 from pam_control.core.runtime import ERROR, OK, WARN, ExcitationNodeSettings
 from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
@@ -128,7 +128,7 @@ class ExcitationNode(LifecycleNode):
         self.active = False
         v = self.cfg.safe_voltage
         ns = self._last_ns or 0
-        self._cmd.header.stamp.sec, self._cmd.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        set_stamp(self._cmd.header.stamp, ns)
         self._cmd.effort = array('d', (v,))
         self.pub_stamped.publish(self._cmd)
         if self.pub_plain is not None:

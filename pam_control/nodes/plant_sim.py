@@ -37,7 +37,7 @@ from std_msgs.msg import Float64
 from pam_control.core.model import PlantConfig
 from pam_control.core.plant_loop import PlantLoop
 from pam_control.core.runtime import PlantSimSettings
-from pam_control.bag_io import stamp_ns
+from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.nodes.lifecycle import spin
 from pam_control.nodes.messages import JOINT, LOOP_QOS, diagnostics, s_to_stamp, stream_qos
 from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
@@ -161,7 +161,7 @@ class PlantSim(Node):
         if self.pub_applied_stamped is None:
             return
         m = JointState()
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        set_stamp(m.header.stamp, stamp)
         m.name = self._names
         m.effort = [u]
         self.pub_applied_stamped.publish(m)

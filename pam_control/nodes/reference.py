@@ -34,7 +34,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_control.bag_io import stamp_ns
+from pam_control.core.base import NS_PER_S, split_ns, stamp_ns
 from pam_control.core.limits import ReferenceLimiter
 from pam_control.core.reference import ReferenceConfig, make_reference
 from pam_control.core.registry import reference_node_settings
@@ -86,12 +86,12 @@ class Reference(Node):
         # composed process: 2 reports in 80 s of sim time)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._clamped_reported = 0
-        self._next_report_ns = 1_000_000_000
+        self._next_report_ns = NS_PER_S
         if not self.get_parameter('use_sim_time').value:
             self.create_timer(1.0, self._diagnostics, clock=SteadyClock())
-        self._from_start = [Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-                            for ns in (int(round(i * st.point_period * 1e9))
-                                       for i in range(st.points))]
+        self._from_start = [Duration(sec=s, nanosec=n)
+                            for s, n in (split_ns(int(round(i * st.point_period * 1e9)))
+                                         for i in range(st.points))]
         self._period_ns = int(round(1e9 / st.rate))
         self._next_ns: int | None = None
         self._last_clock_ns: int | None = None
@@ -175,7 +175,7 @@ class Reference(Node):
         self.time_source.clock_callback(msg)
         ns = stamp_ns(msg.clock)
         if ns >= self._next_report_ns:
-            self._next_report_ns = (ns // 1_000_000_000 + 1) * 1_000_000_000
+            self._next_report_ns = (ns // NS_PER_S + 1) * NS_PER_S
             self._diagnostics(msg.clock)
         if self._next_ns is None or ns >= self._next_ns - 1000:     # 1 us: stamps are rounded
             self._next_ns = ns + self._period_ns

@@ -27,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from pam_control.bag_io import BagError, topic_matches
+from pam_control.core.base import set_stamp
 from pam_control.nodes.lifecycle import install_stop_handlers, split_ros_args
 from pam_control.nodes.messages import msg_class
 from pam_control.process import pipe_safe
@@ -147,7 +148,7 @@ def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str]
                 if stop.is_set():
                     break
                 if clock_pub is not None:
-                    clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 1_000_000_000)
+                    set_stamp(clock.clock, t_ns)
                     clock_pub.publish(clock)
                 pubs[topic].publish(data)
                 n += 1
