@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 CASES = [
     ('case1_sin', []), ('case1_sin', ['controller.saturation.u_M=.inf']),

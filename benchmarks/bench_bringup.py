@@ -5,7 +5,7 @@ the plant's own b0 and leakage centres) and a PID tuned on the sine (compare.tun
     python benchmarks/bench_bringup.py            # prints Markdown (docs/benchmarks.md)
 
 Every number comes from the offline simulator (deterministic): the excitation of the muscle's
-scenario file (1 V multisine, 0.2-5 Hz, 40 s), core.identify.fit, core.identify's gain rule,
+scenario file (1 V multisine, 0.2-5 Hz, 40 s), core.bringup.identify.fit, its gain rule,
 then physical_sin / physical_step (and dmsp10_*) with the scenario's controller section dropped
 and the identified parameters only. The DDS lockstep chain gives the same figures to within its
 rounding (test_bringup_dds.py).
@@ -23,12 +23,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pam_control import compare  # noqa: E402
-from pam_control.core.baselines import PIDController  # noqa: E402
-from pam_control.core.excitation import Excitation  # noqa: E402
-from pam_control.core.identify import controller_parameters, fit  # noqa: E402
-from pam_control.core.model import derived_coefficients  # noqa: E402
-from pam_control.core.scenario import load_dict, load_scenario  # noqa: E402
-from pam_control.core.simulator import simulate  # noqa: E402
+from pam_control.core.control.baselines import PIDController  # noqa: E402
+from pam_control.core.bringup.excitation import Excitation  # noqa: E402
+from pam_control.core.bringup.identify import controller_parameters, fit  # noqa: E402
+from pam_control.core.plant.model import derived_coefficients  # noqa: E402
+from pam_control.core.config.scenario import load_dict, load_scenario  # noqa: E402
+from pam_control.core.sim.simulator import simulate  # noqa: E402
 
 MUSCLES = {'default (DMSP-20-300)': ('physical_sin', 'physical_step'),
            'second (DMSP-10-250)': ('dmsp10_sin', 'dmsp10_step')}

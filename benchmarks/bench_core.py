@@ -11,9 +11,9 @@ import platform
 import time
 import timeit
 
-from pam_control.core.controller import AdaptiveBacksteppingController, ControllerConfig
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.control.controller import AdaptiveBacksteppingController, ControllerConfig
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 
 def bench_step(n: int = 200_000, repeat: int = 7) -> float:

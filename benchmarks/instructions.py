@@ -25,9 +25,9 @@ from pathlib import Path
 CHILD = """
 import gc, os, sys
 sys.path.insert(0, {tree!r})
-from pam_control.core.controller import AdaptiveBacksteppingController, ControllerConfig
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.control.controller import AdaptiveBacksteppingController, ControllerConfig
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 s = [load_scenario({name!r}, ['sim.duration=%s' % d, 'sim.control_rate=1000.0',
                               'sim.substeps=1']) for d in (0.5, 2.5)]
 c = AdaptiveBacksteppingController(ControllerConfig(), 2.0)

@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from pam_control import compare
-from pam_control.core.controller import AdaptiveBacksteppingController, ControllerConfig
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.control.controller import AdaptiveBacksteppingController, ControllerConfig
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_core import bench_loop as bench_sim, bench_step  # noqa: E402

@@ -7,7 +7,7 @@ and rig_step, for rig_sin's effects as shipped and with each effect doubled.
 
 For each rig it prints the identified valve against the true one, then the loop on rig_sin
 and rig_step: RMS (t >= 10 s), saturation, TV(u), the oscillation above 2 Hz and whether it
-is a limit cycle (core.metrics.oscillation), and the end-stop latch. The alternatives on the
+is a limit cycle (core.sim.metrics.oscillation), and the end-stop latch. The alternatives on the
 same rig: the shipped gains (the paper's law as rig_sin ships it, tanh); the identified file
 without the valve lead (pam-identify --valve-lead 1: c bounded by 1 / (tau + delay) instead),
 without the hysteresis compensation, and without the friction compensation; on the rig as
@@ -91,9 +91,9 @@ def _loop(scenario: str, out: Path, sets: list[str], params: Path | None) -> dic
 
 
 def _pid_loop(scenario: str, pid: object, sets: list[str]) -> dict:
-    from pam_control.core.baselines import PIDController
-    from pam_control.core.scenario import load_scenario
-    from pam_control.core.simulator import simulate
+    from pam_control.core.control.baselines import PIDController
+    from pam_control.core.config.scenario import load_scenario
+    from pam_control.core.sim.simulator import simulate
     return simulate(load_scenario(scenario, sets), PIDController(pid)).metrics
 
 

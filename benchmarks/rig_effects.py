@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import time
 
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 RIG = ['plant.valve.tau=0.04', 'plant.valve.delay=0.0075', 'plant.valve.deadband=0.05',
        'plant.physical.hysteresis=0.07', 'plant.friction.coulomb=0.45',

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pam_control.core.scenario import load_scenario, scenario_names
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_scenario, scenario_names
+from pam_control.core.sim.simulator import simulate
 
 
 def windows(t: np.ndarray, e: np.ndarray) -> tuple[float, float]:

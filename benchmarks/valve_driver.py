@@ -106,8 +106,8 @@ def part_loop(duration: float, rate: float) -> None:
 
 
 def part_faults(rate: float) -> None:
-    from pam_control.core.device import DeviceServer, PtyLink, ValveBoard
-    from pam_control.core.scenario import load_scenario
+    from pam_control.core.wire.device import DeviceServer, PtyLink, ValveBoard
+    from pam_control.core.config.scenario import load_scenario
     tmp = Path(tempfile.mkdtemp(prefix='pam_faults_'))
     sc = load_scenario('rig_sin')
     board = ValveBoard(sc.plant, control_rate=rate, physics_rate=rate, record=True)
@@ -161,10 +161,10 @@ def part_faults(rate: float) -> None:
 
 
 def part_frames(n_faults: int) -> None:
-    from pam_control.core.device import DeviceServer, PtyLink, ValveBoard
-    from pam_control.core.driver import DriverLoop, SerialBackend
-    from pam_control.core.runtime import DriverSettings
-    from pam_control.core.scenario import load_scenario
+    from pam_control.core.wire.device import DeviceServer, PtyLink, ValveBoard
+    from pam_control.core.wire.driver import DriverLoop, SerialBackend
+    from pam_control.core.config.settings import DriverSettings
+    from pam_control.core.config.scenario import load_scenario
     tmp = Path(tempfile.mkdtemp(prefix='pam_frames_'))
     sc = load_scenario('rig_sin')
     board = ValveBoard(sc.plant, record=True, late_s=0.005, seed=11)

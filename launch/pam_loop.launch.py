@@ -27,8 +27,8 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from pam_control.core.registry import mode_parameters
-from pam_control.core.scenario import DEFAULT_SCENARIO, scenario_names
+from pam_control.core.config.registry import mode_parameters
+from pam_control.core.config.scenario import DEFAULT_SCENARIO, scenario_names
 
 
 def _check_scenario(scenario):

@@ -7,8 +7,8 @@ Controllers (:data:`CONTROLLERS`):
 - ``paper_sign``: the paper's law with sign(z2) D_hat, as printed in (26);
 - ``paper_tanh``: the same with tanh(z2 / boundary_layer) D_hat (the smooth variant);
 - ``no_aux``: ``paper_sign`` without the auxiliary system, r1 = r2 = 0 (what (14) buys);
-- ``pid``: :class:`~pam_control.core.baselines.PIDController`, back-calculation anti-windup,
-  tuned by :func:`tune_pid`.
+- ``pid``: :class:`~pam_control.core.control.baselines.PIDController`, back-calculation
+  anti-windup, tuned by :func:`tune_pid`.
 
 PID tuning (:func:`tune_pid`), the same for every plant and reproducible: the gains are searched
 on the plant's nominal sin scenario, in units normalised by the controller's b0 (kp = Kp / b0,
@@ -42,14 +42,14 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.core.baselines import PIDConfig, PIDController
+from pam_control.core.control.baselines import PIDConfig, PIDController
 from pam_control.core.errors import ConfigError
-from pam_control.core.model import disturbance_bound
+from pam_control.core.plant.model import disturbance_bound
 from pam_control.core.params import build
-from pam_control.core.recoverable import margin, region
-from pam_control.core.reference import make_reference
-from pam_control.core.scenario import Scenario, load_scenario, resolve_b0
-from pam_control.core.simulator import simulate
+from pam_control.core.control.recoverable import margin, region
+from pam_control.core.plant.reference import make_reference
+from pam_control.core.config.scenario import Scenario, load_scenario, resolve_b0
+from pam_control.core.sim.simulator import simulate
 
 CONTROLLERS: tuple[str, ...] = ('paper_sign', 'paper_remedy', 'paper_tanh', 'no_aux', 'pid')
 LABELS: dict[str, str] = {'paper_sign': 'paper, sign(z2)',
@@ -282,7 +282,7 @@ def feasibility(sc: Scenario) -> dict[str, Any]:
     """What any controller could do on this scenario's true plant, (48) with |u| <= u_M.
 
     - the initial state: inside the recoverable region shrunk by the disturbance bound
-      (``x0_margin`` > 0, :func:`pam_control.core.recoverable.margin`);
+      (``x0_margin`` > 0, :func:`pam_control.core.control.recoverable.margin`);
     - the reference: ``reference_need`` = max over the run's control samples of
       |y_r_ddot - d1 y_r - d2 y_r_dot| + the disturbance bound, at most ``authority`` = b0 u_M
       (the input that holds the plant on y_r against the worst disturbance stays admissible).
@@ -366,9 +366,9 @@ def solve_ivp_loop(sc: Scenario, duration: float) -> dict[str, np.ndarray]:
     """
     from scipy.integrate import solve_ivp       # a benchmark-only dependency
 
-    from pam_control.core.controller import AdaptiveBacksteppingController
-    from pam_control.core.model import make_plant, sat
-    from pam_control.core.reference import make_reference
+    from pam_control.core.control.controller import AdaptiveBacksteppingController
+    from pam_control.core.plant.model import make_plant, sat
+    from pam_control.core.plant.reference import make_reference
     plant = make_plant(sc.plant)
     ref = make_reference(sc.reference)
     ctrl = AdaptiveBacksteppingController(sc.controller, resolve_b0(sc))

@@ -1,7 +1,7 @@
 """Figures of a closed-loop run, equivalent to the paper's Figures 1-11 (matplotlib, no ROS).
 
 The offline simulator and the bag report both call :func:`write_figures` with the same series
-names (:data:`pam_control.core.simulator.COLUMNS`).
+names (:data:`pam_control.core.sim.simulator.COLUMNS`).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), 'helpers'))
 if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-from pam_control.core.scenario import load_scenario
+from pam_control.core.config.scenario import load_scenario
 
 
 @pytest.fixture

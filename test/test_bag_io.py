@@ -132,7 +132,7 @@ def test_pam_report_begins_where_every_topic_has_data(tmp_path):
     # report had NaN x1 and y_r for the 2155 rows before; it now covers the span where every
     # topic has data, and says so. Here joint_states from 1 s, the reference from 1.2 s
     import numpy as np
-    from pam_control.core.controller import SIGNAL_NAMES
+    from pam_control.core.control.controller import SIGNAL_NAMES
     ts = _typestore()
     JT = ts.types['trajectory_msgs/msg/JointTrajectory']
     JTP = ts.types['trajectory_msgs/msg/JointTrajectoryPoint']

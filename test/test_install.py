@@ -226,7 +226,8 @@ def test_wheel(venv, tmp_path):
     wheel = next((tmp_path / 'dist').glob('pam_control-*.whl'))
     sh([py, '-m', 'pip', 'install', '-q', '--no-deps', str(wheel)], env=env, cwd=work)
     try:
-        where = sh([py, '-c', 'import pam_control.core.controller as m; print(m.__file__)'],
+        where = sh([py, '-c',
+                    'import pam_control.core.control.controller as m; print(m.__file__)'],
                    env=env, cwd=work).stdout.strip()
         assert where.startswith(str(venv)), where
         b = venv / 'bin'
@@ -300,7 +301,7 @@ def test_colcon_workspace(venv, tmp_path, symlink):
     out.mkdir()
     # what ros2 run and ros2 launch look up, and where the package is imported from
     r = sh([str(venv / 'bin' / 'python'), '-c',
-            'import pam_control.core.controller as m\n'
+            'import pam_control.core.control.controller as m\n'
             'from ament_index_python.packages import get_package_share_directory as g\n'
             'print(g("pam_control")); print(m.__file__)'], env=senv, cwd=out)
     found_share, module = r.stdout.split()

@@ -51,10 +51,10 @@ from typing import Any
 
 from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.cli import interruptible
-from pam_control.core.contract import (FAIL, INCONCLUSIVE, NOT_APPLICABLE, PASS, Check, Heard,
-                                       Sent, applied_check, checker_check, delay_check, pair,
-                                       rate_check, rejected_check, settle, verdict_of,
-                                       watchdog_check)
+from pam_control.core.wire.contract import (FAIL, INCONCLUSIVE, NOT_APPLICABLE, PASS, Check, Heard,
+                                            Sent, applied_check, checker_check, delay_check, pair,
+                                            rate_check, rejected_check, settle, verdict_of,
+                                            watchdog_check)
 from pam_control.core.errors import ConfigError
 
 JOINT = 'pam_joint'

@@ -3,12 +3,12 @@
     pam-fake-device rig_sin --link /tmp/pam_valve &
     ros2 run pam_control valve_driver --ros-args -p scenario:=rig_sin -p node.port:=/tmp/pam_valve
 
-Speaks docs/protocol.md on a pseudo-terminal whose path the symlink ``--link`` names (moved to
-the new terminal after a disconnect, as a udev rule names a board). Behind it runs the plant of
-the scenario, the real-rig effects included (core.device.ValveBoard): the board's saturation and
+Speaks docs/protocol.md on a pseudo-terminal whose path the symlink ``--link`` names (moved to the
+new terminal after a disconnect, as a udev rule names a board). Behind it runs the plant of the
+scenario, the real-rig effects included (core.wire.device.ValveBoard): the board's saturation and
 watchdog, its encoder's counts. ``--step``: one control period per SET_VOLTAGE, for a lockstep
-valve_driver (the loop then equals the offline run). Wall mode integrates at ``--rate`` against
-the clock.
+valve_driver (the loop then equals the offline run). Wall mode integrates at ``--rate`` against the
+clock.
 
 Faults, on command: a line on stdin ``KIND [N]`` injects N of a kind (crc, drop, late, garbage,
 crc_in, reset, disconnect); ``stats`` prints the board's counts as JSON; ``quit`` ends. At random:
@@ -30,9 +30,9 @@ from pathlib import Path
 from typing import Any
 
 from pam_control.cli import interruptible
-from pam_control.core.device import FAULTS, DeviceServer, PtyLink, ValveBoard
+from pam_control.core.wire.device import FAULTS, DeviceServer, PtyLink, ValveBoard
 from pam_control.core.errors import ConfigError
-from pam_control.core.scenario import load_scenario
+from pam_control.core.config.scenario import load_scenario
 
 
 def _faults(spec: str) -> dict[str, float]:

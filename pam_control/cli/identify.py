@@ -9,7 +9,7 @@ Reads ``joint_states`` (the angle and velocity of ``pam_joint`` at each stamp) a
 any bag of the loop: an excitation run (``pam-run SCENARIO --excite --record``) or a closed-loop
 run. ``valve_command_stamped`` (or ``valve_command``), when recorded, measures how often the
 valve saturated. Fits x2' = d1 x1 + d2 x2 + b0 u + c by filtered derivatives and least squares
-(core.identify), validates on the last 30 % of the data, and writes an adaptive_controller
+(core.bringup.identify), validates on the last 30 % of the data, and writes an adaptive_controller
 params file (section ``/**/adaptive_controller``: any namespace) with controller.b0, the leakage
 centres and initial estimates at the fit, the adaptation as time constants, the valve bound
 u_M from the recorded valve range (only when the valve saturated), and gains by the rule of
@@ -41,8 +41,8 @@ import yaml
 from pam_control.bag_io import BagError, read_bag, role
 from pam_control.core.base import stamp_ns
 from pam_control.cli import interruptible
-from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
-                                       controller_parameters, fit)
+from pam_control.core.bringup.identify import (FitOptions, GainRule, IdentificationError,
+                                               controller_parameters, fit)
 
 JOINT = 'pam_joint'
 
@@ -161,8 +161,8 @@ def true_coefficients(custom: dict[str, Any]) -> dict[str, float] | None:
     if not name:
         return None
     try:
-        from pam_control.core.model import derived_coefficients
-        from pam_control.core.scenario import load_scenario
+        from pam_control.core.plant.model import derived_coefficients
+        from pam_control.core.config.scenario import load_scenario
         overrides = json.loads(custom.get('overrides') or '[]')
         sc = load_scenario(name, [o for o in overrides if o.startswith('plant.')])
     except Exception:   # noqa: BLE001 - a bag from elsewhere: no truth to show

@@ -2,7 +2,7 @@
 
     pam-report bags/run1 --out results/run1_report
 
-The same code as pam-sim (core.metrics.compute_metrics, plots.write_figures), the same keys.
+The same code as pam-sim (core.sim.metrics.compute_metrics, plots.write_figures), the same keys.
 The metric settings (t_start, settle_band) and the parameters come from the scenario stored in
 the bag's custom_data by pam-run --record; --scenario or --set override them.
 """
@@ -18,10 +18,10 @@ from pam_control.cli import interruptible
 from pam_control.bag_io import BagError, describe, loop_series, read_bag, recorded_span
 from pam_control.cli.sim import write_outputs
 from pam_control.core.errors import ConfigError
-from pam_control.core.latch import longest_pinned
-from pam_control.core.metrics import compute_metrics
-from pam_control.core.scenario import load_scenario, params_file_overrides
-from pam_control.core.simulator import resolved_parameters
+from pam_control.core.control.latch import longest_pinned
+from pam_control.core.sim.metrics import compute_metrics
+from pam_control.core.config.scenario import load_scenario, params_file_overrides
+from pam_control.core.sim.simulator import resolved_parameters
 
 
 @interruptible('pam-report')
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     data['t'] = t
     m = compute_metrics(t, data['e'], data['u_applied'], data['v_cmd'],
                         t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band)
-    # the end-stop latch of core.latch, as the offline simulator reports it
+    # the end-stop latch of core.control.latch, as the offline simulator reports it
     m['longest_pinned_s'] = longest_pinned(t, data['x2'], data['e'], data['v_cmd'],
                                            data['u_applied'], sc.controller.v_limit)
     m['parameters'] = resolved_parameters(sc)

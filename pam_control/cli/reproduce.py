@@ -13,9 +13,9 @@ from typing import Any
 
 from pam_control.cli import interruptible
 from pam_control.cli.sim import write_outputs
-from pam_control.core.scenario import (VARIANTS, load_scenario, scenario_names,
-                                       variant_overrides)
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import (VARIANTS, load_scenario, scenario_names,
+                                              variant_overrides)
+from pam_control.core.sim.simulator import simulate
 
 
 def _fmt(x: Any, spec: str = '.3g') -> str:

@@ -28,10 +28,10 @@ import yaml
 
 from pam_control.bag_io import BagError, role, stored_counts
 from pam_control.core.errors import ConfigError
-from pam_control.core.registry import float_parameter_names, mode_parameters
-from pam_control.core.limits import check_position_limits
-from pam_control.core.scenario import (limit_warning, load_scenario, params_file_overrides,
-                                       parse_override)
+from pam_control.core.config.registry import float_parameter_names, mode_parameters
+from pam_control.core.control.limits import check_position_limits
+from pam_control.core.config.scenario import (limit_warning, load_scenario, params_file_overrides,
+                                              parse_override)
 from pam_control.process import pipe_safe
 
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')

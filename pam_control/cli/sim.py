@@ -20,11 +20,11 @@ import numpy as np
 
 from pam_control.cli import interruptible
 from pam_control.core.errors import ConfigError
-from pam_control.core.excitation import Excitation
-from pam_control.core.scenario import (VARIANTS, limit_warning, load_scenario,
-                                       params_file_overrides,
-                                       scenario_names, variant_overrides)
-from pam_control.core.simulator import simulate
+from pam_control.core.bringup.excitation import Excitation
+from pam_control.core.config.scenario import (VARIANTS, limit_warning, load_scenario,
+                                              params_file_overrides, scenario_names,
+                                              variant_overrides)
+from pam_control.core.sim.simulator import simulate
 
 
 def write_outputs(data: dict[str, np.ndarray], metrics: dict[str, Any], out: Path,

@@ -53,3 +53,25 @@ class PythonLog:
 
     def error(self, msg: str) -> None:
         self._log.error(msg)
+
+
+def lazy_exports(package: str, table: dict[str, tuple[str, ...]]) -> tuple[Any, Any, list[str]]:
+    """A subpackage's re-exports, each imported from its module on first use (PEP 562).
+
+    ``table`` maps a module of ``package`` to the public names it gives. Nothing is imported
+    with the package itself, so the subpackages import one another's modules in any order
+    without a cycle. Returns the package's ``__getattr__``, ``__dir__`` and ``__all__``.
+    """
+    where = {name: module for module, names in table.items() for name in names}
+    names = sorted(where)
+
+    def __getattr__(name: str) -> Any:
+        if name not in where:
+            raise AttributeError(f'module {package!r} has no attribute {name!r}')
+        import importlib
+        return getattr(importlib.import_module(f'{package}.{where[name]}'), name)
+
+    def __dir__() -> list[str]:
+        return names
+
+    return __getattr__, __dir__, names

@@ -1,7 +1,7 @@
 """adaptive_controller: the paper's controller on each JointState, over ROS 2.
 
 The policy (checks, reference hold, gaps, divergence, latch, margin) is
-:class:`pam_control.core.control_loop.ControllerLoop`; this module turns messages into its
+:class:`pam_control.core.control.control_loop.ControllerLoop`; this module turns messages into its
 calls and its results into messages.
 
 Subscribes ``joint_states`` (sensor_msgs/JointState, ``pam_joint``), ``valve_applied``
@@ -12,8 +12,8 @@ header.stamp + time_from_start). Publishes ``valve_command_stamped`` (sensor_msg
 so a driver can reject an old one), ``valve_command`` (std_msgs/Float64, V; unless
 ``node.plain_command`` is false),
 ``controller_state`` (trajectory_msgs/JointTrajectory whose ``joint_names`` list the signals of
-:class:`pam_control.core.controller.Signals` and whose points hold their values at every control
-step, ``state_batch`` steps per message, each point at header.stamp + time_from_start = the
+:class:`pam_control.core.control.controller.Signals` and whose points hold their values at every
+control step, ``state_batch`` steps per message, each point at header.stamp + time_from_start = the
 joint state's stamp: self-describing, recordable, and one publish per batch instead of one per
 step) and ``/diagnostics`` (1 Hz).
 
@@ -52,11 +52,11 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.bag_io import trajectory_points
 from pam_control.core.base import set_stamp, stamp_ns
-from pam_control.core.control_loop import ControllerLoop, StepResult
-from pam_control.core.controller import SIGNAL_NAMES, ControllerConfig
-from pam_control.core.registry import controller_node_settings
-from pam_control.core.runtime import ControllerNodeSettings
-from pam_control.core.scenario import resolve_b0
+from pam_control.core.control.control_loop import ControllerLoop, StepResult
+from pam_control.core.control.controller import SIGNAL_NAMES, ControllerConfig
+from pam_control.core.config.registry import controller_node_settings
+from pam_control.core.config.settings import ControllerNodeSettings
+from pam_control.core.config.scenario import resolve_b0
 from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
                                          start_managed)
 from pam_control.nodes.messages import FORWARD_QOS, LOOP_QOS, diagnostics, stream_qos

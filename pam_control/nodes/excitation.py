@@ -1,5 +1,5 @@
-"""excitation: the safe excitation experiment of the bring-up (core.excitation), in place of the
-controller.
+"""excitation: the safe excitation experiment of the bring-up (core.bringup.excitation), in place
+of the controller.
 
     ros2 run pam_control excitation --ros-args --params-file config/physical_sin.yaml \\
         -p excitation.form:=chirp -p excitation.amplitude:=0.5 -p excitation.v_limit:=3.0
@@ -35,8 +35,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from pam_control.core.base import set_stamp, stamp_ns
-from pam_control.core.excitation import Excitation, ExcitationConfig
-from pam_control.core.runtime import ERROR, OK, WARN, ExcitationNodeSettings
+from pam_control.core.bringup.excitation import Excitation, ExcitationConfig
+from pam_control.core.config.settings import ERROR, OK, WARN, ExcitationNodeSettings
 from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
                                          start_managed)
 from pam_control.nodes.messages import JOINT, diagnostics, stream_qos

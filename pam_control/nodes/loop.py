@@ -39,7 +39,7 @@ from typing import Any, Callable
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from pam_control.core.registry import mode_parameters
+from pam_control.core.config.registry import mode_parameters
 from pam_control.nodes import intra
 from pam_control.nodes.adaptive_controller import AdaptiveController
 from pam_control.nodes.lifecycle import spin_nodes, split_ros_args

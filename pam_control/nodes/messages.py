@@ -9,7 +9,7 @@ from typing import Any
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_control.core.base import set_stamp
-from pam_control.core.control_loop import JOINT
+from pam_control.core.control.control_loop import JOINT
 
 __all__ = ['CONTROL_QOS', 'FORWARD_QOS', 'JOINT', 'LOOP_QOS', 'msg_class', 's_to_stamp',
            'stamp_to_s', 'stream_qos']

@@ -22,8 +22,8 @@ from rclpy.parameter import Parameter
 
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import build, set_dotted, to_dict, walk
-from pam_control.core.registry import node_records, parameter_names
-from pam_control.core.scenario import DEFAULT_SCENARIO, Scenario, load_scenario, yaml_load
+from pam_control.core.config.registry import node_records, parameter_names
+from pam_control.core.config.scenario import DEFAULT_SCENARIO, Scenario, load_scenario, yaml_load
 
 
 def _ros_value(value: Any, typ: Any) -> Any:

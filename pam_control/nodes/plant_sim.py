@@ -1,7 +1,7 @@
 """plant_sim: integrates the PAM joint and plays the valve, over ROS 2.
 
 The valve and the joint (command checks, watchdog, saturation, integration, statistics) are
-:class:`pam_control.core.plant_loop.PlantLoop`; this module runs its ticks and turns messages
+:class:`pam_control.core.plant.plant_loop.PlantLoop`; this module runs its ticks and turns messages
 into its calls and its state into messages.
 
 Subscribes ``valve_command_stamped`` (sensor_msgs/JointState, ``pam_joint``, the voltage in
@@ -34,9 +34,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from pam_control.core.model import PlantConfig
-from pam_control.core.plant_loop import PlantLoop
-from pam_control.core.runtime import PlantSimSettings
+from pam_control.core.plant.model import PlantConfig
+from pam_control.core.plant.plant_loop import PlantLoop
+from pam_control.core.config.settings import PlantSimSettings
 from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.nodes.lifecycle import spin
 from pam_control.nodes.messages import JOINT, LOOP_QOS, diagnostics, s_to_stamp, stream_qos

@@ -8,9 +8,9 @@ trajectory with its derivatives. Sending 12 samples 100 times a second instead o
 1000 times cuts the publishing cost (0.1-0.2 ms of CPU per message here) tenfold; the controller
 still gets the exact y_r at each control step.
 
-Samples beyond ``node.position_limits`` or ``node.velocity_limit`` (default: the scenario's
-joint limits, core.limits) are published clamped, with a WARN once per excursion; the counts
-are on ``/diagnostics`` (``/reference: limits``, once a second: of wall time, or of sim time).
+Samples beyond ``node.position_limits`` or ``node.velocity_limit`` (default: the scenario's joint
+limits, core.control.limits) are published clamped, with a WARN once per excursion; the counts are
+on ``/diagnostics`` (``/reference: limits``, once a second: of wall time, or of sim time).
 
 Wall clock: ``rate`` messages per second, t counted from the loop's first command
 (``node.start: first_command``: the stamp of the first valve_command_stamped, the moment
@@ -35,10 +35,10 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.core.base import NS_PER_S, split_ns, stamp_ns
-from pam_control.core.limits import ReferenceLimiter
-from pam_control.core.reference import ReferenceConfig, make_reference
-from pam_control.core.registry import reference_node_settings
-from pam_control.core.runtime import OK, WARN, ReferenceNodeSettings
+from pam_control.core.control.limits import ReferenceLimiter
+from pam_control.core.plant.reference import ReferenceConfig, make_reference
+from pam_control.core.config.registry import reference_node_settings
+from pam_control.core.config.settings import OK, WARN, ReferenceNodeSettings
 from pam_control.nodes.lifecycle import spin
 from pam_control.nodes.messages import (CONTROL_QOS, JOINT, LOOP_QOS, diagnostics, stamp_to_s,
                                         stream_qos)
@@ -66,7 +66,7 @@ class Reference(Node):
         snames = declare_record(self, reference_node_settings(sc), 'node')
         self.settings = rebuild(ReferenceNodeSettings, snames, 'node',
                                 {n: self.get_parameter(n).value for n in snames})
-        #: y_r within the joint's limits (core.limits): clamped, said once per excursion
+        #: y_r within the joint's limits (core.control.limits): clamped, said once per excursion
         self.limiter = ReferenceLimiter(self.settings.position_limits,
                                         self.settings.velocity_limit)
         validated_updates(self, snames, 'node', ReferenceNodeSettings, self._set_settings)

@@ -2,8 +2,8 @@
 
 The same topics, parameters, checks and watchdog as plant_sim (docs/nodes.md), and so the same
 controller on top; the joint is a board that speaks docs/protocol.md on ``node.port``
-(:class:`pam_control.core.driver.DriverLoop` with its
-:class:`~pam_control.core.driver.SerialBackend`). pam-fake-device is such a board, emulated.
+(:class:`pam_control.core.wire.driver.DriverLoop` with its
+:class:`~pam_control.core.wire.driver.SerialBackend`). pam-fake-device is such a board, emulated.
 
 Publishes ``joint_states`` (``pam_joint``: the position from the encoder's counts, the velocity
 from their difference; no effort: a board measures no torque), ``valve_applied`` and
@@ -17,9 +17,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from pam_control.core.driver import DriverLoop, SerialBackend, ValveBackend
+from pam_control.core.wire.driver import DriverLoop, SerialBackend, ValveBackend
 from pam_control.core.errors import ConfigError
-from pam_control.core.runtime import DriverSettings
+from pam_control.core.config.settings import DriverSettings
 from pam_control.nodes.lifecycle import spin
 from pam_control.nodes.parameters import usage
 from pam_control.nodes.plant_sim import PlantSim

@@ -7,14 +7,14 @@ import math
 import pytest
 from fakes import Clock, Log
 
-from pam_control.core.control_loop import JOINT, ControllerLoop
+from pam_control.core.control.control_loop import JOINT, ControllerLoop
 from pam_control.core.errors import ConfigError
-from pam_control.core.limits import ReferenceLimiter, joint_limits, reference_excursion
+from pam_control.core.control.limits import ReferenceLimiter, joint_limits, reference_excursion
 from pam_control.core.params import build
-from pam_control.core.reference import make_reference
-from pam_control.core.runtime import ERROR, OK, WARN, ControllerNodeSettings
-from pam_control.core.scenario import limit_warning, load_scenario, resolve_b0
-from pam_control.core.simulator import simulate
+from pam_control.core.plant.reference import make_reference
+from pam_control.core.config.settings import ERROR, OK, WARN, ControllerNodeSettings
+from pam_control.core.config.scenario import limit_warning, load_scenario, resolve_b0
+from pam_control.core.sim.simulator import simulate
 
 MS = 1_000_000
 

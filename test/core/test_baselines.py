@@ -10,10 +10,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from pam_control import compare
-from pam_control.core.baselines import PIDConfig, PIDController
+from pam_control.core.control.baselines import PIDConfig, PIDController
 from pam_control.core.errors import ConfigError
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 
 def _windup(form: str, seconds: float = 5.0) -> float:

@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 import yaml
 
-from pam_control.core.controller import Adaptation, AdaptiveBacksteppingController
+from pam_control.core.control.controller import Adaptation, AdaptiveBacksteppingController
 from pam_control.core.errors import ConfigError
-from pam_control.core.excitation import FORMS, Excitation, ExcitationConfig
-from pam_control.core.identify import (FitOptions, IdentificationError, controller_parameters,
-                                       fit)
-from pam_control.core.latch import LatchDetector, pinned
-from pam_control.core.model import derived_coefficients
+from pam_control.core.bringup.excitation import FORMS, Excitation, ExcitationConfig
+from pam_control.core.bringup.identify import (FitOptions, IdentificationError,
+                                               controller_parameters, fit)
+from pam_control.core.control.latch import LatchDetector, pinned
+from pam_control.core.plant.model import derived_coefficients
 from pam_control.core.params import build
-from pam_control.core.scenario import load_dict, load_scenario, params_file_overrides
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_dict, load_scenario, params_file_overrides
+from pam_control.core.sim.simulator import simulate
 
 MUSCLES = {'physical': ('physical_sin', 'physical_step'), 'dmsp10': ('dmsp10_sin', 'dmsp10_step')}
 

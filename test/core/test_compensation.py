@@ -10,14 +10,15 @@ import math
 import numpy as np
 import pytest
 
-from pam_control.core.controller import (AdaptiveBacksteppingController, Compensation,
-                                         ControllerConfig)
+from pam_control.core.control.controller import (AdaptiveBacksteppingController, Compensation,
+                                                 ControllerConfig)
 from pam_control.core.errors import ConfigError
-from pam_control.core.excitation import Excitation
-from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
-                                       controller_parameters, fit, phase_bound, stop_operators)
-from pam_control.core.scenario import load_dict, load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.bringup.excitation import Excitation
+from pam_control.core.bringup.identify import (FitOptions, GainRule, IdentificationError,
+                                               controller_parameters, fit, phase_bound,
+                                               stop_operators)
+from pam_control.core.config.scenario import load_dict, load_scenario
+from pam_control.core.sim.simulator import simulate
 
 VALVE_ONLY = ['plant.physical.hysteresis=0', 'plant.friction.coulomb=0',
               'plant.friction.static=0', 'plant.valve.deadband=0', 'plant.sensor.counts_per_rev=0',

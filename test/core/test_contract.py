@@ -1,11 +1,11 @@
-"""core.contract: the driver's figures apart from the checker's own losses and lag."""
+"""core.wire.contract: the driver's figures apart from the checker's own losses and lag."""
 
 from __future__ import annotations
 
-from pam_control.core.contract import (FAIL, INCONCLUSIVE, PASS, SKIPPED, Check, Heard, Sent,
-                                       applied_check, checker_check, delay_check, lost, pair,
-                                       rate_check, rejected_check, settle, verdict_of,
-                                       watchdog_check)
+from pam_control.core.wire.contract import (FAIL, INCONCLUSIVE, PASS, SKIPPED, Check, Heard, Sent,
+                                            applied_check, checker_check, delay_check, lost, pair,
+                                            rate_check, rejected_check, settle, verdict_of,
+                                            watchdog_check)
 
 T = 1e-3            # the driver's period
 S0 = 1_000_000_000_000

@@ -9,11 +9,11 @@ import math
 import pytest
 from fakes import Clock, Log
 
-from pam_control.core.control_loop import (JOINT, ControllerLoop, controller_health,
-                                           held_reference, left_bounds, matched_reference)
-from pam_control.core.controller import Signals
-from pam_control.core.runtime import ERROR, OK, WARN, ControllerNodeSettings
-from pam_control.core.scenario import load_scenario, resolve_b0
+from pam_control.core.control.control_loop import (JOINT, ControllerLoop, controller_health,
+                                                   held_reference, left_bounds, matched_reference)
+from pam_control.core.control.controller import Signals
+from pam_control.core.config.settings import ERROR, OK, WARN, ControllerNodeSettings
+from pam_control.core.config.scenario import load_scenario, resolve_b0
 
 MS = 1_000_000          # ns
 

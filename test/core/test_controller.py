@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from numpy.testing import assert_allclose
 
-from pam_control.core.controller import (AdaptiveBacksteppingController, ControllerConfig,
-                                         Robust, command, law, psi_sgn, rates)
+from pam_control.core.control.controller import (AdaptiveBacksteppingController, ControllerConfig,
+                                                 Robust, command, law, psi_sgn, rates)
 from pam_control.core.errors import NumericalError
-from pam_control.core.model import LinearPlant, LinearPlantConfig, sat
+from pam_control.core.plant.model import LinearPlant, LinearPlantConfig, sat
 from pam_control.core.params import build
 
 CFG = ControllerConfig()
@@ -98,8 +98,8 @@ def test_closed_loop_identity_for_z2_dot(saturated, d_term):
 
 def test_alpha1_dot_is_the_derivative_of_alpha1_along_a_trajectory():
     # Integrate plant + controller finely (continuous), differentiate alpha1 numerically.
-    from pam_control.core.scenario import load_scenario
-    from pam_control.core.simulator import simulate
+    from pam_control.core.config.scenario import load_scenario
+    from pam_control.core.sim.simulator import simulate
     res = simulate(load_scenario('case1_sin', ['sim.mode=continuous', 'sim.duration=3.0',
                                                'sim.continuous_step=1e-4']))
     t, a1, a1d = res['t'], res['alpha1'], res['alpha1_dot']

@@ -1,4 +1,4 @@
-"""valve_driver's loop (core.driver) against the emulated board (core.device) over a real
+"""valve_driver's loop (core.wire.driver) against the emulated board (core.wire.device) over a real
 pseudo-terminal, without ROS: faults, the watchdogs, reconnection, and no bad frame applied or
 reported over more than 10 000 injected faults."""
 
@@ -11,11 +11,11 @@ import time
 
 import pytest
 
-from pam_control.core import protocol as proto
-from pam_control.core.device import DeviceServer, PtyLink, ValveBoard
-from pam_control.core.driver import DriverLoop, SerialBackend
-from pam_control.core.runtime import DriverSettings
-from pam_control.core.scenario import load_scenario
+from pam_control.core.wire import protocol as proto
+from pam_control.core.wire.device import DeviceServer, PtyLink, ValveBoard
+from pam_control.core.wire.driver import DriverLoop, SerialBackend
+from pam_control.core.config.settings import DriverSettings
+from pam_control.core.config.scenario import load_scenario
 
 
 class Board:

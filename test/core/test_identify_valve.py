@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 import yaml
 
-from pam_control.core.excitation import Excitation
-from pam_control.core.identify import (FitOptions, GainRule, IdentificationError,
-                                       controller_parameters, fit, valve_input)
+from pam_control.core.bringup.excitation import Excitation
+from pam_control.core.bringup.identify import (FitOptions, GainRule, IdentificationError,
+                                               controller_parameters, fit, valve_input)
 from pam_control.cli.identify import write_params
-from pam_control.core.scenario import load_dict, load_scenario, params_file_overrides
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_dict, load_scenario, params_file_overrides
+from pam_control.core.sim.simulator import simulate
 
 # rig_sin with its valve alone (tau 40 ms, delay 7.5 ms): the muscle's hysteresis, the joint's
 # dry friction, the deadband and the encoder off; its 0.2 N m load stays on. Excited at the
@@ -116,7 +116,7 @@ def test_a_refusal_names_the_options_that_model_what_its_residual_shows():
         fit(t, x1, x2, u, v, FitOptions(highpass=1.0))
     assert '--valve --friction --hysteresis' in str(e.value), e.value
     # an option already on is not named again
-    from pam_control.core.identify import refusal_hint
+    from pam_control.core.bringup.identify import refusal_hint
     directional = {'direction_share': 0.3, 'split_to_drive': 0.1}
     assert 'fit what the model lacks: --hysteresis (' in \
         refusal_hint(FitOptions(valve=True, friction=True), directional)
@@ -186,7 +186,7 @@ def test_pam_identify_valve_writes_the_valve_and_the_bounded_gains(tmp_path):
 
 
 def test_stop_operators_follow_then_saturate_and_reverse_from_where_they_are():
-    from pam_control.core.identify import stop_operators
+    from pam_control.core.bringup.identify import stop_operators
     x = np.concatenate([np.linspace(0.0, 0.3, 31), np.linspace(0.3, 0.1, 21)[1:]])
     s = stop_operators(x, (0.05, 1.0))
     assert np.allclose(s[:6, 0], x[:6])                  # elastic: follows x
@@ -214,7 +214,7 @@ def test_the_coulomb_compensation_cancels_dry_friction_and_is_off_by_default():
                                                   # the 7th harmonic of a 1 rad/s reference
                                                   (3e-3, 7.0 / (2 * math.pi), 0.0, False)])
 def test_a_limit_cycle_is_a_sustained_peak_above_2_hz(amp, hz, noise, cycle):
-    from pam_control.core.metrics import oscillation
+    from pam_control.core.sim.metrics import oscillation
     t = np.arange(0.0, 20.0, T)
     rng = np.random.default_rng(0)
     e = 0.01 * np.sin(1.0 * t) + amp * np.sin(2 * np.pi * hz * t) + noise * rng.standard_normal(

@@ -5,7 +5,7 @@ import math
 import pytest
 from numpy.testing import assert_allclose
 
-from pam_control.core.integrators import rk4_step, rk4_step2
+from pam_control.core.plant.integrators import rk4_step, rk4_step2
 
 
 def _decay(h):

@@ -5,11 +5,11 @@ import math
 import pytest
 from numpy.testing import assert_allclose
 
-from pam_control.core.model import (LinearPlant, LinearPlantConfig, PhysicalPlant,
-                                    derived_coefficients, make_disturbance, sat)
+from pam_control.core.plant.model import (LinearPlant, LinearPlantConfig, PhysicalPlant,
+                                          derived_coefficients, make_disturbance, sat)
 from pam_control.core.params import build
-from pam_control.core.model import DisturbanceConfig
-from pam_control.core.scenario import load_scenario
+from pam_control.core.plant.model import DisturbanceConfig
+from pam_control.core.config.scenario import load_scenario
 
 
 @pytest.fixture

@@ -3,7 +3,7 @@
 import pytest
 
 from pam_control.core.errors import ConfigError
-from pam_control.core.scenario import load_dict, load_scenario
+from pam_control.core.config.scenario import load_dict, load_scenario
 
 
 def _err(overrides, spec='case1_sin'):
@@ -85,14 +85,14 @@ def test_unreadable_and_malformed_files(tmp_path):
     ('physical_sin', ['controller.b0_source=value', 'controller.b0=50.0'], 'value', 50.0),
 ])
 def test_b0_source_and_number(scenario, override, source, b0):
-    from pam_control.core.scenario import resolve_b0
+    from pam_control.core.config.scenario import resolve_b0
     sc = load_scenario(scenario, override)
     assert sc.controller.b0_source == source
     assert resolve_b0(sc) == pytest.approx(b0, rel=1e-5)
 
 
 def test_the_theta_hat_1_variant():
-    from pam_control.core.scenario import variant_overrides
+    from pam_control.core.config.scenario import variant_overrides
     sc = load_scenario('case1_sin', variant_overrides(['theta_hat_1']))
     assert sc.controller.initial.d1_hat == sc.controller.initial.d2_hat == 1.0
     assert load_scenario('case1_sin').controller.initial.d1_hat == 0.2     # the default stays

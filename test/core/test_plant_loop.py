@@ -6,9 +6,9 @@ import math
 import pytest
 from fakes import Clock, Log
 
-from pam_control.core.plant_loop import PlantLoop
-from pam_control.core.runtime import PlantSimSettings
-from pam_control.core.scenario import load_scenario
+from pam_control.core.plant.plant_loop import PlantLoop
+from pam_control.core.config.settings import PlantSimSettings
+from pam_control.core.config.scenario import load_scenario
 
 MS = 1_000_000
 

@@ -1,4 +1,4 @@
-"""core.protocol: round trips, every single-bit corruption detected, resynchronisation after
+"""core.wire.protocol: round trips, every single-bit corruption detected, resynchronisation after
 garbage (property tests), and the baud rate a 1 kHz loop needs."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pam_control.core import protocol as proto
+from pam_control.core.wire import protocol as proto
 
 u16 = st.integers(0, 0xFFFF)
 volts = st.floats(allow_nan=False, width=64)

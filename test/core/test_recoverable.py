@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from pam_control import compare
-from pam_control.core.controller import AdaptiveBacksteppingController, ControllerConfig
+from pam_control.core.control.controller import AdaptiveBacksteppingController, ControllerConfig
 from pam_control.core.errors import ConfigError
-from pam_control.core.model import disturbance_bound
+from pam_control.core.plant.model import disturbance_bound
 from pam_control.core.params import build
-from pam_control.core.recoverable import margin, region, region_or_plane, safe_limit
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.control.recoverable import margin, region, region_or_plane, safe_limit
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 
 def bang_bang(d1, d2, b0, u_M, eta_max, r, x1, x2, T=15.0, h=1e-3):

@@ -5,7 +5,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from pam_control.core.params import build
-from pam_control.core.reference import ReferenceConfig, make_reference
+from pam_control.core.plant.reference import ReferenceConfig, make_reference
 
 KINDS = [
     {'kind': 'sin', 'amplitude': 0.7, 'omega': 2.0, 'phase': 0.3, 'offset': 0.1},

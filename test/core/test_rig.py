@@ -5,13 +5,13 @@ import math
 
 import pytest
 
-from pam_control.core.model import LinearPlantConfig, PlantConfig
-from pam_control.core.plant_loop import PlantLoop
-from pam_control.core.rig import (Encoder, FrictionConfig, SensorConfig, ValveConfig, ValveLine,
-                                  dead_zone)
-from pam_control.core.runtime import PlantSimSettings
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.plant.model import LinearPlantConfig, PlantConfig
+from pam_control.core.plant.plant_loop import PlantLoop
+from pam_control.core.plant.rig import (Encoder, FrictionConfig, SensorConfig, ValveConfig,
+                                        ValveLine, dead_zone)
+from pam_control.core.config.settings import PlantSimSettings
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 B0 = 2.0
 
@@ -214,7 +214,7 @@ def test_stick_slip_under_a_slow_ramp_through_a_spring():
 
 
 def physical(h, **kw):
-    from pam_control.core.model import PhysicalPlant
+    from pam_control.core.plant.model import PhysicalPlant
     sc = load_scenario('physical_sin')
     return PhysicalPlant(dataclasses.replace(sc.plant.physical, hysteresis=h, **kw), 5.0)
 

@@ -1,6 +1,7 @@
 """The nodes' health rules as pure functions: diagnostic level and message from plain numbers."""
 
-from pam_control.core.runtime import ERROR, OK, WARN, PlantSimSettings, PlantWindow, plant_health
+from pam_control.core.config.settings import (ERROR, OK, WARN, PlantSimSettings, PlantWindow,
+                                              plant_health)
 
 S = PlantSimSettings()
 P = 0.001        # 1 kHz
@@ -51,7 +52,7 @@ def test_a_command_to_ros2_control_must_be_bounded():
     import pytest
 
     from pam_control.core.errors import ConfigError
-    from pam_control.core.runtime import ControllerNodeSettings
+    from pam_control.core.config.settings import ControllerNodeSettings
     for out in ('forward_command_controller', 'both'):
         with pytest.raises(ConfigError, match=r'v_limit.*u_M.*is 0\.75 V.*unbounded_command'):
             ControllerNodeSettings(command_output=out).check_command_bound(math.inf, 0.75)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from pam_control.bag_io import loop_series, read_bag
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 import dds
 

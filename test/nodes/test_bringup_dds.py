@@ -15,8 +15,8 @@ import sys
 import pytest
 import yaml
 
-from pam_control.core.model import derived_coefficients
-from pam_control.core.scenario import load_scenario
+from pam_control.core.plant.model import derived_coefficients
+from pam_control.core.config.scenario import load_scenario
 
 import dds
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from pam_control.core.scenario import scenario_names
+from pam_control.core.config.scenario import scenario_names
 
 FILE = Path(__file__).resolve().parents[2] / 'launch' / 'pam_loop.launch.py'
 

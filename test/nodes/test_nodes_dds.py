@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 import dds
 
@@ -332,7 +332,7 @@ def test_composed_loop_stops_on_sigint(tmp_path):
 def test_composed_loop_ends_when_a_callback_raises(tmp_path):
     # a fault inside a node of the composed process: the process says so, closes every node
     # (the plant still writes its statistics) and ends with exit 1, instead of spinning on
-    code = ('from pam_control.core import control_loop as cl\n'
+    code = ('from pam_control.core.control import control_loop as cl\n'
             'step = cl.ControllerLoop.step_sample\n'
             'def faulty(self, *a):\n'
             '    if self.steps >= 500:\n'

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pam_control.core.scenario import load_scenario
-from pam_control.core.simulator import simulate
+from pam_control.core.config.scenario import load_scenario
+from pam_control.core.sim.simulator import simulate
 
 import dds
 

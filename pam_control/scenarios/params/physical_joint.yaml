@@ -59,6 +59,6 @@ controller:
     boundary_layer: 0.05
     delta_c: 1.0
 # the excitation experiment of the bring-up (pam-run --excite): 1 V multisine 0.2-5 Hz, 40 s,
-# stopped at the joint limits (+-0.9 of the end stops at +-1.25 rad: +-1.125 rad, core.limits)
+# stopped at the joint limits (+-0.9 of the end stops at +-1.25 rad: +-1.125 rad, core.control.limits)
 # or 10 rad/s
 excitation: {amplitude: 1.0, duration: 40.0, v_limit: 10.0, velocity_limit: 10.0}

@@ -1,9 +1,9 @@
-"""A valve board, emulated: the serial protocol (core.protocol) in front of the plant, without ROS.
+"""A valve board, emulated: the serial protocol (core.wire.protocol) before the plant, without ROS.
 
 :class:`ValveBoard` is what a microcontroller board with a DAC and an encoder input does, run on
-the plant model of a scenario (the real-rig effects of core.rig included): it decodes requests,
-applies the voltage through its own saturation and watchdog, counts the encoder and replies with
-its state. pam-fake-device puts it behind a pseudo-terminal (:class:`PtyLink`).
+the plant model of a scenario (the real-rig effects of core.plant.rig included): it decodes
+requests, applies the voltage through its own saturation and watchdog, counts the encoder and
+replies with its state. pam-fake-device puts it behind a pseudo-terminal (:class:`PtyLink`).
 
 Two clocks:
 
@@ -32,12 +32,12 @@ import tty
 from collections.abc import Callable
 from pathlib import Path
 
-from pam_control.core import protocol as proto
+from pam_control.core.wire import protocol as proto
 from pam_control.core.base import PythonLog
-from pam_control.core.model import PlantConfig, sat
-from pam_control.core.plant_loop import PlantLoop
-from pam_control.core.rig import Encoder
-from pam_control.core.runtime import PlantSimSettings
+from pam_control.core.plant.model import PlantConfig, sat
+from pam_control.core.plant.plant_loop import PlantLoop
+from pam_control.core.plant.rig import Encoder
+from pam_control.core.config.settings import PlantSimSettings
 
 #: faults :meth:`ValveBoard.inject` knows, with what each does
 FAULTS = {

@@ -718,7 +718,7 @@ class GainRule:
     # and 0.81. The bound c <= 1 / (tau + delta) it replaces gives a delay-dominated valve more
     # phase (docs/rig.md)
     valve_phase: float = math.pi / 4
-    coulomb_velocity: float = 0.05  # rad/s, width of the friction compensation (core.controller)
+    coulomb_velocity: float = 0.05  # rad/s, the friction compensation's width (core.control)
     # delta_c of (11) with a fitted valve: its psi_sgn term is nearly a relay, and a relay
     # behind a lag cycles. At 1.0 a step on the valve alone doubled (80 ms, 15 ms) held a
     # 4.5 Hz limit cycle of 2.2 mrad; at 0.1 none (0.5 mrad), rig_sin 0.0198 for 0.0190 rad
@@ -793,7 +793,7 @@ def controller_parameters(p: Fit, control_rate: float, rule: GainRule = GainRule
     c = float(round(c, 3))
     if p.fc is not None and p.fc > 0.0:
         # the identified dry friction, cancelled from the velocity (15) asks for, with the
-        # compensation's own width (wider than the fit's smoothing: core.controller)
+        # compensation's own width (wider than the fit's smoothing: core.control.controller)
         extra['controller.compensation.coulomb'] = float(p.fc)
         extra['controller.compensation.coulomb_velocity'] = rule.coulomb_velocity
     if p.hysteresis_weights:

@@ -3,7 +3,7 @@ lag between the driver's voltage and the muscles, and the encoder that counts th
 and the velocity a driver computes from the counts.
 
 Each effect is off by default (zero), so every plant of (1)-(4) and (48) stays exact. The plant
-loop (:class:`pam_control.core.plant_loop.PlantLoop`) holds one :class:`ValveLine` and one
+loop (:class:`pam_control.core.plant.plant_loop.PlantLoop`) holds one :class:`ValveLine` and one
 :class:`Encoder`; the offline simulator and plant_sim both go through it. docs/rig.md has the
 models, their sizes and where they come from.
 """
@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from pam_control.core.errors import ConfigError
-from pam_control.core.integrators import rk4_step, rk4_step2
+from pam_control.core.plant.integrators import rk4_step, rk4_step2
 from pam_control.core.params import param
 
 _TWO_PI = 2.0 * math.pi

@@ -60,8 +60,8 @@ from typing import Any, Callable, NamedTuple
 
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.params import param
-from pam_control.core.recoverable import Region, region_or_plane, safe_limit
-from pam_control.core.recoverable import margin as region_margin
+from pam_control.core.control.recoverable import Region, region_or_plane, safe_limit
+from pam_control.core.control.recoverable import margin as region_margin
 
 _INF = math.inf
 
@@ -220,7 +220,7 @@ class Initial:
 @dataclass(frozen=True)
 class Saturation:
     """Not in the paper: what the controller knows of the valve bound (12), for the recoverable
-    region of (48) (:mod:`pam_control.core.recoverable`), its margin and the remedy."""
+    region of (48) (:mod:`pam_control.core.control.recoverable`), its margin and the remedy."""
 
     u_M: float = param(_INF, description='the valve bound u_M of (12) as the controller knows '
                                          'it '
@@ -550,7 +550,7 @@ def _region_of(sc: Saturation, b0: float, u_M: float, d1_hat: float, d2_hat: flo
 
 
 def _margin(r: Region, x1: float, x2: float) -> float:
-    """:func:`~pam_control.core.recoverable.margin`, finite for a topic: clipped at -1000
+    """:func:`~pam_control.core.control.recoverable.margin`, finite for a topic: clipped at -1000
     (an empty region too), 0 where it is not known."""
     m = region_margin(r, x1, x2)
     return m if m > -1000.0 else (0.0 if m != m else -1000.0)
@@ -577,7 +577,8 @@ class AdaptiveBacksteppingController:
 
     Args:
         cfg: controller parameters.
-        b0: the known input gain, resolved (see :func:`pam_control.core.scenario.resolve_b0`).
+        b0: the known input gain, resolved (see
+            :func:`pam_control.core.config.scenario.resolve_b0`).
     """
 
     __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev', 'gains',

@@ -18,13 +18,13 @@ from typing import Any
 
 import yaml
 
-from pam_control.core.controller import ControllerConfig
+from pam_control.core.control.controller import ControllerConfig
 from pam_control.core.errors import ConfigError
-from pam_control.core.excitation import ExcitationConfig
-from pam_control.core.limits import JointLimits, joint_limits, reference_excursion
-from pam_control.core.model import PlantConfig, derived_coefficients
+from pam_control.core.bringup.excitation import ExcitationConfig
+from pam_control.core.control.limits import JointLimits, joint_limits, reference_excursion
+from pam_control.core.plant.model import PlantConfig, derived_coefficients
 from pam_control.core.params import build, deep_merge, param, set_dotted, to_dict
-from pam_control.core.reference import ReferenceConfig, make_reference
+from pam_control.core.plant.reference import ReferenceConfig, make_reference
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ class Scenario:
     metrics: MetricsConfig = param(MetricsConfig(), description='metric settings')
     limits: JointLimits = param(JointLimits(), description="the joint's range of motion: the "
                                                           'reference is clamped to it '
-                                                          '(core.limits)')
+                                                          '(core.control.limits)')
     excitation: ExcitationConfig = param(ExcitationConfig(), description='the excitation '
                                                                      'experiment (pam-run '
                                                                      '--excite, the excitation '

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 
 from pam_control.core.errors import ConfigError
-from pam_control.core.limits import check_position_limits
+from pam_control.core.control.limits import check_position_limits
 from pam_control.core.params import param
 
 _INF = math.inf
@@ -111,7 +111,7 @@ class PlantSimSettings:
 @dataclass(frozen=True)
 class DriverSettings(PlantSimSettings):
     """valve_driver: plant_sim's contract (its settings above; ``physics_rate`` and
-    ``substeps`` are the board's there, unused), and the line to the board (core.driver)."""
+    ``substeps`` are the board's there, unused), and the line to the board (core.wire.driver)."""
 
     port: str = param('', description='the serial device of the valve board (a udev symlink '
                                       'such as /dev/pam_valve, or the link pam-fake-device '
@@ -206,10 +206,10 @@ class ControllerNodeSettings:
                                                             '(latch as diverged and command '
                                                             'safe_voltage)',
                                       choices=('report', 'safe_voltage'))
-    latch_timeout: float = param(1.0, description='end-stop latch (core.latch): the joint still '
-                                                  '(|x2| < latch_velocity) while the valve is '
-                                                  'saturated toward the unreached reference for '
-                                                  'this long: ERROR on /diagnostics and the '
+    latch_timeout: float = param(1.0, description='end-stop latch (core.control.latch): the joint '
+                                                  'still (|x2| < latch_velocity) while the valve '
+                                                  'is saturated toward the unreached reference '
+                                                  'for this long: ERROR on /diagnostics and the '
                                                   'latch_action; 0 = off', unit='s', low=0.0,
                                  high=600.0)
     latch_action: str = param('report', description='when the latch engages: report (ERROR, '
@@ -225,7 +225,7 @@ class ControllerNodeSettings:
         (-_INF, _INF), description='[lower, upper]: a reference beyond them is clamped (WARN '
                                    'once per excursion, counted on /diagnostics); a reset '
                                    'is refused while the joint is beyond them. Default: the '
-                                   "scenario's limits (core.limits)",
+                                   "scenario's limits (core.control.limits)",
         unit='rad', allow_inf='both')
     velocity_limit: float = param(_INF, description='|y_r_dot| beyond this is clamped; a reset '
                                                     'is refused while |x2| is beyond it',

@@ -21,10 +21,10 @@ from collections.abc import Callable
 from typing import Any
 
 from pam_control.core.base import SAME_STEP_NS, Log, PythonLog
-from pam_control.core.integrators import rk4_step2
-from pam_control.core.model import PlantConfig, make_plant, sat
-from pam_control.core.rig import Encoder, Friction, ValveLine
-from pam_control.core.runtime import PlantSimSettings, PlantWindow, plant_health
+from pam_control.core.plant.integrators import rk4_step2
+from pam_control.core.plant.model import PlantConfig, make_plant, sat
+from pam_control.core.plant.rig import Encoder, Friction, ValveLine
+from pam_control.core.config.settings import PlantSimSettings, PlantWindow, plant_health
 
 
 def pace(deadline: float, h: float) -> float:
@@ -433,8 +433,9 @@ class PlantLoop:
 
     # -- reports -----------------------------------------------------------------------------
     def window(self) -> tuple[PlantWindow, list[float]]:
-        """The report window since the last call (for :func:`core.runtime.plant_health`) and
-        its loop delays, sorted; then a new window."""
+        """The report window since the last call (for
+        :func:`core.config.settings.plant_health`) and its loop delays, sorted; then a new
+        window."""
         with self.lock:
             delays = sorted(self._delay_window)
             self._delay_window = []
@@ -452,7 +453,7 @@ class PlantLoop:
 
     def report(self, publish_rate: float) -> tuple[int, str, list[tuple[str, str]]]:
         """The diagnostic of the window since the last report (level, message, key-values;
-        :func:`core.runtime.plant_health`), and a new window."""
+        :func:`core.config.settings.plant_health`), and a new window."""
         window, delays = self.window()
         s = self.settings
         level, message = plant_health(window, s, self.period)

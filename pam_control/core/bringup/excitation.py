@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pam_control.core.controller import Signals
+from pam_control.core.control.controller import Signals
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.params import param
 

@@ -15,9 +15,9 @@ control_toolbox offers:
     v = kp e + ki I + kd e_dot + kff y_r_ddot
 
 It has the paper controller's ``step`` signature and returns the same
-:class:`~pam_control.core.controller.Signals`, so the simulator, the metrics and the plots serve
-both: v, v_cmd, u, delta_u and e are its own; alpha_bar holds the PID sum before the limit,
-z1 = x1 - y_r, and the signals it has no counterpart of (z2, r1, r2, alpha1, alpha1_dot, the
+:class:`~pam_control.core.control.controller.Signals`, so the simulator, the metrics and the
+plots serve both: v, v_cmd, u, delta_u and e are its own; alpha_bar holds the PID sum before the
+limit, z1 = x1 - y_r, and the signals it has no counterpart of (z2, r1, r2, alpha1, alpha1_dot, the
 three estimates and the margin) are 0.
 """
 
@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pam_control.core.controller import Signals
+from pam_control.core.control.controller import Signals
 from pam_control.core.errors import NumericalError
 from pam_control.core.params import param
 

@@ -1,14 +1,14 @@
 """valve_driver's loop, without ROS: plant_sim's contract in front of a valve board.
 
-:class:`DriverLoop` is :class:`~pam_control.core.plant_loop.PlantLoop` (the command checks, the
-host's watchdog, the lockstep steps, the statistics) with the joint replaced by a board behind a
-:class:`ValveBackend`: each period one request (the voltage, or a read before the first command)
+:class:`DriverLoop` is :class:`~pam_control.core.plant.plant_loop.PlantLoop` (the command checks,
+the host's watchdog, the lockstep steps, the statistics) with the joint replaced by a board behind
+a :class:`ValveBackend`: each period one request (the voltage, or a read before the first command)
 and one reply (the encoder count, the voltage applied, the board's time and status). x1 is the
 count times 2 pi / counts_per_rev, x2 the filtered backward difference of the counts
-(core.rig.Encoder), as plant_sim's encoder model computes them.
+(core.plant.rig.Encoder), as plant_sim's encoder model computes them.
 
 The line's faults are counted and shown on /diagnostics. Nothing is published from a frame that
-failed decoding (core.protocol drops it). A reply that does not come is a missed period; no
+failed decoding (core.wire.protocol drops it). A reply that does not come is a missed period; no
 valid reply for ``reply_timeout`` is an ERROR: the safe voltage is sent until a reply, and then a
 fresh command, come. A line that fails (a disconnect) is an ERROR: it is reopened every
 ``reconnect_interval``, and the board configured again, without a restart. A board that has
@@ -26,13 +26,13 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from pam_control.core import protocol as proto
+from pam_control.core.wire import protocol as proto
 from pam_control.core.base import Log
 from pam_control.core.errors import ConfigError
-from pam_control.core.model import PlantConfig
-from pam_control.core.plant_loop import PlantLoop, pace
-from pam_control.core.rig import Encoder
-from pam_control.core.runtime import DriverSettings
+from pam_control.core.plant.model import PlantConfig
+from pam_control.core.plant.plant_loop import PlantLoop, pace
+from pam_control.core.plant.rig import Encoder
+from pam_control.core.config.settings import DriverSettings
 
 
 class BackendError(RuntimeError):
@@ -46,7 +46,7 @@ class Reading:
     count: int            # the encoder's count
     applied: float        # the voltage the board applies [V]
     time_s: float         # the board's time [s], unwrapped
-    status: int           # core.protocol's status flags
+    status: int           # core.wire.protocol's status flags
     bad_frames: int       # frames the board has dropped (wrapping u16)
     seq: int = 0          # the request it answers
 
@@ -83,7 +83,7 @@ class ValveBackend(abc.ABC):
 
 
 class SerialBackend(ValveBackend):
-    """A board on a serial line, speaking core.protocol (pyserial opens and sets the line up;
+    """A board on a serial line, speaking core.wire.protocol (pyserial opens and sets the line up;
     the frames are read and written on its file descriptor)."""
 
     def __init__(self, port: str, baud: int = 921600) -> None:

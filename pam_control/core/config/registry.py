@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from pam_control.core.limits import joint_limits
+from pam_control.core.control.limits import joint_limits
 from pam_control.core.params import walk
-from pam_control.core.runtime import (ControllerNodeSettings, DriverSettings,
-                                      ExcitationNodeSettings,
-                                      PlantSimSettings, ReferenceNodeSettings)
-from pam_control.core.scenario import Scenario
+from pam_control.core.config.settings import (ControllerNodeSettings, DriverSettings,
+                                              ExcitationNodeSettings, PlantSimSettings,
+                                              ReferenceNodeSettings)
+from pam_control.core.config.scenario import Scenario
 
 #: message types of the loop's topics (rosbags names), by the names the nodes use: the
 #: recorder's default list, and how a bag's topics are recognised
@@ -71,7 +71,7 @@ FOLLOWERS = ('adaptive_controller', 'reference', 'excitation', 'recorder')
 
 def controller_node_settings(sc: Scenario) -> ControllerNodeSettings:
     """adaptive_controller's node.* defaults for scenario ``sc``: the joint limits are the
-    scenario's (core.limits)."""
+    scenario's (core.control.limits)."""
     position, velocity = joint_limits(sc)
     return ControllerNodeSettings(position_limits=position, velocity_limit=velocity)
 
@@ -90,7 +90,7 @@ def node_records(sc: Scenario) -> dict[str, list[tuple[Any, str]]]:
                                 (controller_node_settings(sc), 'node')],
         'reference': [(sc.reference, 'reference'), (reference_node_settings(sc), 'node')],
         'excitation': [(sc.excitation, 'excitation'), (ExcitationNodeSettings(), 'node')],
-        # plant_sim's contract; of the plant only u_M and the sensor are used (core.driver)
+        # plant_sim's contract; of the plant only u_M and the sensor are used (core.wire.driver)
         'valve_driver': [(sc.plant, 'plant'), (DriverSettings(), 'node')],
     }
 

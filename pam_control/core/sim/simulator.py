@@ -29,20 +29,20 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.core.control_loop import ControllerLoop, left_bounds
-from pam_control.core.limits import joint_limits
-from pam_control.core.controller import (SIGNAL_NAMES, Signals, StepGains, make_law,
-                                         margin_of, project)
+from pam_control.core.control.control_loop import ControllerLoop, left_bounds
+from pam_control.core.control.limits import joint_limits
+from pam_control.core.control.controller import (SIGNAL_NAMES, Signals, StepGains, make_law,
+                                                 margin_of, project)
 from pam_control.core.errors import ConfigError
-from pam_control.core.integrators import rk4_step
-from pam_control.core.latch import longest_pinned
-from pam_control.core.metrics import compute_metrics
-from pam_control.core.model import derived_coefficients, make_plant, sat
+from pam_control.core.plant.integrators import rk4_step
+from pam_control.core.control.latch import longest_pinned
+from pam_control.core.sim.metrics import compute_metrics
+from pam_control.core.plant.model import derived_coefficients, make_plant, sat
 from pam_control.core.params import to_dict
-from pam_control.core.plant_loop import PlantLoop
-from pam_control.core.reference import make_reference
-from pam_control.core.runtime import ControllerNodeSettings, PlantSimSettings
-from pam_control.core.scenario import Scenario, changed_plant, resolve_b0
+from pam_control.core.plant.plant_loop import PlantLoop
+from pam_control.core.plant.reference import make_reference
+from pam_control.core.config.settings import ControllerNodeSettings, PlantSimSettings
+from pam_control.core.config.scenario import Scenario, changed_plant, resolve_b0
 
 #: Columns of a simulation: time, state, reference, the input the valve applied over
 #: [t, t + period), then every controller signal (see controller.Signals).
@@ -229,7 +229,7 @@ def simulate(sc: Scenario, controller: Any = None) -> SimResult:
                               data['v_cmd'],
                               t_start=sc.metrics.t_start, settle_band=sc.metrics.settle_band,
                               bounded=reason is None, t_unbounded=t_fail, reason=reason)
-    # the end-stop latch of core.latch, with the controller node's default thresholds
+    # the end-stop latch of core.control.latch, with the controller node's default thresholds
     metrics['longest_pinned_s'] = longest_pinned(data['t'], data['x2'], data['x1'] - data['y_r'],
                                                  data['v_cmd'], data['u_applied'],
                                                  sc.controller.v_limit)

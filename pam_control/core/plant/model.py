@@ -32,7 +32,7 @@ import numpy as np
 
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import param
-from pam_control.core.rig import FrictionConfig, SensorConfig, ValveConfig
+from pam_control.core.plant.rig import FrictionConfig, SensorConfig, ValveConfig
 
 # ---------------------------------------------------------------------------------------------
 # Parameter records

@@ -10,9 +10,9 @@ Plain values in, plain values out. The node turns messages into calls of
 - gaps (stamps more than ``gap_periods`` control periods apart): no integration of (14), (28)
   across them, and delta_u = 0 for as many steps after (bumpless);
 - dt from the stamps, clamped to [dt_min, dt_max];
-- the reference clamped to the joint's limits (core.limits), once per excursion said;
-- the law (core.controller), then divergence (:func:`left_bounds`), the end-stop latch
-  (core.latch), the margin to the recoverable region and their actions;
+- the reference clamped to the joint's limits (core.control.limits), once per excursion said;
+- the law (core.control.controller), then divergence (:func:`left_bounds`), the end-stop latch
+  (core.control.latch), the margin to the recoverable region and their actions;
 - arming and disarming (:meth:`ControllerLoop.activate`, :meth:`ControllerLoop.deactivate`:
   the lifecycle of the node), and :meth:`ControllerLoop.reset` of a latched ERROR, both
   resuming bumplessly (no integration across the pause, delta_u = 0 for ``gap_periods`` steps);
@@ -31,12 +31,12 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 from pam_control.core.base import NS_PER_S, SAME_STEP_NS, Log, PythonLog
-from pam_control.core.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
-                                         ControllerConfig, Signals, margin_of)
+from pam_control.core.control.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
+                                                 ControllerConfig, Signals, margin_of)
 from pam_control.core.errors import NumericalError
-from pam_control.core.latch import LatchDetector
-from pam_control.core.limits import ReferenceLimiter
-from pam_control.core.runtime import ERROR, OK, WARN, ControllerNodeSettings
+from pam_control.core.control.latch import LatchDetector
+from pam_control.core.control.limits import ReferenceLimiter
+from pam_control.core.config.settings import ERROR, OK, WARN, ControllerNodeSettings
 
 #: the joint the loop controls by default (``node.joint``)
 JOINT = 'pam_joint'
@@ -120,8 +120,8 @@ class ControllerLoop:
         log: where events are logged (info, warn, error).
         clock: monotonic seconds (gaps, throttling, rates).
         controller: a controller object with the step of
-            :class:`~pam_control.core.controller.AdaptiveBacksteppingController` (a baseline);
-            default: the paper's, from ``cfg``.
+            :class:`~pam_control.core.control.controller.AdaptiveBacksteppingController` (a
+            baseline); default: the paper's, from ``cfg``.
     """
 
     def __init__(self, cfg: ControllerConfig, settings: ControllerNodeSettings, *,

@@ -1,0 +1,24 @@
+"""Configuration: scenario files, the registry of every node's parameters and modes, and
+the nodes' settings.
+
+The names other code imports from its modules, importable from the package too; each is
+imported on first use (core.base.lazy_exports), so the subpackages have no import cycle.
+"""
+
+from pam_control.core.base import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(__name__, {
+    'registry': (
+        'controller_node_settings', 'float_parameter_names', 'LOOP_TOPICS', 'mode_parameters',
+        'node_records', 'parameter_names', 'RECORDER_SETTINGS', 'reference_node_settings',
+    ),
+    'scenario': (
+        'changed_plant', 'DEFAULT_SCENARIO', 'limit_warning', 'load_dict', 'load_scenario',
+        'params_file_overrides', 'parse_override', 'resolve_b0', 'Scenario', 'scenario_names',
+        'variant_overrides', 'VARIANTS', 'yaml_load',
+    ),
+    'settings': (
+        'ControllerNodeSettings', 'DriverSettings', 'ERROR', 'ExcitationNodeSettings', 'OK',
+        'plant_health', 'PlantSimSettings', 'PlantWindow', 'ReferenceNodeSettings', 'WARN',
+    ),
+})

@@ -1,0 +1,33 @@
+"""The controller: the paper's law (25)-(28), the recoverable region, the end-stop latch,
+the joint's limits, the baselines, and the loop the node and the simulator drive.
+
+The names other code imports from its modules, importable from the package too; each is
+imported on first use (core.base.lazy_exports), so the subpackages have no import cycle.
+"""
+
+from pam_control.core.base import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(__name__, {
+    'baselines': (
+        'PIDConfig', 'PIDController',
+    ),
+    'control_loop': (
+        'controller_health', 'ControllerLoop', 'held_reference', 'JOINT', 'left_bounds',
+        'matched_reference', 'StepResult',
+    ),
+    'controller': (
+        'Adaptation', 'AdaptiveBacksteppingController', 'command', 'Compensation',
+        'ControllerConfig', 'law', 'make_law', 'margin_of', 'project', 'psi_sgn', 'rates',
+        'Robust', 'SIGNAL_NAMES', 'Signals', 'StepGains',
+    ),
+    'latch': (
+        'LatchDetector', 'longest_pinned', 'pinned',
+    ),
+    'limits': (
+        'check_position_limits', 'joint_limits', 'JointLimits', 'reference_excursion',
+        'ReferenceLimiter',
+    ),
+    'recoverable': (
+        'margin', 'region', 'region_or_plane', 'safe_limit',
+    ),
+})
