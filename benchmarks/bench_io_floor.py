@@ -32,8 +32,8 @@ BARE = textwrap.dedent("""
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
-    from pam_control.nodes.lifecycle import install_stop_handlers
-    from pam_control.nodes.messages import LOOP_QOS
+    from pam_control.nodes.common.lifecycle import install_stop_handlers
+    from pam_control.nodes.common.messages import LOOP_QOS
     mode, seconds = sys.argv[1], float(sys.argv[2])
     stop = install_stop_handlers()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -69,7 +69,7 @@ PING = textwrap.dedent("""
     from rclpy.signals import SignalHandlerOptions
     from rclpy.experimental import EventsExecutor
     from std_msgs.msg import Float64
-    from pam_control.nodes.messages import LOOP_QOS
+    from pam_control.nodes.common.messages import LOOP_QOS
     role, n = sys.argv[1], int(sys.argv[2])
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node('ping_' + role)
@@ -110,7 +110,7 @@ COMPOSED = textwrap.dedent("""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-    from pam_control.nodes.messages import LOOP_QOS
+    from pam_control.nodes.common.messages import LOOP_QOS
     pattern, steps = sys.argv[1], int(sys.argv[2])
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     plant, ctrl, ref = Node('floor_plant'), Node('floor_controller'), Node('floor_reference')

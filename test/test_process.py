@@ -11,7 +11,7 @@ import pytest
 
 import dds
 from pam_control.cli import sim
-from pam_control.nodes import lifecycle
+from pam_control.nodes.common import lifecycle
 
 
 def test_a_cli_main_called_in_process_leaves_sigint_and_the_hook_as_they_were(capsys):
@@ -104,7 +104,7 @@ def test_a_teardown_that_hangs_ends_with_the_stacks_in_the_log():
     code = """
 import sys, threading
 from rclpy.node import Node
-from pam_control.nodes import lifecycle
+from pam_control.nodes.common import lifecycle
 lifecycle.TEARDOWN_LIMIT = 1.0
 
 class Stuck(Node):

@@ -57,13 +57,14 @@ from pam_control.core.control.controller import SIGNAL_NAMES, ControllerConfig
 from pam_control.core.config.registry import controller_node_settings
 from pam_control.core.config.settings import ControllerNodeSettings
 from pam_control.core.config.scenario import resolve_b0
-from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
-                                         start_managed)
-from pam_control.nodes.messages import FORWARD_QOS, LOOP_QOS, diagnostics, stream_qos
-from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
-                                          load_node_scenario, parameter_overrides, rebuild, usage,
-                                          validated_updates, warn_unknown_parameters)
-from pam_control.nodes.intra import reuses_message
+from pam_control.nodes.common.lifecycle import (destroy_entities, guard_change_state, spin,
+                                                start_managed)
+from pam_control.nodes.common.messages import FORWARD_QOS, LOOP_QOS, diagnostics, stream_qos
+from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
+                                                 known_parameter_names, load_node_scenario,
+                                                 parameter_overrides, rebuild, usage,
+                                                 validated_updates, warn_unknown_parameters)
+from pam_control.nodes.common.intra import reuses_message
 
 _B0, _B0_SOURCE = 'controller.b0', 'controller.b0_source'
 

@@ -37,12 +37,12 @@ from std_msgs.msg import Float64
 from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.core.bringup.excitation import Excitation, ExcitationConfig
 from pam_control.core.config.settings import ERROR, OK, WARN, ExcitationNodeSettings
-from pam_control.nodes.lifecycle import (destroy_entities, guard_change_state, spin,
-                                         start_managed)
-from pam_control.nodes.messages import JOINT, diagnostics, stream_qos
-from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
-                                          load_node_scenario, rebuild, usage,
-                                          warn_unknown_parameters)
+from pam_control.nodes.common.lifecycle import (destroy_entities, guard_change_state, spin,
+                                                start_managed)
+from pam_control.nodes.common.messages import JOINT, diagnostics, stream_qos
+from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
+                                                 known_parameter_names, load_node_scenario,
+                                                 rebuild, usage, warn_unknown_parameters)
 
 
 class ExcitationNode(LifecycleNode):

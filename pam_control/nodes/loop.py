@@ -14,7 +14,7 @@ node name, ``/**`` for all, ``-p`` for all); remapping applies to every node. Th
 (``node.sync: lockstep``) and the controller, reference and recorder run on /clock
 (``use_sim_time``); in wall mode none of them does.
 
-Between its own nodes the process delivers intra-process (``pam_control.nodes.intra``): the
+Between its own nodes the process delivers intra-process (``pam_control.nodes.common.intra``): the
 participant ignores its own endpoints (Fast DDS), each message is handed to the other nodes'
 callbacks directly, and DDS carries only what outside processes subscribe. ``--dds-delivery``
 keeps delivery through DDS between the nodes too (the way to compare; also the fallback, said
@@ -40,9 +40,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pam_control.core.config.registry import mode_parameters
-from pam_control.nodes import intra
+from pam_control.nodes.common import intra
 from pam_control.nodes.adaptive_controller import AdaptiveController
-from pam_control.nodes.lifecycle import spin_nodes, split_ros_args
+from pam_control.nodes.common.lifecycle import spin_nodes, split_ros_args
 from pam_control.nodes.plant_sim import PlantSim
 from pam_control.nodes.recorder import Recorder
 from pam_control.nodes.reference import Reference

@@ -38,12 +38,13 @@ from pam_control.core.plant.model import PlantConfig
 from pam_control.core.plant.plant_loop import PlantLoop
 from pam_control.core.config.settings import PlantSimSettings
 from pam_control.core.base import set_stamp, stamp_ns
-from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.messages import JOINT, LOOP_QOS, diagnostics, s_to_stamp, stream_qos
-from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
-                                          load_node_scenario, rebuild, usage, validated_updates,
-                                          warn_unknown_parameters)
-from pam_control.nodes.intra import publisher_count, subscription_count
+from pam_control.nodes.common.lifecycle import spin
+from pam_control.nodes.common.messages import JOINT, LOOP_QOS, diagnostics, s_to_stamp, stream_qos
+from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
+                                                 known_parameter_names, load_node_scenario,
+                                                 rebuild, usage, validated_updates,
+                                                 warn_unknown_parameters)
+from pam_control.nodes.common.intra import publisher_count, subscription_count
 
 
 class PlantSim(Node):

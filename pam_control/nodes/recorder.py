@@ -28,8 +28,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_control.bag_io import LOOP_TYPES, BagError, BagWriter, QosSpec, role
 from pam_control.core.config.registry import RECORDER_SETTINGS
-from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.messages import LOOP_QOS, msg_class
+from pam_control.nodes.common.lifecycle import spin
+from pam_control.nodes.common.messages import LOOP_QOS, msg_class
 
 
 class Recorder(Node):

@@ -39,12 +39,13 @@ from pam_control.core.control.limits import ReferenceLimiter
 from pam_control.core.plant.reference import ReferenceConfig, make_reference
 from pam_control.core.config.registry import reference_node_settings
 from pam_control.core.config.settings import OK, WARN, ReferenceNodeSettings
-from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.messages import (CONTROL_QOS, JOINT, LOOP_QOS, diagnostics, stamp_to_s,
-                                        stream_qos)
-from pam_control.nodes.parameters import (accept_ros_typing, declare_record, known_parameter_names,
-                                          load_node_scenario, rebuild, usage, validated_updates,
-                                          warn_unknown_parameters)
+from pam_control.nodes.common.lifecycle import spin
+from pam_control.nodes.common.messages import (CONTROL_QOS, JOINT, LOOP_QOS, diagnostics,
+                                               stamp_to_s, stream_qos)
+from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
+                                                 known_parameter_names, load_node_scenario,
+                                                 rebuild, usage, validated_updates,
+                                                 warn_unknown_parameters)
 
 
 def SteadyClock() -> RclpyClock:  # noqa: N802 - a clock, named as one

@@ -28,8 +28,8 @@ from rosgraph_msgs.msg import Clock
 
 from pam_control.bag_io import BagError, topic_matches
 from pam_control.core.base import set_stamp
-from pam_control.nodes.lifecycle import install_stop_handlers, split_ros_args
-from pam_control.nodes.messages import msg_class
+from pam_control.nodes.common.lifecycle import install_stop_handlers, split_ros_args
+from pam_control.nodes.common.messages import msg_class
 from pam_control.process import pipe_safe
 
 

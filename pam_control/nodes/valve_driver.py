@@ -20,8 +20,8 @@ from typing import Any
 from pam_control.core.wire.driver import DriverLoop, SerialBackend, ValveBackend
 from pam_control.core.errors import ConfigError
 from pam_control.core.config.settings import DriverSettings
-from pam_control.nodes.lifecycle import spin
-from pam_control.nodes.parameters import usage
+from pam_control.nodes.common.lifecycle import spin
+from pam_control.nodes.common.parameters import usage
 from pam_control.nodes.plant_sim import PlantSim
 
 

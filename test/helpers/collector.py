@@ -26,7 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from pam_control.nodes.lifecycle import install_stop_handlers
+from pam_control.nodes.common.lifecycle import install_stop_handlers
 
 # a deep reader queue: the collector must lose nothing while it is busy
 LOOP_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)

@@ -16,7 +16,7 @@ from builtin_interfaces.msg import Duration
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_control.nodes.messages import LOOP_QOS
+from pam_control.nodes.common.messages import LOOP_QOS
 
 
 def main():

@@ -30,8 +30,8 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from pam_control.nodes.lifecycle import install_stop_handlers
-from pam_control.nodes.messages import JOINT, stream_qos
+from pam_control.nodes.common.lifecycle import install_stop_handlers
+from pam_control.nodes.common.messages import JOINT, stream_qos
 
 
 def main():

@@ -1,4 +1,4 @@
-"""Intra-process delivery (pam_control.nodes.intra) and the CDR writer (pam_control.cdr),
+"""Intra-process delivery (pam_control.nodes.common.intra) and the CDR writer (pam_control.cdr),
 without DDS: the queue's semantics on stand-in nodes, and the bytes against rosbags' reader.
 What DDS itself delivers, and the composed loop over DDS, are in test_intra_dds.py."""
 
@@ -20,7 +20,7 @@ from std_msgs.msg import Empty, Float64, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control import cdr
-from pam_control.nodes import intra
+from pam_control.nodes.common import intra
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 
