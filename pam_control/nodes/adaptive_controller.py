@@ -54,40 +54,39 @@ from pam_control.bag_io import trajectory_points
 from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.core.control.control_loop import ControllerLoop, StepResult
 from pam_control.core.control.controller import SIGNAL_NAMES, ControllerConfig
-from pam_control.core.config.registry import controller_node_settings
 from pam_control.core.config.settings import ControllerNodeSettings
 from pam_control.core.config.scenario import resolve_b0
 from pam_control.nodes.common.lifecycle import (destroy_entities, guard_change_state, spin,
                                                 start_managed)
 from pam_control.nodes.common.messages import FORWARD_QOS, LOOP_QOS, diagnostics, stream_qos
-from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
-                                                 known_parameter_names, load_node_scenario,
-                                                 parameter_overrides, rebuild, usage,
-                                                 validated_updates, warn_unknown_parameters)
+from pam_control.nodes.common.parameters import (declare_node, parameter_overrides, usage,
+                                                 validated_updates)
 from pam_control.nodes.common.intra import reuses_message
 
 _B0, _B0_SOURCE = 'controller.b0', 'controller.b0_source'
 
 
 def _b0_overrides(node: Node) -> None:
-    """Overrides in the YAML shorthand of scenario files: ``controller.b0: plant`` is a
-    b0_source; a number for controller.b0 with no b0_source selects "value"."""
+    """Overrides in the YAML shorthand of scenario files (``controller.b0: plant`` is a
+    b0_source; a number alone selects "value"): the core's rule,
+    :meth:`ControllerConfig.normalize`, on the values given, written back as overrides."""
     ov = parameter_overrides(node)
-    b0 = ov.get(_B0)
-    if b0 is None:
+    if _B0 not in ov:
         return
-    word = b0.type_ == Parameter.Type.STRING
-    if word:
+    given = {key: ov[f'controller.{key}'].value for key in ('b0', 'b0_source')
+             if f'controller.{key}' in ov}
+    if isinstance(given['b0'], str):
         try:
-            float(b0.value)
-            word = False
+            given['b0'] = float(given['b0'])        # '2.5' given as a string is a number
         except ValueError:
             pass
-    if word:
+    normal = ControllerConfig.normalize(given, 'controller')
+    for key, value in normal.items():
+        name = f'controller.{key}'
+        if name not in ov or ov[name].value != value:
+            ov[name] = Parameter(name, value=value)
+    if 'b0' not in normal:
         del ov[_B0]
-        ov.setdefault(_B0_SOURCE, Parameter(_B0_SOURCE, value=b0.value))
-    elif _B0_SOURCE not in ov:
-        ov[_B0_SOURCE] = Parameter(_B0_SOURCE, value='value')
 
 
 class AdaptiveController(LifecycleNode):
@@ -99,21 +98,17 @@ class AdaptiveController(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('adaptive_controller', **kwargs)     # kwargs: rclpy Node's
         guard_change_state(self)
-        sc = load_node_scenario(self)
-        self._sc = sc
         _b0_overrides(self)
-        # controller.b0 shows the b0 in use, whatever its source
-        self._names = declare_record(self, dataclasses.replace(sc.controller, b0=resolve_b0(sc)),
-                                     'controller')
-        values = {n: self.get_parameter(n).value for n in self._names}
-        cfg: ControllerConfig = rebuild(ControllerConfig, self._names, 'controller', values)
+        self._syncing_b0 = True         # controller.b0 shown, not set by the user: no "value"
+        d = declare_node(self, 'adaptive_controller', then=self._b0_selects_value)
+        self._sc = sc = d.scenario
+        self._names, self._set_names = d.names['controller'], d.names['node']
+        cfg: ControllerConfig = d.records['controller']
         self.cfg = dataclasses.replace(cfg, b0=resolve_b0(sc, cfg))
         if self.cfg.b0 != cfg.b0:
             self.set_parameters([Parameter(_B0, value=self.cfg.b0)])
-        self._set_names = declare_record(self, controller_node_settings(sc), 'node')
-        self.settings: ControllerNodeSettings = rebuild(
-            ControllerNodeSettings, self._set_names, 'node',
-            {n: self.get_parameter(n).value for n in self._set_names})
+        self._syncing_b0 = False
+        self.settings: ControllerNodeSettings = d.records['node']
         self.settings.check_command_bound(self.cfg.v_limit, self.cfg.saturation.u_M)
         self._lockstep = self.settings.sync == 'lockstep'        # read-only: fixed
         self.loop = ControllerLoop(self.cfg, self.settings, lockstep=self._lockstep,
@@ -131,9 +126,6 @@ class AdaptiveController(LifecycleNode):
             # subscription and leaves the clock on sim time
             self._time_source.detach_node()
             self._set_sim_time = self.get_clock().set_ros_time_override
-        self._syncing_b0 = False
-        accept_ros_typing(self, then=self._b0_selects_value)
-        warn_unknown_parameters(self, known_parameter_names(sc))
         validated_updates(self, self._names, 'controller', ControllerConfig, self._reconfigure)
         validated_updates(self, self._set_names, 'node', ControllerNodeSettings,
                           self._set_settings)

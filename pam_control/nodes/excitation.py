@@ -40,9 +40,7 @@ from pam_control.core.config.settings import ERROR, OK, WARN, ExcitationNodeSett
 from pam_control.nodes.common.lifecycle import (destroy_entities, guard_change_state, spin,
                                                 start_managed)
 from pam_control.nodes.common.messages import JOINT, diagnostics, stream_qos
-from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
-                                                 known_parameter_names, load_node_scenario,
-                                                 rebuild, usage, warn_unknown_parameters)
+from pam_control.nodes.common.parameters import declare_node, usage
 
 
 class ExcitationNode(LifecycleNode):
@@ -51,16 +49,9 @@ class ExcitationNode(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('excitation', **kwargs)     # kwargs: rclpy Node's
         guard_change_state(self)
-        sc = load_node_scenario(self)
-        names = declare_record(self, sc.excitation, 'excitation')
-        self.cfg: ExcitationConfig = rebuild(ExcitationConfig, names, 'excitation',
-                                             {n: self.get_parameter(n).value for n in names})
-        snames = declare_record(self, ExcitationNodeSettings(), 'node')
-        self.settings: ExcitationNodeSettings = rebuild(
-            ExcitationNodeSettings, snames, 'node', {n: self.get_parameter(n).value
-                                                     for n in snames})
-        accept_ros_typing(self)
-        warn_unknown_parameters(self, known_parameter_names(sc))
+        d = declare_node(self, 'excitation')
+        self.cfg: ExcitationConfig = d.records['excitation']
+        self.settings: ExcitationNodeSettings = d.records['node']
         self.exc = Excitation(self.cfg)
         self._lockstep = bool(self.get_parameter('use_sim_time').value)
         self._cmd = JointState(name=[JOINT])

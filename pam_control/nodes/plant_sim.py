@@ -40,10 +40,7 @@ from pam_control.core.config.settings import PlantSimSettings
 from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.nodes.common.lifecycle import spin
 from pam_control.nodes.common.messages import JOINT, LOOP_QOS, diagnostics, s_to_stamp, stream_qos
-from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
-                                                 known_parameter_names, load_node_scenario,
-                                                 rebuild, usage, validated_updates,
-                                                 warn_unknown_parameters)
+from pam_control.nodes.common.parameters import declare_node, usage, validated_updates
 from pam_control.nodes.common.intra import publisher_count, subscription_count
 
 
@@ -57,15 +54,10 @@ class PlantSim(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NODE_NAME, **kwargs)     # kwargs: rclpy Node's
-        sc = load_node_scenario(self)
-        self._plant_names = declare_record(self, sc.plant, 'plant')
-        self.plant_cfg: PlantConfig = rebuild(PlantConfig, self._plant_names, 'plant', {
-            n: self.get_parameter(n).value for n in self._plant_names})
-        self._set_names = declare_record(self, self.SETTINGS(), 'node')
-        self.settings: PlantSimSettings = rebuild(self.SETTINGS, self._set_names, 'node', {
-            n: self.get_parameter(n).value for n in self._set_names})
-        accept_ros_typing(self)
-        warn_unknown_parameters(self, known_parameter_names(sc))
+        d = declare_node(self, self.NODE_NAME)
+        self.plant_cfg: PlantConfig = d.records['plant']
+        self._set_names = d.names['node']
+        self.settings: PlantSimSettings = d.records['node']
         validated_updates(self, self._set_names, 'node', self.SETTINGS, self._set_settings)
         self.loop = self._make_loop()
         self._running = True
@@ -105,7 +97,7 @@ class PlantSim(Node):
             self._thread.start()
         self.get_logger().info(
             f'{self.NODE_NAME}: {self.plant_cfg.model} plant, u_M = {self.plant_cfg.u_M} V, '
-            f'mode {s.mode}, scenario {sc.name}')
+            f'mode {s.mode}, scenario {d.scenario.name}')
 
     def _make_loop(self) -> PlantLoop:
         return PlantLoop(self.plant_cfg, self.settings, log=self.get_logger())

@@ -37,15 +37,11 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.core.base import NS_PER_S, split_ns, stamp_ns
 from pam_control.core.control.limits import ReferenceLimiter
 from pam_control.core.plant.reference import ReferenceConfig, make_reference
-from pam_control.core.config.registry import reference_node_settings
 from pam_control.core.config.settings import OK, WARN, ReferenceNodeSettings
 from pam_control.nodes.common.lifecycle import spin
 from pam_control.nodes.common.messages import (CONTROL_QOS, JOINT, LOOP_QOS, diagnostics,
                                                stamp_to_s, stream_qos)
-from pam_control.nodes.common.parameters import (accept_ros_typing, declare_record,
-                                                 known_parameter_names, load_node_scenario,
-                                                 rebuild, usage, validated_updates,
-                                                 warn_unknown_parameters)
+from pam_control.nodes.common.parameters import declare_node, usage, validated_updates
 
 
 def SteadyClock() -> RclpyClock:  # noqa: N802 - a clock, named as one
@@ -58,21 +54,15 @@ class Reference(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('reference', **kwargs)     # kwargs: rclpy Node's
-        sc = load_node_scenario(self)
-        self._names = declare_record(self, sc.reference, 'reference')
-        cfg = rebuild(ReferenceConfig, self._names, 'reference',
-                      {n: self.get_parameter(n).value for n in self._names})
-        self.ref = make_reference(cfg)
+        d = declare_node(self, 'reference')
+        self._names, snames = d.names['reference'], d.names['node']
+        self.ref = make_reference(d.records['reference'])
         validated_updates(self, self._names, 'reference', ReferenceConfig, self._set)
-        snames = declare_record(self, reference_node_settings(sc), 'node')
-        self.settings = rebuild(ReferenceNodeSettings, snames, 'node',
-                                {n: self.get_parameter(n).value for n in snames})
+        self.settings: ReferenceNodeSettings = d.records['node']
         #: y_r within the joint's limits (core.control.limits): clamped, said once per excursion
         self.limiter = ReferenceLimiter(self.settings.position_limits,
                                         self.settings.velocity_limit)
         validated_updates(self, snames, 'node', ReferenceNodeSettings, self._set_settings)
-        accept_ros_typing(self)
-        warn_unknown_parameters(self, known_parameter_names(sc))
         st = self.settings
         self.pub = self.create_publisher(JointTrajectory, 'reference', stream_qos(
             bool(self.get_parameter('use_sim_time').value), st.loop_qos))

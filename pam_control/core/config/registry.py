@@ -7,14 +7,20 @@ The nodes declare their parameters from :func:`node_records`; ``--help``, the un
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
+from pam_control.core.bringup.excitation import ExcitationConfig
+from pam_control.core.control.controller import ControllerConfig
 from pam_control.core.control.limits import joint_limits
+from pam_control.core.errors import ConfigError
 from pam_control.core.params import walk
 from pam_control.core.config.settings import (ControllerNodeSettings, DriverSettings,
                                               ExcitationNodeSettings, PlantSimSettings,
                                               ReferenceNodeSettings)
-from pam_control.core.config.scenario import Scenario
+from pam_control.core.config.scenario import Scenario, resolve_b0
+from pam_control.core.plant.model import PlantConfig
+from pam_control.core.plant.reference import ReferenceConfig
 
 #: message types of the loop's topics (rosbags names), by the names the nodes use: the
 #: recorder's default list, and how a bag's topics are recognised
@@ -82,16 +88,42 @@ def reference_node_settings(sc: Scenario) -> ReferenceNodeSettings:
     return ReferenceNodeSettings(position_limits=position, velocity_limit=velocity)
 
 
-def node_records(sc: Scenario) -> dict[str, list[tuple[Any, str]]]:
-    """The core records each node declares, with their prefixes, for scenario ``sc``."""
+def _with_b0_in_use(sc: Scenario) -> ControllerConfig:
+    """The controller's record with controller.b0 the b0 in use, whatever its source (a b0 the
+    plant cannot give is the controller's error, raised when it resolves it: not here, where
+    every node and --help read the table)."""
+    try:
+        return dataclasses.replace(sc.controller, b0=resolve_b0(sc))
+    except ConfigError:
+        return sc.controller
+
+
+class NodeRecord(NamedTuple):
+    """One core record a node declares: its values (the defaults), the prefix of its
+    parameters' names, and the class its parameters are built back into."""
+
+    record: Any
+    prefix: str
+    cls: Any
+
+
+def node_records(sc: Scenario) -> dict[str, list[NodeRecord]]:
+    """The core records each node declares, for scenario ``sc``: the one table the nodes
+    declare from (nodes.common.parameters.declare_node), and ``--help``, the unknown-name
+    check and ``pam-run`` read."""
     return {
-        'plant_sim': [(sc.plant, 'plant'), (PlantSimSettings(), 'node')],
-        'adaptive_controller': [(sc.controller, 'controller'),
-                                (controller_node_settings(sc), 'node')],
-        'reference': [(sc.reference, 'reference'), (reference_node_settings(sc), 'node')],
-        'excitation': [(sc.excitation, 'excitation'), (ExcitationNodeSettings(), 'node')],
+        'plant_sim': [NodeRecord(sc.plant, 'plant', PlantConfig),
+                      NodeRecord(PlantSimSettings(), 'node', PlantSimSettings)],
+        'adaptive_controller': [
+            NodeRecord(_with_b0_in_use(sc), 'controller', ControllerConfig),
+            NodeRecord(controller_node_settings(sc), 'node', ControllerNodeSettings)],
+        'reference': [NodeRecord(sc.reference, 'reference', ReferenceConfig),
+                      NodeRecord(reference_node_settings(sc), 'node', ReferenceNodeSettings)],
+        'excitation': [NodeRecord(sc.excitation, 'excitation', ExcitationConfig),
+                       NodeRecord(ExcitationNodeSettings(), 'node', ExcitationNodeSettings)],
         # plant_sim's contract; of the plant only u_M and the sensor are used (core.wire.driver)
-        'valve_driver': [(sc.plant, 'plant'), (DriverSettings(), 'node')],
+        'valve_driver': [NodeRecord(sc.plant, 'plant', PlantConfig),
+                         NodeRecord(DriverSettings(), 'node', DriverSettings)],
     }
 
 
@@ -99,14 +131,14 @@ def parameter_names(sc: Scenario) -> set[str]:
     """Every parameter a pam_control node declares for scenario ``sc``."""
     names = {'scenario', 'reference.kind'} | {s.name for s in RECORDER_SETTINGS}
     for records in node_records(sc).values():
-        for record, prefix in records:
+        for record, prefix, _ in records:
             names.update(leaf.key for leaf in walk(record, prefix))
     return names
 
 
 def float_parameter_names(sc: Scenario) -> set[str]:
     """The float parameters among them (ROS takes a parameter's type from its default)."""
-    return {leaf.key for records in node_records(sc).values() for record, prefix in records
+    return {leaf.key for records in node_records(sc).values() for record, prefix, _ in records
             for leaf in walk(record, prefix) if isinstance(leaf.value, float)}
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import typing
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -173,9 +174,6 @@ def warn_unknown_parameters(node: Node, known: set[str]) -> None:
             node.get_logger().warn(f'{name}: unknown parameter, ignored{hint}')
 
 
-def known_parameter_names(sc: Scenario) -> set[str]:
-    """Every parameter a pam_control node declares for scenario ``sc`` (the registry's)."""
-    return parameter_names(sc)
 
 
 def _from_ros(value: Any) -> Any:
@@ -215,6 +213,40 @@ def load_node_scenario(node: Node) -> Scenario:
     return load_scenario(name)
 
 
+@dataclass(frozen=True)
+class Declared:
+    """What :func:`declare_node` declared: the scenario, and by prefix (``plant``, ``node``...)
+    the parameters' names and the record built from their values."""
+
+    scenario: Scenario
+    names: dict[str, list[str]]
+    records: dict[str, Any]
+
+
+def declare_node(node: Node, name: str,
+                 then: Callable[[list[Parameter]], list[Parameter]] | None = None) -> Declared:
+    """Every parameter of the pam_control node ``name``, in one call, from the registry's
+    table (``core.config.registry.node_records``, which ``--help``, the unknown-name check and
+    pam-run read too): ``scenario``, then each core record under its prefix, built back from
+    the values given (a params file, ``-p``) through the core's strict builder. ROS typing is
+    accepted at run time (``then``: the node's own pre-set rule, :func:`accept_ros_typing`) and
+    every override no node declares is warned of.
+
+    Raises:
+        ConfigError: a value the core refuses, naming the parameter.
+    """
+    sc = load_node_scenario(node)
+    names: dict[str, list[str]] = {}
+    records: dict[str, Any] = {}
+    for record, prefix, cls in node_records(sc)[name]:
+        names[prefix] = declare_record(node, record, prefix)
+        records[prefix] = rebuild(cls, names[prefix], prefix,
+                                  {n: node.get_parameter(n).value for n in names[prefix]})
+    accept_ros_typing(node, then)
+    warn_unknown_parameters(node, parameter_names(sc))
+    return Declared(sc, names, records)
+
+
 def validated_updates(node: Node, names: list[str], prefix: str, cls: Any,
                       apply: Callable[[Any], None]) -> None:
     """Register a set-parameters callback that validates a change through the core builder.
@@ -246,7 +278,7 @@ def usage(name: str, doc: str) -> str:
     lines = [f'usage: ros2 run pam_control {name} [--help] [--ros-args --params-file FILE '
              '-p NAME:=VALUE -r FROM:=TO ...]', '', doc.strip(), '', 'Parameters (defaults of '
              f'the scenario {DEFAULT_SCENARIO}; ros2 param describe /{name} NAME for ranges):']
-    for record, prefix in records:
+    for record, prefix, _ in records:
         for leaf in walk(record, prefix):
             if leaf.value is None:
                 continue
