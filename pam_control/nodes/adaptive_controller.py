@@ -52,6 +52,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.bag_io import trajectory_points
 from pam_control.core.base import set_stamp, stamp_ns
+from pam_control.core.control.batch import StateBatch
 from pam_control.core.control.control_loop import ControllerLoop, StepResult
 from pam_control.core.control.controller import SIGNAL_NAMES, ControllerConfig
 from pam_control.core.config.settings import ControllerNodeSettings
@@ -216,8 +217,7 @@ class AdaptiveController(LifecycleNode):
         # marked above, so a message subscriber in a composed process gets a copy)
         self._state_msg = JointTrajectory(joint_names=list(SIGNAL_NAMES), points=[
             JointTrajectoryPoint() for _ in range(self.settings.state_batch)])
-        self._n_batch = 0
-        self._batch_ns = 0
+        self._batch = StateBatch(self.settings.state_batch)
         if not self.drives_own_clock:
             # lockstep on sim time reports at every whole second of sim time, from the step
             # (deterministic; rclpy's events executor misfires a sim-time timer whose clock is
@@ -302,29 +302,21 @@ class AdaptiveController(LifecycleNode):
                 self.pub_cmd.publish(Float64(data=r.command))
             if self.pub_forward is not None:
                 self.pub_forward.publish(Float64MultiArray(data=array('d', (r.command,))))
-            sig = r.signals
-            if sig is None:
-                self.flush_state()
-                continue
             # after the command: the state is off the loop's critical path
-            if not self._n_batch:
-                self._batch_ns = r.stamp_ns
-            d = r.stamp_ns - self._batch_ns
-            p = self._state_msg.points[self._n_batch]
-            p.positions = array('d', sig)      # the setter checks a list item by item
-            set_stamp(p.time_from_start, d)
-            self._n_batch += 1
-            if self._n_batch >= len(self._state_msg.points):
+            if r.signals is None or self._batch.add(r.stamp_ns, r.signals):
                 self.flush_state()
 
     def flush_state(self) -> None:
         """Publish the steps batched so far as one controller_state message."""
-        n = self._n_batch
+        t0_ns, rows = self._batch.take()
+        n = len(rows)
         if not n:
             return
         m = self._state_msg
-        set_stamp(m.header.stamp, self._batch_ns)
-        self._n_batch = 0
+        set_stamp(m.header.stamp, t0_ns)
+        for p, (d, sig) in zip(m.points, rows):
+            p.positions = array('d', sig)      # the setter checks a list item by item
+            set_stamp(p.time_from_start, d)
         if n == len(m.points):
             self.pub_state.publish(m)
         else:       # a partial batch (shutdown, divergence): only the steps filled

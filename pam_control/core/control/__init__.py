@@ -11,6 +11,9 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     'baselines': (
         'PIDConfig', 'PIDController',
     ),
+    'batch': (
+        'StateBatch',
+    ),
     'control_loop': (
         'controller_health', 'ControllerLoop', 'held_reference', 'JOINT', 'left_bounds',
         'matched_reference', 'StepResult',
