@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from pam_control.core.base import stamp_ns
-from pam_control.core.config.registry import LOOP_TOPICS
+from pam_control.core.config.settings import LOOP_TOPICS
 
 
 class BagError(ValueError):

@@ -15,21 +15,19 @@ SIGKILL loses at most that much) and closed on SIGINT/SIGTERM.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_control.bag_io import LOOP_TYPES, BagError, BagWriter, QosSpec, role
-from pam_control.core.config.registry import RECORDER_SETTINGS
+from pam_control.core.config.settings import RecorderSettings
 from pam_control.nodes.common.lifecycle import spin
 from pam_control.nodes.common.messages import LOOP_QOS, msg_class
+from pam_control.nodes.common.parameters import declare_node, usage
 
 
 class Recorder(Node):
@@ -37,38 +35,21 @@ class Recorder(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)     # kwargs: rclpy Node's
-        values = [self.declare_parameter(
-            p.name, Parameter.Type.STRING_ARRAY if p.default == [] else p.default,
-            ParameterDescriptor(description=p.description, read_only=True,
-                                additional_constraints=(
-                                    'one of: ' + ', '.join(p.choices) if p.choices else ''))
-        ).value for p in RECORDER_SETTINGS]
-        output, topics, storage, period, custom, qos_choice, hold, until, hold_timeout = values
-        if qos_choice not in ('auto', 'reliable', 'best_effort'):
-            raise BagError(f'qos must be auto, reliable or best_effort, got {qos_choice!r}')
-        if not output:
-            raise BagError('parameter output (the bag directory) is required')
-        try:
-            custom_data = {str(k): str(v) for k, v in json.loads(custom).items()}
-        except (ValueError, AttributeError) as exc:
-            raise BagError(f'custom_data must be a JSON object: {exc}') from exc
+        s: RecorderSettings = declare_node(self, 'recorder').records['']
+        topics, hold, until = list(s.topics), s.hold, list(s.hold_until)
         held = self.resolve_topic_name(hold) if hold else None
         # namespace and remapping applied
         resolved = [self.resolve_topic_name(t) for t in topics]
         if held is not None and held not in resolved:
             raise BagError(f'hold: {hold!r} is not one of topics ({", ".join(topics)})')
         self._until = [self.resolve_topic_name(t) for t in until or []]
-        if held is None and self._until:
-            raise BagError('hold_until is given without hold (the topic subscribed to last)')
         if not set(self._until) <= set(resolved) - {held}:
             raise BagError(f'hold_until: {", ".join(until)} must be among topics, '
                            f'{hold!r} excluded')
-        if not hold_timeout > 0.0:
-            raise BagError(f'hold_timeout must be > 0 s, got {hold_timeout!r}')
-        self.writer = BagWriter(Path(output), storage, custom_data)
+        self.writer = BagWriter(Path(s.output), s.storage, s.custom())
         #: qos: reliable / best_effort force the subscriptions' reliability; auto takes the
         #: publishers' (the bag stores what the publishers offered in every case)
-        self._forced = None if qos_choice == 'auto' else qos_choice == 'reliable'
+        self._forced = None if s.qos == 'auto' else s.qos == 'reliable'
         #: topics subscribed to that have no message yet: (type, the QoS known at start)
         self._unadded: dict[str, tuple[str, QosSpec]] = {}
         self._closed = False
@@ -100,12 +81,12 @@ class Recorder(Node):
         # on the steady clock: the flush protects data against a crash in wall time (and a
         # sim-time timer misfires under rclpy's events executor in a composed lockstep run)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(period, self.writer.flush, clock=steady)
-        self.get_logger().info(f'recording {", ".join(self._unadded)} to {output} '
-                               f'({storage})' + (f'; {held} once the others are matched'
+        self.create_timer(s.flush_period, self.writer.flush, clock=steady)
+        self.get_logger().info(f'recording {", ".join(self._unadded)} to {s.output} '
+                               f'({s.storage})' + (f'; {held} once the others are matched'
                                                  if self._held else ''))
         if self._held is not None:
-            self._hold_end = time.monotonic() + hold_timeout
+            self._hold_end = time.monotonic() + s.hold_timeout
             self._hold_timer = self.create_timer(0.05, self._hold, clock=steady)
 
     def unmatched(self) -> list[str]:
@@ -208,10 +189,7 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run pam_control recorder --ros-args -p output:=DIR``."""
-    return spin(Recorder, args, lambda: '\n'.join(
-        ['usage: ros2 run pam_control recorder [--help] --ros-args -p output:=DIR [...]', '',
-         (__doc__ or '').strip(), '', 'Parameters (all read-only):']
-        + [f'  {p.name} = {p.default!r}: {p.description}' for p in RECORDER_SETTINGS]))
+    return spin(Recorder, args, lambda: usage('recorder', __doc__ or ''))
 
 
 if __name__ == '__main__':

@@ -283,9 +283,11 @@ def test_the_recorder_subscribes_at_hold_timeout_and_says_what_is_unmatched(tmp_
 
 @pytest.mark.parametrize('hold, why', [
     ({'hold': 'jointstates'}, "hold: 'jointstates' is not one of topics"),
-    ({'hold_until': ['reference']}, 'hold_until is given without hold'),
+    ({'hold_until': ['reference']}, 'hold_until: given without hold'),
     ({'hold': 'joint_states', 'hold_until': ['joint_states']}, 'must be among topics'),
-    ({'hold': 'joint_states', 'hold_timeout': 0.0}, 'hold_timeout must be > 0 s')])
+    ({'hold': 'joint_states', 'hold_timeout': 0.0}, 'hold_timeout: must be > 0 s'),
+    ({'custom_data': 'not json'}, 'custom_data: must be a JSON object'),
+    ({'qos': 'bogus'}, "qos: 'bogus' is not one of auto, reliable, best_effort")])
 def test_the_recorder_refuses_a_hold_it_cannot_keep(tmp_path, hold, why):
     params = {'recorder': {'output': str(tmp_path / 'bag'), **hold}}
     p = dds.start_node('recorder', params, tmp_path)

@@ -9,8 +9,8 @@ from pam_control.core.base import lazy_exports
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     'registry': (
-        'controller_node_settings', 'float_parameter_names', 'LOOP_TOPICS', 'mode_parameters',
-        'node_records', 'parameter_names', 'RECORDER_SETTINGS', 'reference_node_settings',
+        'float_parameter_names', 'mode_parameters', 'node_records', 'parameter_names',
+        'SCENARIO_FREE',
     ),
     'scenario': (
         'changed_plant', 'DEFAULT_SCENARIO', 'limit_warning', 'load_dict', 'load_scenario',
@@ -18,7 +18,8 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
         'variant_overrides', 'VARIANTS', 'yaml_load',
     ),
     'settings': (
-        'ControllerNodeSettings', 'DriverSettings', 'ERROR', 'ExcitationNodeSettings', 'OK',
-        'plant_health', 'PlantSimSettings', 'PlantWindow', 'ReferenceNodeSettings', 'WARN',
+        'ControllerNodeSettings', 'DriverSettings', 'ERROR', 'ExcitationNodeSettings',
+        'LOOP_TOPICS', 'OK', 'plant_health', 'PlantSimSettings', 'PlantWindow',
+        'RecorderSettings', 'ReferenceNodeSettings', 'WARN',
     ),
 })

@@ -17,59 +17,13 @@ from pam_control.core.errors import ConfigError
 from pam_control.core.params import walk
 from pam_control.core.config.settings import (ControllerNodeSettings, DriverSettings,
                                               ExcitationNodeSettings, PlantSimSettings,
-                                              ReferenceNodeSettings)
+                                              RecorderSettings, ReferenceNodeSettings)
 from pam_control.core.config.scenario import Scenario, resolve_b0
 from pam_control.core.plant.model import PlantConfig
 from pam_control.core.plant.reference import ReferenceConfig
 
-#: message types of the loop's topics (rosbags names), by the names the nodes use: the
-#: recorder's default list, and how a bag's topics are recognised
-LOOP_TOPICS: dict[str, str] = {
-    'joint_states': 'sensor_msgs/msg/JointState',
-    'controller_state': 'trajectory_msgs/msg/JointTrajectory',
-    'valve_command': 'std_msgs/msg/Float64',
-    'valve_command_stamped': 'sensor_msgs/msg/JointState',
-    'valve_applied': 'std_msgs/msg/Float64',
-    'valve_applied_stamped': 'sensor_msgs/msg/JointState',
-    'reference': 'trajectory_msgs/msg/JointTrajectory',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-}
-
-
-class Setting(NamedTuple):
-    """One parameter of a node whose settings are not a core record (the recorder)."""
-
-    name: str
-    default: Any
-    description: str
-    choices: tuple[str, ...] = ()
-
-
-#: the recorder's parameters (all read-only)
-RECORDER_SETTINGS: tuple[Setting, ...] = (
-    Setting('output', '', 'bag directory to create (never overwritten); required'),
-    Setting('topics', list(LOOP_TOPICS), 'topics to record, resolved through the node '
-                                         '(namespace, remapping) and stored fully qualified'),
-    Setting('storage', 'mcap', 'mcap (default, as Jazzy ros2 bag) or sqlite3',
-            ('mcap', 'sqlite3')),
-    Setting('flush_period', 1.0, 'seconds between flushes (what a SIGKILL may lose) [s]'),
-    Setting('custom_data', '{}', 'JSON object of strings stored in metadata.yaml '
-                                 '(custom_data)'),
-    Setting('qos', 'auto', "subscriptions: auto (the publisher's reliability when one is "
-                           'known, else best effort, which matches every publisher), reliable '
-                           '(every sample of a reliable publisher: lockstep), or best_effort',
-            ('auto', 'reliable', 'best_effort')),
-    Setting('hold', '', "one of topics, subscribed to last: once every topic of hold_until has "
-                        'a matched publisher and every other one as many as the ROS graph knows '
-                        "of (at most hold_timeout). A peer that waits for this topic's "
-                        "subscribers (plant_sim waits for joint_states' in lockstep) then "
-                        "starts with the recorder hearing every topic. '': all at once"),
-    Setting('hold_until', [], 'with hold: topics that must have a matched publisher first, one '
-                              'a node (pam-run --record names each node of the loop by one)'),
-    Setting('hold_timeout', 20.0, 'with hold: the longest wait; then it subscribes all the same '
-                                  'and warns, naming the topics not matched [s]'),
-)
+#: the nodes whose parameters do not depend on a scenario: they have no ``scenario`` parameter
+SCENARIO_FREE = ('recorder',)
 
 #: the nodes whose clock and synchronisation follow the plant's node.mode
 FOLLOWERS = ('adaptive_controller', 'reference', 'excitation', 'recorder')
@@ -124,12 +78,14 @@ def node_records(sc: Scenario) -> dict[str, list[NodeRecord]]:
         # plant_sim's contract; of the plant only u_M and the sensor are used (core.wire.driver)
         'valve_driver': [NodeRecord(sc.plant, 'plant', PlantConfig),
                          NodeRecord(DriverSettings(), 'node', DriverSettings)],
+        # the recorder's parameters have no prefix (output, topics...)
+        'recorder': [NodeRecord(RecorderSettings(), '', RecorderSettings)],
     }
 
 
 def parameter_names(sc: Scenario) -> set[str]:
     """Every parameter a pam_control node declares for scenario ``sc``."""
-    names = {'scenario', 'reference.kind'} | {s.name for s in RECORDER_SETTINGS}
+    names = {'scenario', 'reference.kind'}
     for records in node_records(sc).values():
         for record, prefix, _ in records:
             names.update(leaf.key for leaf in walk(record, prefix))

@@ -5,6 +5,7 @@ Declared once here with their metadata; the nodes declare them as ROS parameters
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -13,6 +14,20 @@ from pam_control.core.control.limits import check_position_limits
 from pam_control.core.params import param
 
 _INF = math.inf
+
+#: message types of the loop's topics (rosbags names), by the names the nodes use: the
+#: recorder's default list, and how a bag's topics are recognised
+LOOP_TOPICS: dict[str, str] = {
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'controller_state': 'trajectory_msgs/msg/JointTrajectory',
+    'valve_command': 'std_msgs/msg/Float64',
+    'valve_command_stamped': 'sensor_msgs/msg/JointState',
+    'valve_applied': 'std_msgs/msg/Float64',
+    'valve_applied_stamped': 'sensor_msgs/msg/JointState',
+    'reference': 'trajectory_msgs/msg/JointTrajectory',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+}
 
 
 def _loop_qos(topics: str) -> str:
@@ -382,3 +397,63 @@ def plant_health(w: PlantWindow, s: PlantSimSettings, period: float) -> tuple[in
     if w.ignored_total:
         return WARN, 'non-finite commands were ignored'
     return OK, 'running'
+
+
+@dataclass(frozen=True)
+class RecorderSettings:
+    """recorder: the bag, the topics and how it subscribes (all read-only: fixed for a bag)."""
+
+    output: str = param('', description='bag directory to create (never overwritten); required',
+                        read_only=True)
+    topics: tuple[str, ...] = param(tuple(LOOP_TOPICS),
+                                    description='topics to record, resolved through the node '
+                                                '(namespace, remapping) and stored fully '
+                                                'qualified', read_only=True)
+    storage: str = param('mcap', description='mcap (default, as Jazzy ros2 bag) or sqlite3',
+                         choices=('mcap', 'sqlite3'), read_only=True)
+    flush_period: float = param(1.0, description='seconds between flushes (what a SIGKILL may '
+                                                 'lose)', unit='s', low=0.0, low_open=True,
+                                read_only=True)
+    custom_data: str = param('{}', description='JSON object of strings stored in metadata.yaml '
+                                               '(custom_data)', read_only=True)
+    qos: str = param('auto', description="subscriptions: auto (the publisher's reliability "
+                                         'when one is known, else best effort, which matches '
+                                         'every publisher), reliable (every sample of a '
+                                         'reliable publisher: lockstep), or best_effort',
+                     choices=('auto', 'reliable', 'best_effort'), read_only=True)
+    hold: str = param('', description='one of topics, subscribed to last: once every topic of '
+                                      'hold_until has a matched publisher and every other one '
+                                      'as many as the ROS graph knows of (at most '
+                                      "hold_timeout). A peer that waits for this topic's "
+                                      "subscribers (plant_sim waits for joint_states' in "
+                                      'lockstep) then starts with the recorder hearing every '
+                                      "topic. '': all at once", read_only=True)
+    hold_until: tuple[str, ...] = param((), description='with hold: topics that must have a '
+                                                        'matched publisher first, one a node '
+                                                        '(pam-run --record names each node '
+                                                        'of the loop by one)', read_only=True)
+    hold_timeout: float = param(20.0, description='with hold: the longest wait; then it '
+                                                  'subscribes all the same and warns, naming '
+                                                  'the topics not matched', unit='s',
+                                read_only=True)
+
+    def validate(self, path: str) -> None:
+        """What the recorder needs before it creates a bag (the hold's topics are checked by
+        the node, against the names it resolves)."""
+        if not self.output:
+            raise ConfigError('output', 'the bag directory is required (-p output:=DIR)')
+        try:
+            data = json.loads(self.custom_data)
+        except ValueError as e:
+            raise ConfigError('custom_data', f'must be a JSON object: {e}') from None
+        if not isinstance(data, dict):
+            raise ConfigError('custom_data', f'must be a JSON object, got {self.custom_data}')
+        if not self.hold_timeout > 0.0:
+            raise ConfigError('hold_timeout', f'must be > 0 s, got {self.hold_timeout!r}')
+        if self.hold_until and not self.hold:
+            raise ConfigError('hold_until', 'given without hold (the topic subscribed to '
+                                            'last)')
+
+    def custom(self) -> dict[str, str]:
+        """custom_data as metadata.yaml stores it: strings."""
+        return {str(k): str(v) for k, v in json.loads(self.custom_data).items()}

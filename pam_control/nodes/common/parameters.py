@@ -11,6 +11,7 @@ keeps its old record. :func:`usage` is a node's ``--help`` from the same records
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import typing
 from collections.abc import Callable
@@ -18,12 +19,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import build, set_dotted, to_dict, walk
-from pam_control.core.config.registry import node_records, parameter_names
+from pam_control.core.config.registry import SCENARIO_FREE, node_records, parameter_names
 from pam_control.core.config.scenario import DEFAULT_SCENARIO, Scenario, load_scenario, yaml_load
 
 
@@ -31,6 +33,8 @@ def _ros_value(value: Any, typ: Any) -> Any:
     """A record value as a ROS parameter value (records in tuples become YAML text)."""
     if isinstance(value, tuple):
         item = typing.get_args(typ)[0] if typing.get_args(typ) else float
+        if item is str:                       # names (the recorder's topics)
+            return [str(v) for v in value]
         if item is not float:                 # records (disturbance terms): YAML text
             return _flow_yaml(to_dict(value))
         return [float(v) for v in value]
@@ -142,10 +146,13 @@ def declare_record(node: Node, record: Any, prefix: str) -> list[str]:
         value = _ros_value(leaf.value, leaf.typ)
         if value is None:          # an absent optional section (e.g. plant.physical)
             continue
+        # an empty list has no type of its own: the record's item type gives it
+        typed = (value if value != [] else Parameter.Type.STRING_ARRAY
+                 if typing.get_args(leaf.typ)[:1] == (str,) else Parameter.Type.DOUBLE_ARRAY)
         if leaf.key in overrides:
-            overrides[leaf.key] = coerce(overrides[leaf.key],
-                                         Parameter.Type.from_parameter_value(value))
-        node.declare_parameter(leaf.key, value, _descriptor(leaf.key, dict(leaf.meta), value))
+            overrides[leaf.key] = coerce(overrides[leaf.key], typed if value == []
+                                         else Parameter.Type.from_parameter_value(value))
+        node.declare_parameter(leaf.key, typed, _descriptor(leaf.key, dict(leaf.meta), value))
         names.append(leaf.key)
     return names
 
@@ -190,6 +197,29 @@ def _from_ros(value: Any) -> Any:
     return value
 
 
+def _is_text(cls: Any, key: str) -> bool:
+    """The field at dotted ``key`` of the record class ``cls`` is a str: its value is text, never
+    parsed as YAML or a number (the recorder's custom_data, a JSON object)."""
+    typ = cls
+    for part in key.split('.'):
+        if not dataclasses.is_dataclass(typ):
+            return False
+        typ = typing.get_type_hints(typ).get(part)
+    return typ is str
+
+
+def current_values(node: Node, names: list[str]) -> dict[str, Any]:
+    """The parameters' values; None for one declared by its type with no value (an empty
+    list)."""
+    out = {}
+    for n in names:
+        try:
+            out[n] = node.get_parameter(n).value
+        except ParameterUninitializedException:
+            out[n] = None
+    return out
+
+
 def rebuild(cls: Any, names: list[str], prefix: str, values: dict[str, Any]) -> Any:
     """Build the record ``cls`` from parameter values (dotted names under ``prefix``).
 
@@ -197,9 +227,12 @@ def rebuild(cls: Any, names: list[str], prefix: str, values: dict[str, Any]) -> 
         ConfigError: from the core's strict builder, naming the parameter.
     """
     data: dict[str, Any] = {}
-    strip = len(prefix) + 1
+    strip = len(prefix) + 1 if prefix else 0
     for name in names:
-        set_dotted(data, name[strip:], _from_ros(values[name]))
+        if values[name] is None:        # an empty list declared by its type: the default
+            continue
+        key = name[strip:]
+        set_dotted(data, key, values[name] if _is_text(cls, key) else _from_ros(values[name]))
     return build(cls, data, prefix)
 
 
@@ -235,13 +268,13 @@ def declare_node(node: Node, name: str,
     Raises:
         ConfigError: a value the core refuses, naming the parameter.
     """
-    sc = load_node_scenario(node)
+    sc = load_scenario(DEFAULT_SCENARIO) if name in SCENARIO_FREE else load_node_scenario(node)
     names: dict[str, list[str]] = {}
     records: dict[str, Any] = {}
     for record, prefix, cls in node_records(sc)[name]:
         names[prefix] = declare_record(node, record, prefix)
         records[prefix] = rebuild(cls, names[prefix], prefix,
-                                  {n: node.get_parameter(n).value for n in names[prefix]})
+                                  current_values(node, names[prefix]))
     accept_ros_typing(node, then)
     warn_unknown_parameters(node, parameter_names(sc))
     return Declared(sc, names, records)
@@ -259,7 +292,7 @@ def validated_updates(node: Node, names: list[str], prefix: str, cls: Any,
         mine = [p for p in params if p.name in names]
         if not mine:
             return SetParametersResult(successful=True)
-        values = {n: node.get_parameter(n).value for n in names}
+        values = current_values(node, names)
         for p in mine:
             values[p.name] = p.value
         try:
@@ -275,9 +308,10 @@ def usage(name: str, doc: str) -> str:
     the registry's core records (name, default, unit, description), as ``ros2 param describe``
     gives them once it runs."""
     records = node_records(load_scenario(DEFAULT_SCENARIO))[name]
+    defaults = '' if name in SCENARIO_FREE else f'defaults of the scenario {DEFAULT_SCENARIO}; '
     lines = [f'usage: ros2 run pam_control {name} [--help] [--ros-args --params-file FILE '
-             '-p NAME:=VALUE -r FROM:=TO ...]', '', doc.strip(), '', 'Parameters (defaults of '
-             f'the scenario {DEFAULT_SCENARIO}; ros2 param describe /{name} NAME for ranges):']
+             '-p NAME:=VALUE -r FROM:=TO ...]', '', doc.strip(), '',
+             f'Parameters ({defaults}ros2 param describe /{name} NAME for ranges):']
     for record, prefix, _ in records:
         for leaf in walk(record, prefix):
             if leaf.value is None:
