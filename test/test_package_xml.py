@@ -26,6 +26,7 @@ def rosdep_cmd() -> list[str]:
     pytest.skip('rosdep is not installed (pip install rosdep, or the [test] extra)')
 
 
+@pytest.mark.slow
 def test_every_rosdep_key_of_package_xml_resolves_on_noble_jazzy(tmp_path):
     if not (RULES / 'base.yaml').exists():
         pytest.skip(f'no rosdep database snapshot at {RULES}')

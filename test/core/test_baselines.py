@@ -120,6 +120,7 @@ def test_monte_carlo_through_any_executor(monkeypatch):
     assert s['n'] == 4 and 0.0 <= s['bounded_share'] <= 1.0
 
 
+@pytest.mark.slow
 def test_pid_tuning_is_reproducible_and_keeps_the_noise_budget(monkeypatch):
     monkeypatch.setattr(compare, 'KP_GRID', (5.0, 50.0))
     monkeypatch.setattr(compare, 'INV_TI_GRID', (0.0, 1.0))

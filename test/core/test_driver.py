@@ -72,6 +72,7 @@ def make_loop(sc, path, **settings):
     return DriverLoop(sc.plant, s, backend), backend
 
 
+@pytest.mark.slow
 def test_no_bad_frame_is_applied_or_reported_over_10000_faults(tmp_path, sc):
     # every kind of line fault at random, ~1 in 2 requests, both ways: the board applies only
     # voltages the driver sent, and every reading the driver accepted is a state the board sent

@@ -125,6 +125,7 @@ def test_a_refusal_names_the_options_that_model_what_its_residual_shows():
     assert refusal_hint(FitOptions(valve=True), flat) == ''
 
 
+@pytest.mark.slow
 def test_the_whole_rig_is_brought_up_from_data(tmp_path):
     # the chain, offline: rig_sin's excitation (2 V) -> the fit with the valve, the
     # friction and the hysteresis -> the loop from the identified parameters alone
@@ -157,6 +158,7 @@ def test_the_whole_rig_is_brought_up_from_data(tmp_path):
         assert not m['longest_pinned_s'], m
 
 
+@pytest.mark.slow
 def test_pam_identify_valve_writes_the_valve_and_the_bounded_gains(tmp_path):
     ex, out = tmp_path / 'excite', tmp_path / 'identified.yaml'
     sets = [a for o in VALVE_ONLY for a in ('--set', o)]

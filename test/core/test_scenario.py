@@ -47,6 +47,7 @@ def test_case1_exp_diverges_and_stops_cleanly():
     assert abs(res['z1'][-1]) < 0.1 < abs(res['r1'][-1])
 
 
+@pytest.mark.slow
 def test_sampled_mode_converges_to_continuous_mode():
     a = simulate(load_scenario('case2_sin', ['sim.control_rate=10000.0']))
     b = simulate(load_scenario('case2_sin', ['sim.mode=continuous', 'sim.continuous_step=1e-4']))
