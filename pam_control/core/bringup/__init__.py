@@ -1,7 +1,6 @@
 """Bring-up of a real muscle: the excitation and the identification.
 
-The names other code imports from its modules, importable from the package too; each is
-imported on first use (core.base.lazy_exports), so the subpackages have no import cycle.
+What other code imports from its modules, from the package too (core.base.lazy_exports).
 """
 
 from pam_control.core.base import lazy_exports

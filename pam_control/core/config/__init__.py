@@ -1,8 +1,7 @@
 """Configuration: scenario files, the registry of every node's parameters and modes, and
 the nodes' settings.
 
-The names other code imports from its modules, importable from the package too; each is
-imported on first use (core.base.lazy_exports), so the subpackages have no import cycle.
+What other code imports from its modules, from the package too (core.base.lazy_exports).
 """
 
 from pam_control.core.base import lazy_exports

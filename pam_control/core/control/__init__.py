@@ -1,8 +1,7 @@
 """The controller: the paper's law (25)-(28), the recoverable region, the end-stop latch,
 the joint's limits, the baselines, and the loop the node and the simulator drive.
 
-The names other code imports from its modules, importable from the package too; each is
-imported on first use (core.base.lazy_exports), so the subpackages have no import cycle.
+What other code imports from its modules, from the package too (core.base.lazy_exports).
 """
 
 from pam_control.core.base import lazy_exports

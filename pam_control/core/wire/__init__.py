@@ -1,8 +1,7 @@
 """The valve board on a serial line: the protocol, valve_driver's loop and its backends, the
 emulated board, and the driver contract pam-check-driver checks.
 
-The names other code imports from its modules, importable from the package too; each is
-imported on first use (core.base.lazy_exports), so the subpackages have no import cycle.
+What other code imports from its modules, from the package too (core.base.lazy_exports).
 """
 
 from pam_control.core.base import lazy_exports
