@@ -12,10 +12,10 @@ keeps its old record. :func:`usage` is a node's ``--help`` from the same records
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import typing
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -134,6 +134,15 @@ def accept_ros_typing(node: Node,
     node.add_pre_set_parameters_callback(pre_set)
 
 
+def _parameter_type(value: Any, typ: Any) -> Parameter.Type:
+    """The ROS type of a record value as declared: its own, or for an empty list the record's
+    item type (a string list: the recorder's hold_until)."""
+    if value == []:
+        return (Parameter.Type.STRING_ARRAY if typing.get_args(typ)[:1] == (str,)
+                else Parameter.Type.DOUBLE_ARRAY)
+    return Parameter.Type.from_parameter_value(value)
+
+
 def declare_record(node: Node, record: Any, prefix: str) -> list[str]:
     """Declare one parameter per scalar of ``record`` under ``prefix``; return their names."""
     names = []
@@ -146,13 +155,12 @@ def declare_record(node: Node, record: Any, prefix: str) -> list[str]:
         value = _ros_value(leaf.value, leaf.typ)
         if value is None:          # an absent optional section (e.g. plant.physical)
             continue
-        # an empty list has no type of its own: the record's item type gives it
-        typed = (value if value != [] else Parameter.Type.STRING_ARRAY
-                 if typing.get_args(leaf.typ)[:1] == (str,) else Parameter.Type.DOUBLE_ARRAY)
+        typ = _parameter_type(value, leaf.typ)
         if leaf.key in overrides:
-            overrides[leaf.key] = coerce(overrides[leaf.key], typed if value == []
-                                         else Parameter.Type.from_parameter_value(value))
-        node.declare_parameter(leaf.key, typed, _descriptor(leaf.key, dict(leaf.meta), value))
+            overrides[leaf.key] = coerce(overrides[leaf.key], typ)
+        # an empty list is declared by its type (rclpy cannot tell it from the value)
+        node.declare_parameter(leaf.key, typ if value == [] else value,
+                               _descriptor(leaf.key, dict(leaf.meta), value))
         names.append(leaf.key)
     return names
 
@@ -181,8 +189,6 @@ def warn_unknown_parameters(node: Node, known: set[str]) -> None:
             node.get_logger().warn(f'{name}: unknown parameter, ignored{hint}')
 
 
-
-
 def _from_ros(value: Any) -> Any:
     if isinstance(value, str):
         stripped = value.strip()
@@ -197,6 +203,7 @@ def _from_ros(value: Any) -> Any:
     return value
 
 
+@functools.lru_cache(maxsize=None)
 def _is_text(cls: Any, key: str) -> bool:
     """The field at dotted ``key`` of the record class ``cls`` is a str: its value is text, never
     parsed as YAML or a number (the recorder's custom_data, a JSON object)."""
@@ -246,7 +253,7 @@ def load_node_scenario(node: Node) -> Scenario:
     return load_scenario(name)
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class Declared:
     """What :func:`declare_node` declared: the scenario, and by prefix (``plant``, ``node``...)
     the parameters' names and the record built from their values."""
