@@ -34,9 +34,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_control.core.base import NS_PER_S, split_ns, stamp_ns
-from pam_control.core.control.limits import ReferenceLimiter
+from pam_control.core.base import stamp_ns
 from pam_control.core.plant.reference import ReferenceConfig, make_reference
+from pam_control.core.plant.windows import ReferenceWindows
 from pam_control.core.config.settings import OK, WARN, ReferenceNodeSettings
 from pam_control.nodes.common.lifecycle import spin
 from pam_control.nodes.common.messages import (CONTROL_QOS, JOINT, LOOP_QOS, diagnostics,
@@ -56,104 +56,69 @@ class Reference(Node):
         super().__init__('reference', **kwargs)     # kwargs: rclpy Node's
         d = declare_node(self, 'reference')
         self._names, snames = d.names['reference'], d.names['node']
-        self.ref = make_reference(d.records['reference'])
         validated_updates(self, self._names, 'reference', ReferenceConfig, self._set)
-        self.settings: ReferenceNodeSettings = d.records['node']
-        #: y_r within the joint's limits (core.control.limits): clamped, said once per excursion
-        self.limiter = ReferenceLimiter(self.settings.position_limits,
-                                        self.settings.velocity_limit)
-        validated_updates(self, snames, 'node', ReferenceNodeSettings, self._set_settings)
-        st = self.settings
-        self.pub = self.create_publisher(JointTrajectory, 'reference', stream_qos(
-            bool(self.get_parameter('use_sim_time').value), st.loop_qos))
-        if st.points * st.point_period < 1.0 / st.rate:
-            self.get_logger().warn(f'a window of {st.points} x {st.point_period} s does not cover '
-                                   f'the {1.0 / st.rate:.4g} s between messages: the controller '
-                                   'will extrapolate or wait')
+        st: ReferenceNodeSettings = d.records['node']
+        #: the windows, their timing and the limits (core.plant.windows)
+        self.windows = ReferenceWindows(make_reference(d.records['reference']), st)
+        validated_updates(self, snames, 'node', ReferenceNodeSettings,
+                          self.windows.set_settings)
+        sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.pub = self.create_publisher(JointTrajectory, 'reference',
+                                         stream_qos(sim_time, st.loop_qos))
+        if self.windows.short_window():
+            self.get_logger().warn(self.windows.short_window())
         self._joint_names = [JOINT]
         # limits and clamp counts, once a second: of wall time (a steady timer), or in sim
         # time at each whole second of /clock, stamped with it (a timer on a sim clock set
         # from callbacks misfires on the events executor, and a steady one starved in a busy
         # composed process: 2 reports in 80 s of sim time)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._clamped_reported = 0
-        self._next_report_ns = NS_PER_S
-        if not self.get_parameter('use_sim_time').value:
-            self.create_timer(1.0, self._diagnostics, clock=SteadyClock())
-        self._from_start = [Duration(sec=s, nanosec=n)
-                            for s, n in (split_ns(int(round(i * st.point_period * 1e9)))
-                                         for i in range(st.points))]
-        self._period_ns = int(round(1e9 / st.rate))
-        self._next_ns: int | None = None
-        self._last_clock_ns: int | None = None
+        self._from_start = [Duration(sec=s, nanosec=n) for s, n in self.windows.offsets]
         #: the sim-time source of this node's clock (and, in a composed process, of the other
         #: nodes' clocks too): rclpy's own TimeSource of the node (kept here), fed by the one
         #: /clock subscription below instead of a second one of its own
         self.time_source: TimeSource | None = None
-        if self.get_parameter('use_sim_time').value:
+        if sim_time:
             self.time_source = self._time_source
             self.time_source.detach_node()        # drops its subscription, keeps its clocks
             self.create_subscription(Clock, '/clock', self._on_clock, LOOP_QOS)
         else:
+            self.create_timer(1.0, self._diagnostics, clock=SteadyClock())
             # t = 0 at the loop's first command, or now; until that command y_r(0) is played
-            self._t0: int | None = None
             self._sub_first = None
             if st.start == 'now':
-                self._t0 = self.get_clock().now().nanoseconds
+                self.windows.t0_ns = self.get_clock().now().nanoseconds
             else:
                 self._sub_first = self.create_subscription(
                     JointState, 'valve_command_stamped', self._on_first_command, CONTROL_QOS)
             self.create_timer(1.0 / st.rate, self._on_timer)
 
-    def _set(self, cfg: ReferenceConfig) -> None:
-        self.ref = make_reference(cfg)
+    @property
+    def settings(self) -> ReferenceNodeSettings:
+        return self.windows.settings
 
-    def _set_settings(self, st: ReferenceNodeSettings) -> None:
-        self.settings = st
-        self.limiter.set(st.position_limits, st.velocity_limit)
+    def _set(self, cfg: ReferenceConfig) -> None:
+        self.windows.ref = make_reference(cfg)
 
     def _diagnostics(self, stamp: Any = None) -> None:
-        lim = self.limiter
-        clamped = lim.clamped - self._clamped_reported
-        self._clamped_reported = lim.clamped
-        self.pub_diag.publish(diagnostics(
-            self, 'limits', JOINT, WARN if clamped else OK,
-            (f'y_r beyond the joint limits: {clamped} samples clamped in the last second'
-             if clamped else 'y_r within the joint limits'),
-            (('position_limits', list(self.settings.position_limits)),
-             ('velocity_limit', self.settings.velocity_limit),
-             ('reference_clamped_samples', lim.clamped),
-             ('reference_clamped_window', clamped),
-             ('reference_excursions', lim.excursions)), stamp))
+        warn, message, values = self.windows.report()
+        self.pub_diag.publish(diagnostics(self, 'limits', JOINT, WARN if warn else OK, message,
+                                          values, stamp))
 
     def _publish(self, t: float, stamp, on_grid: bool = False) -> None:  # noqa: ANN001
-        """The window [t, t + (points - 1) * point_period], stamped ``stamp`` (time t).
-
-        ``on_grid`` (sim time): t is a multiple k0 of point_period, and sample i is evaluated
-        at (k0 + i) * point_period, the very float the offline simulator uses for step k0 + i
-        (t + i * h can differ from it in the last bit, and the psi_sgn term of (26), of slope
-        1/delta0^4 at 0, amplifies that into a different run).
-        """
-        ref, h = self.ref, self.settings.point_period
-        k0 = round(t / h) if on_grid else 0
-        if on_grid and abs(k0 * h - t) > 1e-9:
-            on_grid = False
+        """The window at t (:meth:`ReferenceWindows.samples`), stamped ``stamp``."""
+        samples, why = self.windows.samples(t, on_grid)
+        if why:
+            self.get_logger().warn(
+                f'reference clamped: {why} at t = {t:.3f} s (excursion '
+                f'{self.windows.limiter.excursions}; node.position_limits, '
+                'node.velocity_limit)')
         # a new message each time: in a composed process the controller gets it as it is
         # (intra-process); the time_from_start values are shared, never changed
         msg = JointTrajectory()
         msg.joint_names = self._joint_names
         points = []
-        lim = self.limiter
-        limited = lim.active
-        for i, tfs in enumerate(self._from_start):
-            y, yd, ydd = ref((k0 + i) * h if on_grid else t + i * h)
-            if limited:
-                # the first sample is the current one: it counts excursions
-                y, yd, ydd = lim.apply(y, yd, ydd, count=i == 0)
-                if i == 0 and lim.new_excursion:
-                    self.get_logger().warn(
-                        f'reference clamped: {lim.last_why} at t = {t:.3f} s (excursion '
-                        f'{lim.excursions}; node.position_limits, node.velocity_limit)')
+        for (y, yd, ydd), tfs in zip(samples, self._from_start):
             p = JointTrajectoryPoint()
             p.positions, p.velocities, p.accelerations = [y], [yd], [ydd]
             p.time_from_start = tfs
@@ -164,26 +129,18 @@ class Reference(Node):
 
     def _on_clock(self, msg: Clock) -> None:
         self.time_source.clock_callback(msg)
-        ns = stamp_ns(msg.clock)
-        if ns >= self._next_report_ns:
-            self._next_report_ns = (ns // NS_PER_S + 1) * NS_PER_S
+        report, window = self.windows.on_clock(stamp_ns(msg.clock))
+        if report:
             self._diagnostics(msg.clock)
-        if self._next_ns is None or ns >= self._next_ns - 1000:     # 1 us: stamps are rounded
-            self._next_ns = ns + self._period_ns
+        if window:
             self._publish(stamp_to_s(msg.clock), msg.clock, on_grid=True)
-        elif ns == self._last_clock_ns:
-            # the same /clock again: plant_sim waits for step k, so a window went astray (seen:
-            # the controller matched this node after its one window of step 0, and the loop
-            # stalled until lockstep_timeout); a window from t_k, the same samples on the grid
-            self._publish(stamp_to_s(msg.clock), msg.clock, on_grid=True)
-        self._last_clock_ns = ns
 
     def _on_first_command(self, msg: JointState) -> None:
         """The loop's first command: its stamp (the joint state it answers, the moment the
         plant's joint leaves x0) is t = 0. Then the subscription is dropped: it costs nothing
         while the loop runs."""
-        if self._t0 is None:
-            self._t0 = stamp_ns(msg.header.stamp)
+        if self.windows.t0_ns is None:
+            self.windows.t0_ns = stamp_ns(msg.header.stamp)
             self.get_logger().info('the loop started: y_r from t = 0 at its first command')
         if self._sub_first is not None:
             self.destroy_subscription(self._sub_first)
@@ -191,8 +148,7 @@ class Reference(Node):
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()
-        t = 0.0 if self._t0 is None else max(0.0, (now.nanoseconds - self._t0) * 1e-9)
-        self._publish(t, now.to_msg())
+        self._publish(self.windows.wall_t(now.nanoseconds), now.to_msg())
 
 
 def _help() -> str:

@@ -24,4 +24,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     'rig': (
         'dead_zone', 'Encoder', 'FrictionConfig', 'SensorConfig', 'ValveConfig', 'ValveLine',
     ),
+    'windows': (
+        'ReferenceWindows',
+    ),
 })
