@@ -25,7 +25,6 @@ Record it like any run (``pam-run SCENARIO --excite --record``), then ``pam-iden
 
 from __future__ import annotations
 
-import math
 from array import array
 from typing import Any
 
@@ -35,8 +34,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from pam_control.core.base import set_stamp, stamp_ns
-from pam_control.core.bringup.excitation import Excitation, ExcitationConfig
-from pam_control.core.config.settings import ERROR, OK, WARN, ExcitationNodeSettings
+from pam_control.core.bringup.excitation import ExcitationConfig, ExcitationLoop
+from pam_control.core.config.registry import follows_lockstep
+from pam_control.core.config.settings import ExcitationNodeSettings
 from pam_control.nodes.common.lifecycle import (destroy_entities, guard_change_state, spin,
                                                 start_managed)
 from pam_control.nodes.common.messages import JOINT, diagnostics, stream_qos
@@ -52,16 +52,11 @@ class ExcitationNode(LifecycleNode):
         d = declare_node(self, 'excitation')
         self.cfg: ExcitationConfig = d.records['excitation']
         self.settings: ExcitationNodeSettings = d.records['node']
-        self.exc = Excitation(self.cfg)
-        self._lockstep = bool(self.get_parameter('use_sim_time').value)
+        #: the experiment and the rules on its inputs (core.bringup.excitation)
+        self.loop = ExcitationLoop(self.cfg, JOINT)
+        self._lockstep = follows_lockstep(self.get_parameter('use_sim_time').value)
         self._cmd = JointState(name=[JOINT])
         self._plain = Float64()
-        self._last_ns: int | None = None
-        self._steps = 0
-        self._rejected = 0
-        self._ended_logged = False
-        self._v = self.cfg.safe_voltage
-        self.active = False
         self._entities: list[Any] = []
         self.pub_stamped: Any = None
         self.pub_plain: Any = None
@@ -86,13 +81,8 @@ class ExcitationNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if self._steps:
-            self.get_logger().info('activated again: the experiment starts from its beginning '
-                                   '(ramp up from the safe voltage)')
-            self.exc = Excitation(self.cfg)
-            self._last_ns = None
-            self._ended_logged = False
-        self.active = True
+        self.loop.activate()
+        self._log()
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -110,85 +100,40 @@ class ExcitationNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if self.active and self._entities:
+        if self.loop.active and self._entities:
             self._safe_once()
         return TransitionCallbackReturn.SUCCESS
 
     def _safe_once(self) -> None:
         """Disarmed: the safe voltage once (stamped with the newest joint state), then none."""
-        self.active = False
-        v = self.cfg.safe_voltage
-        ns = self._last_ns or 0
-        set_stamp(self._cmd.header.stamp, ns)
-        self._cmd.effort = array('d', (v,))
-        self.pub_stamped.publish(self._cmd)
-        if self.pub_plain is not None:
-            self._plain.data = v
-            self.pub_plain.publish(self._plain)
+        v = self.loop.deactivate()
+        set_stamp(self._cmd.header.stamp, self.loop.last_ns or 0)
+        self._send(v)
         self.get_logger().info(f'deactivated: safe voltage {v} V, then no command')
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        if not self.active:
-            return
-        try:
-            i = list(msg.name).index(JOINT)
-            x1, x2 = msg.position[i], msg.velocity[i]
-        except (ValueError, IndexError):
-            self._reject(f'joint_states without position and velocity of {JOINT!r}')
-            x1 = x2 = math.nan
-        ns = stamp_ns(msg.header.stamp)
-        if self._last_ns is not None and ns <= self._last_ns:
-            self._reject('out-of-order or repeated joint_states stamp')
-            return
-        dt = 0.0 if self._last_ns is None else (ns - self._last_ns) * 1e-9
-        self._last_ns = ns
-        if not (math.isfinite(x1) and math.isfinite(x2)):
-            # no state to check the limits against: the experiment ends, safely
-            if not self.exc.done:
-                self.exc.stop('no valid joint state (non-finite or missing)')
-            v = self.cfg.safe_voltage
-        else:
-            v = self.exc.step(x1, x2, 0.0, 0.0, 0.0, None, dt).v_cmd
-        self._steps += 1
-        self._v = v
-        self._cmd.header.stamp = msg.header.stamp
+    def _send(self, v: float) -> None:
         self._cmd.effort = array('d', (v,))
         self.pub_stamped.publish(self._cmd)
         if self.pub_plain is not None:
             self._plain.data = v
             self.pub_plain.publish(self._plain)
-        if self.exc.done and not self._ended_logged:
-            self._ended_logged = True
-            if self.exc.stopped:
-                self.get_logger().error(f'experiment stopped at t = {self.exc.t:.3f} s: '
-                                        f'{self.exc.stopped}; commanding the safe voltage '
-                                        f'{self.cfg.safe_voltage} V')
-            else:
-                self.get_logger().info(f'experiment complete ({self.exc.t:.3f} s); holding the '
-                                       f'safe voltage {self.cfg.safe_voltage} V')
 
-    def _reject(self, why: str) -> None:
-        self._rejected += 1
-        if self._rejected == 1 or self._rejected % 1000 == 0:
-            self.get_logger().warn(f'input not used: {why} ({self._rejected} so far)')
+    def _log(self) -> None:
+        log = self.get_logger()
+        for level, message in self.loop.take_log():
+            getattr(log, level)(message)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        v = self.loop.joint_state(stamp_ns(msg.header.stamp), msg.name, msg.position,
+                                  msg.velocity)
+        if v is not None:
+            self._cmd.header.stamp = msg.header.stamp
+            self._send(v)
+        self._log()
 
     def _diagnostics(self) -> None:
-        e = self.exc
-        if e.stopped:
-            level, message = ERROR, f'stopped: {e.stopped}'
-        elif e.done:
-            level, message = OK, 'complete: holding the safe voltage'
-        elif not self.active:
-            level, message = OK, 'inactive: not commanding'
-        elif not self._steps:
-            level, message = WARN, 'waiting for joint_states'
-        else:
-            level, message = OK, f'running: {e.t:.1f} of {self.cfg.duration} s'
-        self.pub_diag.publish(diagnostics(self, 'experiment', JOINT, level, message, (
-            ('t', f'{e.t:.3f}'), ('steps', self._steps), ('command_v', f'{self._v:.6g}'),
-            ('rejected_inputs', self._rejected), ('done', 'yes' if e.done else 'no'),
-            ('stopped', e.stopped or 'no'), ('form', self.cfg.form),
-            ('active', 'yes' if self.active else 'no'))))
+        level, message, values = self.loop.health()
+        self.pub_diag.publish(diagnostics(self, 'experiment', JOINT, level, message, values))
 
 
 def _help() -> str:

@@ -37,6 +37,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.core.base import stamp_ns
 from pam_control.core.plant.reference import ReferenceConfig, make_reference
 from pam_control.core.plant.windows import ReferenceWindows
+from pam_control.core.config.registry import follows_lockstep
 from pam_control.core.config.settings import OK, WARN, ReferenceNodeSettings
 from pam_control.nodes.common.lifecycle import spin
 from pam_control.nodes.common.messages import (CONTROL_QOS, JOINT, LOOP_QOS, diagnostics,
@@ -64,7 +65,7 @@ class Reference(Node):
                           self.windows.set_settings)
         sim_time = bool(self.get_parameter('use_sim_time').value)
         self.pub = self.create_publisher(JointTrajectory, 'reference',
-                                         stream_qos(sim_time, st.loop_qos))
+                                         stream_qos(follows_lockstep(sim_time), st.loop_qos))
         if self.windows.short_window():
             self.get_logger().warn(self.windows.short_window())
         self._joint_names = [JOINT]

@@ -7,7 +7,7 @@ from pam_control.core.base import lazy_exports
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     'excitation': (
-        'Excitation', 'ExcitationConfig', 'FORMS',
+        'Excitation', 'ExcitationConfig', 'ExcitationLoop', 'FORMS',
     ),
     'identify': (
         'controller_parameters', 'fit', 'FitOptions', 'GainRule', 'IdentificationError',

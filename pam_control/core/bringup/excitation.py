@@ -28,10 +28,12 @@ like any controller, and the ``excitation`` node wraps it. No ROS import here.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from pam_control.core.config.settings import ERROR, OK, WARN
 from pam_control.core.control.controller import Signals
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.params import param
@@ -217,3 +219,107 @@ class Excitation:
         """End the experiment now, for ``why``: the safe voltage from here on."""
         self.done = True
         self.stopped = why
+
+
+class ExcitationLoop:
+    """The excitation node's rules, without ROS: each joint state in, the command out.
+
+    The joint by name with a finite position and velocity; stamps strictly increasing (an
+    out-of-order or repeated one is dropped, no command); dt from the stamps. A joint state with
+    no usable state ends the experiment safely. Armed and disarmed by the node's lifecycle: an
+    activation after steps starts the experiment again from its ramp. Rejections are counted;
+    :meth:`take_log` gives what to log once (the first rejection and every 1000th, the end of
+    the experiment); :meth:`health` is the diagnostic.
+    """
+
+    def __init__(self, cfg: ExcitationConfig, joint: str) -> None:
+        self.cfg = cfg
+        self.joint = joint
+        self.exc = Excitation(cfg)
+        self.last_ns: int | None = None
+        self.steps = 0
+        self.rejected = 0
+        self.v = cfg.safe_voltage
+        self.active = False
+        self._logs: list[tuple[str, str]] = []     # (level, message) to log, oldest first
+        self._ended_said = False
+
+    def activate(self) -> None:
+        """Armed: an experiment that has run starts again from its beginning."""
+        if self.steps:
+            self._logs.append(('info', 'activated again: the experiment starts from its '
+                                       'beginning (ramp up from the safe voltage)'))
+            self.exc = Excitation(self.cfg)
+            self.last_ns = None
+            self._ended_said = False
+        self.active = True
+
+    def deactivate(self) -> float:
+        """Disarmed: the safe voltage, to send once."""
+        self.active = False
+        return self.cfg.safe_voltage
+
+    def _reject(self, why: str) -> None:
+        self.rejected += 1
+        if self.rejected == 1 or self.rejected % 1000 == 0:
+            self._logs.append(('warn', f'input not used: {why} ({self.rejected} so far)'))
+
+    def joint_state(self, ns: int, names: Sequence[str], position: Sequence[float],
+                    velocity: Sequence[float]) -> float | None:
+        """A joint state stamped ns [ns]: the command to send, or None (disarmed, or a stamp
+        not after the last one)."""
+        if not self.active:
+            return None
+        try:
+            i = list(names).index(self.joint)
+            x1, x2 = float(position[i]), float(velocity[i])
+        except (ValueError, IndexError):
+            self._reject(f'joint_states without position and velocity of {self.joint!r}')
+            x1 = x2 = math.nan
+        if self.last_ns is not None and ns <= self.last_ns:
+            self._reject('out-of-order or repeated joint_states stamp')
+            return None
+        dt = 0.0 if self.last_ns is None else (ns - self.last_ns) * 1e-9
+        self.last_ns = ns
+        if not (math.isfinite(x1) and math.isfinite(x2)):
+            # no state to check the limits against: the experiment ends, safely
+            if not self.exc.done:
+                self.exc.stop('no valid joint state (non-finite or missing)')
+            v = self.cfg.safe_voltage
+        else:
+            v = self.exc.step(x1, x2, 0.0, 0.0, 0.0, None, dt).v_cmd
+        self.steps += 1
+        self.v = v
+        if self.exc.done and not self._ended_said:
+            self._ended_said = True
+            safe = self.cfg.safe_voltage
+            self._logs.append(
+                ('error', f'experiment stopped at t = {self.exc.t:.3f} s: {self.exc.stopped}; '
+                          f'commanding the safe voltage {safe} V') if self.exc.stopped else
+                ('info', f'experiment complete ({self.exc.t:.3f} s); holding the safe voltage '
+                         f'{safe} V'))
+        return v
+
+    def take_log(self) -> list[tuple[str, str]]:
+        """What to log since the last call: (level: info, warn or error; message)."""
+        out, self._logs = self._logs, []
+        return out
+
+    def health(self) -> tuple[int, str, list[tuple[str, object]]]:
+        """The diagnostic: (level, message, values)."""
+        e = self.exc
+        if e.stopped:
+            level, message = ERROR, f'stopped: {e.stopped}'
+        elif e.done:
+            level, message = OK, 'complete: holding the safe voltage'
+        elif not self.active:
+            level, message = OK, 'inactive: not commanding'
+        elif not self.steps:
+            level, message = WARN, 'waiting for joint_states'
+        else:
+            level, message = OK, f'running: {e.t:.1f} of {self.cfg.duration} s'
+        return level, message, [
+            ('t', f'{e.t:.3f}'), ('steps', self.steps), ('command_v', f'{self.v:.6g}'),
+            ('rejected_inputs', self.rejected), ('done', 'yes' if e.done else 'no'),
+            ('stopped', e.stopped or 'no'), ('form', self.cfg.form),
+            ('active', 'yes' if self.active else 'no')]

@@ -105,3 +105,10 @@ def mode_parameters(mode: str) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {n: {'use_sim_time': lock} for n in FOLLOWERS}
     out['adaptive_controller']['node.sync'] = 'lockstep' if lock else 'latest'
     return out
+
+
+def follows_lockstep(use_sim_time: bool) -> bool:
+    """A follower (:data:`FOLLOWERS`) runs in lockstep exactly when it is on sim time: the one
+    statement of :func:`mode_parameters`, read back by the node (its QoS, its refusal to
+    deactivate)."""
+    return bool(use_sim_time)

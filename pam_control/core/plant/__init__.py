@@ -19,7 +19,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
         'pace', 'PlantLoop',
     ),
     'reference': (
-        'make_reference', 'ReferenceConfig',
+        'make_reference', 'ReferenceConfig', 'SinReference',
     ),
     'rig': (
         'dead_zone', 'Encoder', 'FrictionConfig', 'SensorConfig', 'ValveConfig', 'ValveLine',
