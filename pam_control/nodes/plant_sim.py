@@ -200,11 +200,9 @@ class PlantSim(Node):
         """Publish /clock, valve_applied and joint_states of step k, then await its command."""
         lp = self.loop
         clock = Clock()
-        s_to_stamp(lp.lockstep_time(), clock.clock)
-        lp.step_ns = stamp_ns(clock.clock)   # = the joint state's stamp
+        set_stamp(clock.clock, lp.lockstep_begin())     # = the joint state's stamp
         self.pub_clock.publish(clock)
         self._clock_msg = clock
-        lp.lockstep_sent()
         self._publish(lp.t)
         if lp.lockstep_ready():
             self._lockstep_advance(timed_out=False)   # already here (it can be, in-process)
@@ -212,8 +210,7 @@ class PlantSim(Node):
     def _lockstep_advance(self, timed_out: bool) -> None:
         """Step k (the loop object), its report at every whole sim second, then step k + 1."""
         lp = self.loop
-        lp.lockstep_step(timed_out)
-        report, over = lp.lockstep_next()
+        report, over = lp.lockstep_end(timed_out)
         if report:
             self._diagnostics()
         if not self._running:

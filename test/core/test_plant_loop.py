@@ -149,3 +149,18 @@ def test_lockstep_reports_each_whole_sim_second_and_ends_after_the_duration():
         due.append((lp.k, report, over))
     assert [k for k, r, _ in due if r] == [100, 200]
     assert [k for k, _, o in due if o] == [201]          # 2 s simulated: steps 0..200
+
+
+def test_a_lockstep_step_is_two_calls_begin_and_end():
+    # what plant_sim calls: begin (the stamp of step k, its command awaited), end (the step run;
+    # a report due, the run over), the same sequence as the fine-grained calls
+    lp, _, _ = make(mode='lockstep', duration=0.002, control_rate=1000.0)
+    assert lp.lockstep_begin() == 0 and lp.awaiting and lp.step_ns == 0
+    assert lp.lockstep_command(0.1, 0) and lp.lockstep_ready()
+    assert lp.lockstep_end(timed_out=False) == (False, False)   # the first report at 1 s
+    assert not lp.awaiting and lp.k == 1 and lp.u == 0.1
+    assert lp.lockstep_begin() == 1_000_000 and lp.t == 1.0 * (1.0 / 1000.0)
+    assert lp.lockstep_end(timed_out=True) == (False, False)    # no command: safe voltage
+    assert lp.u == 0.0 and lp.lockstep_timeouts == 1
+    lp.lockstep_begin()
+    assert lp.lockstep_end(timed_out=True)[1] is True          # steps 0..2 for 2 ms: over

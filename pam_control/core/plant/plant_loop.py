@@ -397,6 +397,20 @@ class PlantLoop:
             self.log.error('plant state became non-finite; holding the last state')
         self.k += 1
 
+    def lockstep_begin(self) -> int:
+        """Lockstep: step k goes out. Its time t_k (:meth:`lockstep_time`), its stamp [ns] (the
+        /clock's and the joint state's, rounded to the nanosecond as a stamp is), and its
+        command awaited from now. Returns the stamp."""
+        self.step_ns = int(round(self.lockstep_time() * 1e9))
+        self.lockstep_sent()
+        return self.step_ns
+
+    def lockstep_end(self, timed_out: bool) -> tuple[bool, bool]:
+        """Lockstep: step k run (:meth:`lockstep_step`: its command, or the safe voltage after a
+        time-out); then (a report is due, the run is over), as :meth:`lockstep_next`."""
+        self.lockstep_step(timed_out)
+        return self.lockstep_next()
+
     def lockstep_time(self) -> float:
         """Lockstep: the time of step k, k * (1 / rate): the very float of the offline
         simulator's t (k / rate can differ in the last bit, which (26) amplifies)."""
