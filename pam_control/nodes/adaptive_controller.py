@@ -1,34 +1,24 @@
 """adaptive_controller: the paper's controller on each JointState, over ROS 2.
 
-The policy (checks, reference hold, gaps, divergence, latch, margin) is
-:class:`pam_control.core.control.control_loop.ControllerLoop`; this module turns messages into its
-calls and its results into messages.
+The policy (input checks, reference hold, gaps, divergence, latch, margin) is
+:class:`pam_control.core.control.control_loop.ControllerLoop`; this module turns messages into
+its calls and its results into messages (every topic's type and unit: docs/nodes.md).
 
-Subscribes ``joint_states`` (sensor_msgs/JointState, ``pam_joint``), ``valve_applied``
-(std_msgs/Float64, V: what the valve really applied, for delta_u = u - v) and ``reference``
-(trajectory_msgs/JointTrajectory: a window of samples of y_r, y_r_dot, y_r_ddot, each at
-header.stamp + time_from_start). Publishes ``valve_command_stamped`` (sensor_msgs/JointState,
-``pam_joint``, the voltage in ``effort``, header.stamp = the stamp of the joint state it answers,
-so a driver can reject an old one), ``valve_command`` (std_msgs/Float64, V; unless
-``node.plain_command`` is false),
-``controller_state`` (trajectory_msgs/JointTrajectory whose ``joint_names`` list the signals of
-:class:`pam_control.core.control.controller.Signals` and whose points hold their values at every
-control step, ``state_batch`` steps per message, each point at header.stamp + time_from_start = the
-joint state's stamp: self-describing, recordable, and one publish per batch instead of one per
-step) and ``/diagnostics`` (1 Hz).
+Subscribes ``joint_states`` (``pam_joint``), ``valve_applied``/``valve_applied_stamped`` (what
+the valve applied, for delta_u = u - v) and ``reference`` (windows of y_r and its derivatives).
+Publishes ``valve_command_stamped`` (the voltage in ``effort``, stamped with the joint state it
+answers, so a driver can reject an old one), ``valve_command`` (std_msgs/Float64; unless
+``node.plain_command`` is false), ``controller_state`` (the signals of
+:class:`pam_control.core.control.controller.Signals`, ``state_batch`` steps a message, each point
+at header.stamp + time_from_start = its joint state's stamp) and ``/diagnostics`` (1 Hz). Never
+a NaN: a stale, out-of-order, non-finite or malformed input is dropped and counted; after a gap
+it resumes bumplessly; a diverged loop commands ``safe_voltage``.
 
-Never publishes a NaN: an input that is stale, out of order, non-finite or malformed is
-dropped and counted; after a gap it resumes bumplessly; a diverged loop commands
-``safe_voltage``; the margin to the recoverable region of (48) and the end-stop latch are on
-/diagnostics (docs/nodes.md).
-
-A managed (lifecycle) node: ``node.autostart`` (default true) configures and activates it at
-start; deactivate sends ``safe_voltage`` once, then nothing; ``~/reset`` (std_srvs/Trigger)
-clears a latched ERROR or refuses with the reason. The reference is clamped to
-``node.position_limits`` / ``node.velocity_limit``. ros2_control: ``node.joint`` out of a
-multi-joint ``joint_states``, ``node.command_output`` (std_msgs/Float64MultiArray to a
-forward_command_controller), ``node.applied_input: command`` (no valve_applied). All in
-docs/ros2_control.md.
+A managed (lifecycle) node: ``node.autostart`` (default true) configures and activates it;
+deactivate sends ``safe_voltage`` once, then nothing; ``~/reset`` (std_srvs/Trigger) clears a
+latched ERROR or says why not. The reference is clamped to ``node.position_limits`` and
+``node.velocity_limit``. ros2_control: ``node.joint``, ``node.command_output``
+(forward_command_controller), ``node.applied_input: command`` (docs/ros2_control.md).
 """
 
 from __future__ import annotations
@@ -42,8 +32,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -60,35 +48,8 @@ from pam_control.core.config.scenario import resolve_b0
 from pam_control.nodes.common.lifecycle import (destroy_entities, guard_change_state, spin,
                                                 start_managed)
 from pam_control.nodes.common.messages import FORWARD_QOS, LOOP_QOS, diagnostics, stream_qos
-from pam_control.nodes.common.parameters import (declare_node, parameter_overrides, usage,
-                                                 validated_updates)
+from pam_control.nodes.common.parameters import ShownB0, declare_node, usage, validated_updates
 from pam_control.nodes.common.intra import reuses_message
-
-_B0, _B0_SOURCE = 'controller.b0', 'controller.b0_source'
-
-
-def _b0_overrides(node: Node) -> None:
-    """Overrides in the YAML shorthand of scenario files (``controller.b0: plant`` is a
-    b0_source; a number alone selects "value"): the core's rule,
-    :meth:`ControllerConfig.normalize`, on the values given, written back as overrides."""
-    ov = parameter_overrides(node)
-    if _B0 not in ov:
-        return
-    given = {key: ov[f'controller.{key}'].value for key in ('b0', 'b0_source')
-             if f'controller.{key}' in ov}
-    if isinstance(given['b0'], str):
-        try:
-            given['b0'] = float(given['b0'])        # '2.5' given as a string is a number
-        except ValueError:
-            pass
-    normal = ControllerConfig.normalize(given, 'controller')
-    for key, value in normal.items():
-        name = f'controller.{key}'
-        if name not in ov or ov[name].value != value:
-            ov[name] = Parameter(name, value=value)
-    if 'b0' not in normal:
-        del ov[_B0]
-
 
 class AdaptiveController(LifecycleNode):
     """Adapter: parameters, messages in, :class:`ControllerLoop`, messages out; a managed
@@ -99,16 +60,13 @@ class AdaptiveController(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('adaptive_controller', **kwargs)     # kwargs: rclpy Node's
         guard_change_state(self)
-        _b0_overrides(self)
-        self._syncing_b0 = True         # controller.b0 shown, not set by the user: no "value"
-        d = declare_node(self, 'adaptive_controller', then=self._b0_selects_value)
+        self._b0 = ShownB0(self, lambda: self.cfg.b0_source, lambda: self.cfg.b0)
+        d = declare_node(self, 'adaptive_controller', then=self._b0.selects_value)
         self._sc = sc = d.scenario
         self._names, self._set_names = d.names['controller'], d.names['node']
         cfg: ControllerConfig = d.records['controller']
         self.cfg = dataclasses.replace(cfg, b0=resolve_b0(sc, cfg))
-        if self.cfg.b0 != cfg.b0:
-            self.set_parameters([Parameter(_B0, value=self.cfg.b0)])
-        self._syncing_b0 = False
+        self._b0.show()                 # controller.b0: the b0 in use
         self.settings: ControllerNodeSettings = d.records['node']
         self.settings.check_command_bound(self.cfg.v_limit, self.cfg.saturation.u_M)
         self._lockstep = self.settings.sync == 'lockstep'        # read-only: fixed
@@ -130,7 +88,7 @@ class AdaptiveController(LifecycleNode):
         validated_updates(self, self._names, 'controller', ControllerConfig, self._reconfigure)
         validated_updates(self, self._set_names, 'node', ControllerNodeSettings,
                           self._set_settings)
-        self.add_post_set_parameters_callback(self._show_b0)
+        self.add_post_set_parameters_callback(self._b0.show)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._entities: list[Any] = []
         self.get_logger().info(f'adaptive_controller: b0 = {self.cfg.b0:.6g}, v_form '
@@ -231,24 +189,6 @@ class AdaptiveController(LifecycleNode):
                           self._sub_ref) if x is not None]
 
     # -- parameters --------------------------------------------------------------------------
-    def _b0_selects_value(self, params: list[Parameter]) -> list[Parameter]:
-        """Setting controller.b0 alone selects it: b0_source becomes "value"."""
-        names = {p.name for p in params}
-        if (_B0 in names and _B0_SOURCE not in names and not self._syncing_b0
-                and self.cfg.b0_source != 'value'):
-            return [*params, Parameter(_B0_SOURCE, value='value')]
-        return params
-
-    def _show_b0(self, params: list[Parameter]) -> None:
-        """After b0_source changed to plant or eq9: controller.b0 shows the b0 now in use."""
-        if any(p.name == _B0_SOURCE for p in params) and self.cfg.b0_source != 'value' \
-                and self.get_parameter(_B0).value != self.cfg.b0:
-            self._syncing_b0 = True
-            try:
-                self.set_parameters([Parameter(_B0, value=self.cfg.b0)])
-            finally:
-                self._syncing_b0 = False
-
     def _reconfigure(self, cfg: ControllerConfig) -> None:
         """A validated runtime change: new gains, same state (r1, r2, estimates)."""
         self.settings.check_command_bound(cfg.v_limit, cfg.saturation.u_M)   # before a change

@@ -84,3 +84,36 @@ def test_a_b0_word_with_b0_source_value_is_refused_as_in_a_scenario_file():
                     'controller.b0:=eq9', '-p', 'controller.b0_source:=value')
     assert rc == 2
     assert out['error'] == 'controller.b0: b0_source "value" needs a number, got \'eq9\''
+
+
+#: the controller built, then parameters set at run time one call at a time (as ros2 param set)
+SETS = """
+import json, sys
+import rclpy
+from rclpy.parameter import Parameter
+rclpy.init(args=['--ros-args', '--log-level', 'error', '-p', 'scenario:=physical_sin'])
+from pam_control.nodes.adaptive_controller import AdaptiveController
+node = AdaptiveController()
+seen = []
+for name, value in json.loads(sys.argv[1]):
+    ok = node.set_parameters([Parameter(name, value=value)])[0].successful
+    seen.append([ok, node.get_parameter('controller.b0_source').value,
+                 node.get_parameter('controller.b0').value, node.cfg.b0])
+print(json.dumps(seen))
+import os
+os._exit(0)
+"""
+
+
+def test_controller_b0_shows_the_b0_in_use_and_set_alone_selects_value():
+    sets = [('controller.b0_source', 'eq9'), ('controller.b0', 3.0),
+            ('controller.b0_source', 'plant')]
+    out = subprocess.run([sys.executable, '-c', SETS, json.dumps(sets)], capture_output=True,
+                         text=True, env=dds.env(), timeout=120)
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith('[')]
+    assert lines, out.stderr[-2000:]
+    (ok1, src1, shown1, used1), (ok2, src2, shown2, used2), (ok3, src3, shown3, used3) = \
+        json.loads(lines[-1])
+    assert ok1 and src1 == 'eq9' and shown1 == pytest.approx(5.09193, rel=1e-5) == used1
+    assert ok2 and src2 == 'value' and shown2 == 3.0 == used2      # b0 alone selects "value"
+    assert ok3 and src3 == 'plant' and shown3 == used3 != 3.0      # the plant's b0, shown

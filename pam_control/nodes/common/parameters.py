@@ -143,6 +143,35 @@ def _parameter_type(value: Any, typ: Any) -> Parameter.Type:
     return Parameter.Type.from_parameter_value(value)
 
 
+def normalize_overrides(node: Node, cls: Any, prefix: str) -> None:
+    """The shorthand a record class accepts in scenario files (its ``normalize``: the
+    controller's ``b0: plant | eq9 | <number>``) applied to the overrides under ``prefix`` too,
+    so ``-p`` means what a scenario file means: the same rule, on the values given, written
+    back as overrides (a number given as a string, '2.5', is a number)."""
+    normalize = getattr(cls, 'normalize', None)
+    if normalize is None:
+        return
+    ov = parameter_overrides(node)
+    head = f'{prefix}.'
+    given: dict[str, Any] = {}
+    for name, p in ov.items():
+        key = name[len(head):]
+        if name.startswith(head) and '.' not in key:
+            value = p.value
+            if isinstance(value, str):
+                try:
+                    value = float(value)
+                except ValueError:
+                    pass
+            given[key] = value
+    normal = normalize(dict(given), prefix)
+    for key in given.keys() - normal.keys():
+        del ov[head + key]
+    for key, value in normal.items():
+        if key not in given or given[key] != value:
+            ov[head + key] = Parameter(head + key, value=value)
+
+
 def declare_record(node: Node, record: Any, prefix: str) -> list[str]:
     """Declare one parameter per scalar of ``record`` under ``prefix``; return their names."""
     names = []
@@ -279,6 +308,7 @@ def declare_node(node: Node, name: str,
     names: dict[str, list[str]] = {}
     records: dict[str, Any] = {}
     for record, prefix, cls in node_records(sc)[name]:
+        normalize_overrides(node, cls, prefix)
         names[prefix] = declare_record(node, record, prefix)
         records[prefix] = rebuild(cls, names[prefix], prefix,
                                   current_values(node, names[prefix]))
@@ -327,3 +357,38 @@ def usage(name: str, doc: str) -> str:
             value = _ros_value(leaf.value, leaf.typ)
             lines.append(f'  {leaf.key} = {value!r}{unit}: {leaf.meta.get("description", "")}')
     return '\n'.join(lines)
+
+
+class ShownB0:
+    """``controller.b0`` shows the b0 in use, whatever its source (the plant's, (9)'s or a
+    value): it is set to it at start and after ``controller.b0_source`` changes; set by the
+    user alone, it selects b0_source "value". ``b0_in_use`` gives the b0 the controller runs."""
+
+    B0, SOURCE = 'controller.b0', 'controller.b0_source'
+
+    def __init__(self, node: Node, source: Callable[[], str],
+                 b0_in_use: Callable[[], float]) -> None:
+        self._node, self._source, self._b0 = node, source, b0_in_use
+        self._syncing = False
+
+    def selects_value(self, params: list[Parameter]) -> list[Parameter]:
+        """A pre-set rule: controller.b0 set alone selects b0_source "value"."""
+        names = {p.name for p in params}
+        if (self.B0 in names and self.SOURCE not in names and not self._syncing
+                and self._source() != 'value'):
+            return [*params, Parameter(self.SOURCE, value='value')]
+        return params
+
+    def show(self, params: list[Parameter] | None = None) -> None:
+        """controller.b0 set to the b0 in use: at start (``params`` None), or after a change of
+        b0_source to plant or eq9 (a post-set callback)."""
+        if params is not None and not any(p.name == self.SOURCE for p in params):
+            return
+        if self._source() == 'value' and params is not None:
+            return
+        if self._node.get_parameter(self.B0).value != self._b0():
+            self._syncing = True
+            try:
+                self._node.set_parameters([Parameter(self.B0, value=self._b0())])
+            finally:
+                self._syncing = False
