@@ -41,7 +41,7 @@ import yaml
 from pam_control.bag_io import BagError, read_bag, role
 from pam_control.core.base import stamp_ns
 from pam_control.cli import interruptible
-from pam_control.core.bringup.identify import (FitOptions, GainRule, IdentificationError,
+from pam_control.core.bringup.identify import (Fit, FitOptions, GainRule, IdentificationError,
                                                controller_parameters, fit)
 
 JOINT = 'pam_joint'
@@ -203,9 +203,8 @@ def figure(fit_: Any, path: Path) -> None:
     plt.close(fig)
 
 
-@interruptible('pam-identify')
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of pam-identify."""
+def _parser() -> argparse.ArgumentParser:
+    """pam-identify's arguments."""
     ap = argparse.ArgumentParser(prog='pam-identify', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('bag', type=Path)
@@ -259,7 +258,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --valve: write the controller's lead that makes the fitted lag "
                          'tau this many times faster (controller.compensation.valve_tau, '
                          'docs/rig.md); 1 = no lead, c bounded by 1 / (tau + delay) alone')
-    a = ap.parse_args(argv)
+    return ap
+
+
+def _highpass(ap: argparse.ArgumentParser, a: argparse.Namespace) -> float:
+    """The arguments checked (a bad one: argparse's error, exit 2); the band-pass's lower
+    edge."""
     if not 0.0 <= a.holdout < 0.9:
         ap.error('--holdout must be in [0, 0.9)')
     if a.cutoff <= 0 or a.max_delay < 0 or a.tau_adapt <= 0 or a.bandwidth_ratio <= 0:
@@ -271,31 +275,12 @@ def main(argv: list[str] | None = None) -> int:
     highpass = a.highpass if a.highpass is not None else (1.0 if a.valve else 0.0)
     if not 0.0 <= highpass < a.cutoff:
         ap.error(f'--highpass must be in [0, --cutoff = {a.cutoff:g}) Hz')
-    try:
-        data, custom = (sim_series(a.bag) if (a.bag / 'timeseries.csv').exists()
-                        or (a.bag / 'timeseries.npz').exists() else bag_series(a.bag))
-    except BagError as exc:
-        print(f'pam-identify: {exc}', file=sys.stderr)
-        return 2
-    v = data['v'] if np.any(np.isfinite(data['v'])) else None
-    if v is not None:
-        v = np.where(np.isfinite(v), v, data['u'])     # unanswered steps: no saturation seen
-    opts = FitOptions(cutoff=a.cutoff, theta2=a.theta2, max_delay=a.max_delay,
-                      holdout=a.holdout, valve=a.valve, max_tau=a.max_tau,
-                      max_valve_delay=a.max_valve_delay, friction=a.friction,
-                      hysteresis=a.hysteresis,
-                      velocity=(a.velocity or ('from-x1' if a.valve else 'measured')
-                                ).replace('-', '_'),
-                      highpass=highpass)
-    try:
-        p = fit(data['t'], data['x1'], data['x2'], data['u'], v, opts)
-    except IdentificationError as exc:
-        print(f'pam-identify: {a.bag}: {exc}', file=sys.stderr)
-        return 3
-    rate = a.control_rate or 1.0 / p.period
-    rule = GainRule(bandwidth_ratio=a.bandwidth_ratio, tau_adapt=a.tau_adapt,
-                    valve_lead=a.valve_lead)
-    params = controller_parameters(p, rate, rule)
+    return highpass
+
+
+def _u_M(a: argparse.Namespace, p: Fit, params: dict[str, Any]) -> str:
+    """u_M into params when known (given, or the recorded bound of a saturated valve); what
+    is said of it."""
     u_max = max(abs(p.u_range[0]), abs(p.u_range[1]))
     if a.u_M is not None:
         params['controller.saturation.u_M'] = float(a.u_M)
@@ -306,6 +291,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         u_M_note = (f'not written: the valve never saturated (it applied every command, up to '
                     f'{u_max:.4g} V), so the data show only u_M >= {u_max:.4g} V; give --u-M')
+    return u_M_note
+
+
+def _header(a: argparse.Namespace, p: Fit, u_M_note: str) -> list[str]:
+    """The params file's header: where it comes from, the fit, its quality, its residual."""
     se = p.se
     header = [
         f'adaptive_controller parameters identified by pam-identify from {a.bag}',
@@ -333,8 +323,14 @@ def main(argv: list[str] | None = None) -> int:
         f'residual by direction of motion: split {st["mean_split"]:.3g} rad/s^2 '
         f'({100 * st["split_to_drive"]:.1f} % of the drive), {100 * st["direction_share"]:.1f} %'
         ' of the residual variance (dry friction or hysteresis the model lacks; docs/rig.md)')
-    write_params(a.out, params, header)
-    print('\n'.join(header[2:]))
+    return header
+
+
+def _warn(a: argparse.Namespace, p: Fit, params: dict[str, Any], rate: float,
+          rule: GainRule) -> None:
+    """What the user must know of the gains: a valve that bounds them, a residual that
+    follows the direction of motion."""
+    st = p.structure
     if p.tau is not None:
         c_joint = min(max(rule.bandwidth_ratio * p.omega_n, rule.c_min), rate / rule.rate_ratio)
         c_valve = params['controller.gains.c1']
@@ -359,19 +355,62 @@ def main(argv: list[str] | None = None) -> int:
               f'{100 * st["split_to_drive"]:.1f} % of the drive): friction or hysteresis the '
               'model lacks' + ('' if a.friction else '; try --friction') +
               '; a loop with these gains may stick or cycle at reversals', file=sys.stderr)
+
+
+def _report(a: argparse.Namespace, p: Fit, params: dict[str, Any], custom: Any) -> None:
+    """--report: fit.json (with the errors against the true coefficients a simulated bag
+    stores) and validation.png."""
+    a.report.mkdir(parents=True, exist_ok=True)
+    out = {'bag': str(a.bag), 'fit': p.summary(), 'parameters': params,
+           'true_local': true_coefficients(custom)}
+    truth = out['true_local']
+    if truth:
+        out['errors_percent'] = {k: 100.0 * (getattr(p, k) / truth[k] - 1.0)
+                                 for k in ('d1', 'd2', 'b0') if truth[k]}
+    (a.report / 'fit.json').write_text(json.dumps(out, indent=2, default=_json))
+    if p.validation:
+        figure(p, a.report / 'validation.png')
+    print(f'pam-identify: report in {a.report}')
+
+
+@interruptible('pam-identify')
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of pam-identify."""
+    ap = _parser()
+    a = ap.parse_args(argv)
+    highpass = _highpass(ap, a)
+    try:
+        data, custom = (sim_series(a.bag) if (a.bag / 'timeseries.csv').exists()
+                        or (a.bag / 'timeseries.npz').exists() else bag_series(a.bag))
+    except BagError as exc:
+        print(f'pam-identify: {exc}', file=sys.stderr)
+        return 2
+    v = data['v'] if np.any(np.isfinite(data['v'])) else None
+    if v is not None:
+        v = np.where(np.isfinite(v), v, data['u'])     # unanswered steps: no saturation seen
+    opts = FitOptions(cutoff=a.cutoff, theta2=a.theta2, max_delay=a.max_delay,
+                      holdout=a.holdout, valve=a.valve, max_tau=a.max_tau,
+                      max_valve_delay=a.max_valve_delay, friction=a.friction,
+                      hysteresis=a.hysteresis,
+                      velocity=(a.velocity or ('from-x1' if a.valve else 'measured')
+                                ).replace('-', '_'),
+                      highpass=highpass)
+    try:
+        p = fit(data['t'], data['x1'], data['x2'], data['u'], v, opts)
+    except IdentificationError as exc:
+        print(f'pam-identify: {a.bag}: {exc}', file=sys.stderr)
+        return 3
+    rate = a.control_rate or 1.0 / p.period
+    rule = GainRule(bandwidth_ratio=a.bandwidth_ratio, tau_adapt=a.tau_adapt,
+                    valve_lead=a.valve_lead)
+    params = controller_parameters(p, rate, rule)
+    header = _header(a, p, _u_M(a, p, params))
+    write_params(a.out, params, header)
+    print('\n'.join(header[2:]))
+    _warn(a, p, params, rate, rule)
     print(f'pam-identify: wrote {a.out}')
     if a.report is not None:
-        a.report.mkdir(parents=True, exist_ok=True)
-        out = {'bag': str(a.bag), 'fit': p.summary(), 'parameters': params,
-               'true_local': true_coefficients(custom)}
-        truth = out['true_local']
-        if truth:
-            out['errors_percent'] = {k: 100.0 * (getattr(p, k) / truth[k] - 1.0)
-                                     for k in ('d1', 'd2', 'b0') if truth[k]}
-        (a.report / 'fit.json').write_text(json.dumps(out, indent=2, default=_json))
-        if p.validation:
-            figure(p, a.report / 'validation.png')
-        print(f'pam-identify: report in {a.report}')
+        _report(a, p, params, custom)
     return 0
 
 
