@@ -163,6 +163,72 @@ def _node_limits(overrides: list[str]) -> tuple[tuple[float, float] | None, floa
     return position, velocity
 
 
+def _recorder_params(bag: Path, scenario: str, mode: str, overrides: list[str],
+                     params_files: tuple[Path, ...], storage: str, excite: bool,
+                     composed: bool) -> dict[str, Any]:
+    """The recorder's parameters for a run: where, how (its QoS, the hold) and what the run
+    was (custom_data)."""
+    # lockstep, a process a node: the plant waits for the recorder's joint_states
+    # subscription, which the recorder makes once it has matched every other node's
+    # publishers, so the bag holds the run from step 0 (a recorder that matched the
+    # controller 0.9 s late lost 882 commands). Composed, the process's own delivery
+    # (intra-process) is wired once, to the subscriptions that exist at the start
+    hold = ({'hold': 'joint_states', 'hold_until': list(_NODE_TOPICS['plant_sim']) + [
+        t for n in (('excitation',) if excite else ('adaptive_controller', 'reference'))
+        for t in _NODE_TOPICS[n]]} if mode == 'lockstep' and not composed else {})
+    # wall mode's control QoS is best effort: a reliable subscription would match nothing
+    best_effort = mode == 'wall' and 'node.loop_qos=reliable' not in overrides
+    return {'output': str(bag.resolve()), 'storage': storage,
+            **mode_parameters(mode)['recorder'],
+            'qos': 'best_effort' if best_effort else 'reliable', **hold,
+            'custom_data': json.dumps({
+                'scenario': scenario, 'mode': mode, 'overrides': json.dumps(overrides),
+                'params_files': json.dumps([str(p) for p in params_files]),
+                'excite': str(excite).lower()})}
+
+
+def _watch(procs: dict[str, subprocess.Popen[bytes]], log_of: dict[str, Path], limit: float,
+           stopped: list[str], composed: bool) -> int:
+    """Until the plant (or the composed loop) ends: 0 when it ended well; 1 when it failed, a
+    node died or the run overran ``limit`` (monotonic); _Stop on a signal."""
+    while True:
+        if stopped:
+            raise _Stop(stopped[0])
+        rc = procs['plant_sim'].poll()
+        if rc is not None:
+            if rc != 0:
+                print(f'pam-run: {"loop" if composed else "plant_sim"} exited with {rc}; '
+                      f'see {log_of["plant_sim"]}', file=sys.stderr)
+                return 1
+            return 0
+        # the plant (or the composed loop) ending is the normal end, seen above on the next
+        # pass: it may exit between the two polls, and then it has not died
+        dead = [n for n, p in procs.items() if n != 'plant_sim' and p.poll() is not None]
+        if dead:
+            print(f'pam-run: {dead[0]} died (exit {procs[dead[0]].returncode}); stopping; '
+                  f'see {log_of[dead[0]]}', file=sys.stderr)
+            return 1
+        if time.monotonic() > limit:
+            print('pam-run: the run did not finish in time; stopping', file=sys.stderr)
+            return 1
+        time.sleep(0.05)
+
+
+def _stop_recorder_last(procs: dict[str, subprocess.Popen[bytes]], out: Path) -> bool:
+    """Every node stopped, the recorder last, once nothing publishes any more. False when the
+    recorder did not exit cleanly."""
+    rec = procs.pop('recorder', None)
+    stop_all(procs)
+    if rec is None:
+        return True
+    stop_all({'recorder': rec}, grace=15.0)
+    if rec.returncode not in (0, None):
+        print(f'pam-run: recorder exited with {rec.returncode}; see {out}/recorder.log',
+              file=sys.stderr)
+        return False
+    return True
+
+
 def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[str],
         timeout: float | None = None, extra: dict[str, dict[str, Any]] | None = None,
         domain_id: int | None = None, record: bool = False, storage: str = 'mcap',
@@ -198,24 +264,8 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         if (out / 'bag').exists():
             raise ConfigError('--record', f'{out / "bag"} exists; a bag is never overwritten')
         extra['plant_sim'].setdefault('node.wait_for_subscribers', 2)
-        # lockstep, a process a node: the plant waits for the recorder's joint_states
-        # subscription, which the recorder makes once it has matched every other node's
-        # publishers, so the bag holds the run from step 0 (a recorder that matched the
-        # controller 0.9 s late lost 882 commands). Composed, the process's own delivery
-        # (intra-process) is wired once, to the subscriptions that exist at the start
-        hold = ({'hold': 'joint_states', 'hold_until': list(_NODE_TOPICS['plant_sim']) + [
-            t for n in (('excitation',) if excite else ('adaptive_controller', 'reference'))
-            for t in _NODE_TOPICS[n]]} if mode == 'lockstep' and not composed else {})
-        # wall mode's control QoS is best effort: a reliable subscription would match nothing
-        best_effort = mode == 'wall' and 'node.loop_qos=reliable' not in overrides
-        extra['recorder'] = {'output': str((out / 'bag').resolve()), 'storage': storage,
-                             **mode_parameters(mode)['recorder'],
-                             'qos': 'best_effort' if best_effort else 'reliable', **hold,
-                             'custom_data': json.dumps({
-                                 'scenario': scenario, 'mode': mode,
-                                 'overrides': json.dumps(overrides),
-                                 'params_files': json.dumps([str(p) for p in params_files]),
-                                 'excite': str(excite).lower()})}
+        extra['recorder'] = _recorder_params(out / 'bag', scenario, mode, overrides,
+                                             params_files, storage, excite, composed)
     params_file.write_text(yaml.safe_dump(node_params(scenario, mode, duration, overrides,
                                                       extra), sort_keys=False))
     env = child_env(domain_id)
@@ -244,43 +294,14 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
                 procs[name] = start_node(name, params_file, out / f'{name}.log', env,
                                          more_params=params_files)
         log_of = {n: out / ('loop.log' if composed else f'{n}.log') for n in procs}
-        limit = time.monotonic() + (timeout if timeout is not None
-                                    else 60.0 + 3.0 * duration)
-        while True:
-            if stopped:
-                raise _Stop(stopped[0])
-            rc = procs['plant_sim'].poll()
-            if rc is not None:
-                if rc != 0:
-                    print(f'pam-run: {"loop" if composed else "plant_sim"} exited with {rc}; '
-                          f'see {log_of["plant_sim"]}', file=sys.stderr)
-                    code = 1
-                break
-            # the plant (or the composed loop) ending is the normal end, seen above on the next
-            # pass: it may exit between the two polls, and then it has not died
-            dead = [n for n, p in procs.items() if n != 'plant_sim' and p.poll() is not None]
-            if dead:
-                print(f'pam-run: {dead[0]} died (exit {procs[dead[0]].returncode}); stopping; '
-                      f'see {log_of[dead[0]]}', file=sys.stderr)
-                code = 1
-                break
-            if time.monotonic() > limit:
-                print('pam-run: the run did not finish in time; stopping', file=sys.stderr)
-                code = 1
-                break
-            time.sleep(0.05)
+        code = _watch(procs, log_of, time.monotonic() + (
+            timeout if timeout is not None else 60.0 + 3.0 * duration), stopped, composed)
     except _Stop as exc:
         print(f'pam-run: {exc}; stopping the nodes', file=sys.stderr)
         code = 130
     finally:
-        rec = procs.pop('recorder', None)
-        stop_all(procs)
-        if rec is not None:             # last, once nothing publishes any more
-            stop_all({'recorder': rec}, grace=15.0)
-            if rec.returncode not in (0, None):
-                print(f'pam-run: recorder exited with {rec.returncode}; see '
-                      f'{out}/recorder.log', file=sys.stderr)
-                code = code or 1
+        if not _stop_recorder_last(procs, out):
+            code = code or 1
         for s, h in old.items():
             signal.signal(s, h)
     if record and code == 0:
