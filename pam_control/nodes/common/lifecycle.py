@@ -75,29 +75,10 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
         return 0
     stop = install_stop_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    nodes: list[Node] = []
-    executor = None
-    after = None
+    run = _Run()
     code = 0
     try:
-        for factory in factories:
-            node = factory()
-            node.stop_event = stop
-            nodes.append(node)
-        if composed is not None:
-            after = composed(nodes)
-        executor = make_executor()
-        for node in nodes:
-            executor.add_node(node)
-        prof = _profiler(nodes[0])
-        ctx = nodes[0].context
-        # spin_until_future_complete runs event after event in C++ until the stop future is
-        # done (a callback set it) or 0.1 s pass (then a signal handler can run); not
-        # executor.spin(), which never returns once the context is shut down (Jazzy)
-        while not stop.is_set() and rclpy.ok(context=ctx):
-            executor.spin_until_future_complete(stop.future, timeout_sec=0.1)
-        if prof is not None:
-            prof()
+        _spin(run, factories, stop, composed)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ParameterException, BagError) as exc:
@@ -111,36 +92,76 @@ def spin_nodes(factories: list[Callable[[], Node]], args: list[str] | None = Non
               flush=True)
         code = 1
     finally:
-        # the loop's nodes close first, in order (the plant stops stepping, the controller
-        # publishes its last partial batch); then a node that must not lose what is queued
-        # (the recorder, with idle_for) drains what has arrived, until 0.1 s of quiet, at most
-        # 0.5 s (a loop still running at 1 kHz is never quiet, and a recorder must close its
-        # bag promptly on SIGINT), and closes last
         _exit_if_teardown_hangs()
-        keepers = [n for n in nodes if hasattr(n, 'idle_for')]
-        for node in [n for n in nodes if n not in keepers]:
-            _close(node)
-        end = time.monotonic() + 0.5
-        while keepers and executor is not None and rclpy.ok(context=nodes[0].context) \
-                and time.monotonic() < end and min(n.idle_for() for n in keepers) < 0.1:
-            try:
-                executor.spin_once(timeout_sec=0.05)
-            except Exception:       # noqa: BLE001 - a shut-down context: nothing more comes
-                break
-        for node in keepers:
-            _close(node)
-        if callable(after):
-            after()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _teardown(run)
         # the handlers go back only once no rclpy object is left: a KeyboardInterrupt raised
         # inside one's C++ destructor aborts the process
-        node = executor = after = None
-        nodes.clear()
+        run = None
         gc.collect()
         stop.restore()
     return code
+
+
+class _Run:
+    """What a spin made: the nodes, in order, the executor, and the composed process's
+    ``after``."""
+
+    def __init__(self) -> None:
+        self.nodes: list[Node] = []
+        self.executor: Any = None
+        self.after: Any = None
+
+
+def _spin(run: _Run, factories: list[Callable[[], Node]], stop: Any,
+          composed: Callable[[list[Node]], Callable[[], None] | None] | None) -> None:
+    """Make the nodes and spin them until the stop event (a signal, a node that is done)."""
+    for factory in factories:
+        node = factory()
+        node.stop_event = stop
+        run.nodes.append(node)
+    if composed is not None:
+        run.after = composed(run.nodes)
+    run.executor = executor = make_executor()
+    for node in run.nodes:
+        executor.add_node(node)
+    prof = _profiler(run.nodes[0])
+    ctx = run.nodes[0].context
+    # spin_until_future_complete runs event after event in C++ until the stop future is
+    # done (a callback set it) or 0.1 s pass (then a signal handler can run); not
+    # executor.spin(), which never returns once the context is shut down (Jazzy)
+    while not stop.is_set() and rclpy.ok(context=ctx):
+        executor.spin_until_future_complete(stop.future, timeout_sec=0.1)
+    if prof is not None:
+        prof()
+
+
+def _teardown(run: _Run) -> None:
+    """The loop's nodes close first, in order (the plant stops stepping, the controller
+    publishes its last partial batch); then a node that must not lose what is queued (the
+    recorder, with idle_for) drains what has arrived, until 0.1 s of quiet, at most 0.5 s (a
+    loop still running at 1 kHz is never quiet, and a recorder must close its bag promptly on
+    SIGINT), and closes last. Then the composed process's ``after``, the nodes destroyed, rclpy
+    shut down."""
+    nodes, executor = run.nodes, run.executor
+    keepers = [n for n in nodes if hasattr(n, 'idle_for')]
+    for node in [n for n in nodes if n not in keepers]:
+        _close(node)
+    end = time.monotonic() + 0.5
+    while keepers and executor is not None and rclpy.ok(context=nodes[0].context) \
+            and time.monotonic() < end and min(n.idle_for() for n in keepers) < 0.1:
+        try:
+            executor.spin_once(timeout_sec=0.05)
+        except Exception:       # noqa: BLE001 - a shut-down context: nothing more comes
+            break
+    for node in keepers:
+        _close(node)
+    if callable(run.after):
+        run.after()
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    nodes.clear()
+    run.executor = run.after = None
 
 
 #: the longest the end of a node process may take, from the end of its spin to its exit
