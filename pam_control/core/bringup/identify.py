@@ -463,24 +463,13 @@ def _fit_valve(profile: Any, o: FitOptions, T: float) -> tuple[tuple[float, floa
     return (tau, dl), profile(tau, dl)
 
 
-def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
-        v: np.ndarray | None = None, options: FitOptions = FitOptions()) -> Fit:
-    """Fit (48) to a recorded loop.
-
-    Args:
-        t: sample times [s] (joint_states stamps).
-        x1, x2: measured angle and velocity at t.
-        u: the input applied over [t_k, t_k+1) (valve_applied).
-        v: the command sent (to measure saturation); None when not recorded.
-        options: filter, model options and refusal limits.
-
-    Returns:
-        The fit, with its quality and validation.
-
-    Raises:
-        IdentificationError: the data cannot identify the model (the message says why).
-    """
-    o = options
+def _experiment(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
+                v: np.ndarray | None, o: FitOptions) -> tuple[Any, ...]:
+    """The samples on a uniform grid, x2 as the fit takes it, and only the experiment: a
+    recording that starts before it and ends after it holds idle input at both ends, which
+    identifies nothing and made the held-out part (the end) idle (a weak fit, b0 -18 %,
+    held-out 35.5 %, was not refused). Returns (t, x1, x2, u, v, T, the whole record's
+    length)."""
     t, x1, x2, u, *rest = uniform(t, x1, x2, u, v)
     T = rest[-1]
     if o.velocity not in ('measured', 'from_x1'):
@@ -488,9 +477,6 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
     if o.velocity == 'from_x1':
         x2 = np.gradient(x1, T)
     v = rest[0] if len(rest) == 2 else None
-    # only the experiment: a recording that starts before it and ends after it holds idle
-    # input at both ends, which identifies nothing and made the held-out part (the end) idle
-    # (a weak fit, b0 -18 %, held-out 35.5 %, was not refused)
     t_all = float(t[-1] - t[0])
     moving = np.flatnonzero(np.abs(u - u[0]) > 1e-9 * max(1.0, abs(float(u[0]))))
     if len(moving):
@@ -498,6 +484,13 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
         i0, i1 = max(int(moving[0]) - 1, 0), min(int(still[-1]) + 2, len(t))
         t, x1, x2, u = t[i0:i1], x1[i0:i1], x2[i0:i1], u[i0:i1]
         v = v[i0:i1] if v is not None else None
+    return t, x1, x2, u, v, T, t_all
+
+
+def _excited(t: np.ndarray, x1: np.ndarray, u: np.ndarray, v: np.ndarray | None,
+             o: FitOptions) -> float:
+    """The refusals of data that cannot identify anything: too short, an input that barely
+    moves, a valve that saturated, a joint that did not move. Returns the saturated share."""
     n = len(t)
     duration = float(t[-1] - t[0])
     if n < o.min_samples or duration < o.min_duration:
@@ -521,38 +514,54 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
                                       'saturated; lower the excitation amplitude or the gains')
     if np.ptp(x1) < 1e-6:
         raise IdentificationError('the joint did not move: x1 is constant')
-    n_fit = int(round(n * (1.0 - o.holdout)))
-    if n_fit < o.min_samples // 2:
-        raise IdentificationError(f'only {n_fit} samples left for the fit after the holdout')
-    ba = _lowpass(o.cutoff, T, o.highpass)
-    fv = o.friction_velocity if o.friction else 0.0
-    # With the band-pass the columns are built and filtered over the whole record and the fit
-    # takes its first part less ``edge`` samples at each end: a record cut at the held-out
-    # part, or ending, starts the high-pass's transient from a noisy acceleration (an
-    # encoder's: R^2 0.65 where 0.82 was in the data). The low-pass alone filters the fit's
-    # part as it always did.
-    nf, edge = (n, int(math.ceil(1.0 / (o.highpass * T)))) if o.highpass > 0.0 else (n_fit, 0)
-    if n_fit - 1 - 2 * edge < o.min_samples // 2:
-        raise IdentificationError(f'{n_fit} samples before the held-out part leave fewer than '
-                                  f'{o.min_samples // 2} once the band-pass edges ({edge} each)'
-                                  ' are cut: record longer, or lower --highpass')
-    h_r = tuple(float(np.ptp(x1)) * r for r in o.hysteresis_thresholds) if o.hysteresis else ()
-    stops = stop_operators(x1[:nf], h_r) if o.hysteresis else None
-    smooth = _lowpass(o.cutoff, T) if fv else None
-    x2_s = smooth(x2[:nf]) if smooth is not None else None
+    return sat_frac
 
-    fixed: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # filtered y and columns, by delay
 
-    def solve(uu: np.ndarray, d: int) -> tuple[float, tuple[Any, ...]]:
-        y, A, names = _regressors(x1[:nf], x2[:nf], uu, T, d, o.theta2, fv,
-                                  offset=o.highpass <= 0.0, stops=stops, x2_smooth=x2_s)
+class _Regression:
+    """(48)'s least squares on the fit's part of the record: the columns, filtered (the input's
+    anew for each valve), and the solution for an input and a delay."""
+
+    def __init__(self, x1: np.ndarray, x2: np.ndarray, u: np.ndarray, T: float, n_fit: int,
+                 o: FitOptions) -> None:
+        n = len(x1)
+        self.o, self.T, self.n_fit, self.u = o, T, n_fit, u
+        self.ba = _lowpass(o.cutoff, T, o.highpass)
+        self.fv = fv = o.friction_velocity if o.friction else 0.0
+        # With the band-pass the columns are built and filtered over the whole record and the
+        # fit takes its first part less ``edge`` samples at each end: a record cut at the
+        # held-out part, or ending, starts the high-pass's transient from a noisy acceleration
+        # (an encoder's: R^2 0.65 where 0.82 was in the data). The low-pass alone filters the
+        # fit's part as it always did.
+        nf, edge = (n, int(math.ceil(1.0 / (o.highpass * T)))) if o.highpass > 0.0 \
+            else (n_fit, 0)
+        if n_fit - 1 - 2 * edge < o.min_samples // 2:
+            raise IdentificationError(f'{n_fit} samples before the held-out part leave fewer '
+                                      f'than {o.min_samples // 2} once the band-pass edges '
+                                      f'({edge} each) are cut: record longer, or lower '
+                                      '--highpass')
+        self.nf, self.edge = nf, edge
+        self.h_r = tuple(float(np.ptp(x1)) * r for r in o.hysteresis_thresholds) \
+            if o.hysteresis else ()
+        self.stops = stop_operators(x1[:nf], self.h_r) if o.hysteresis else None
+        smooth = _lowpass(o.cutoff, T) if fv else None
+        self.x2_s = smooth(x2[:nf]) if smooth is not None else None
+        self.x1, self.x2 = x1, x2
+        self.fixed: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # filtered y, columns by d
+
+    def solve(self, uu: np.ndarray, d: int) -> tuple[float, tuple[Any, ...]]:
+        """The solution for the input uu delayed d periods: (its squared residual, (d, y, A,
+        names, theta, residual))."""
+        o, ba, nf, edge, n_fit = self.o, self.ba, self.nf, self.edge, self.n_fit
+        y, A, names = _regressors(self.x1[:nf], self.x2[:nf], uu, self.T, d, o.theta2, self.fv,
+                                  offset=o.highpass <= 0.0, stops=self.stops,
+                                  x2_smooth=self.x2_s)
         if ba is not None:
             # only the input's columns change with the valve's (tau, delta): the others are
             # filtered once per delay
             moving = [j for j, nm in enumerate(names) if nm in ('b0', 'b2')]
-            if d not in fixed:
-                fixed[d] = (ba(y), ba(A, axis=0))
-            y, Af = fixed[d][0], fixed[d][1].copy()
+            if d not in self.fixed:
+                self.fixed[d] = (ba(y), ba(A, axis=0))
+            y, Af = self.fixed[d][0], self.fixed[d][1].copy()
             Af[:, moving] = ba(A[:, moving], axis=0)
             A = Af
         if edge:                                  # rows k = j + d of a_k; keep edge..n_fit-edge
@@ -561,36 +570,45 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
         theta, res = _solve(y, A)
         return float(res @ res), (d, y, A, names, theta, res)
 
-    def profile(tau: float, dl: float) -> tuple[float, tuple[Any, ...]]:
-        return solve(valve_input(u[:nf], T, tau, dl), 0)
+    def profile(self, tau: float, dl: float) -> tuple[float, tuple[Any, ...]]:
+        """The solution with the input through a valve of lag tau and delay dl [s]."""
+        return self.solve(valve_input(self.u[:self.nf], self.T, tau, dl), 0)
 
-    valve: tuple[float, float] | None = None
-    if o.valve:
-        valve, (ss, sol) = _fit_valve(profile, o, T)
-        d, y, A, names, theta, res = sol
-    else:
+    def best(self) -> tuple[tuple[float, float] | None, tuple[Any, ...]]:
+        """The valve (searched, with FitOptions.valve) or the delay in periods (0..max_delay)
+        that fits best, and its solution."""
+        o = self.o
+        if o.valve:
+            valve, (_, sol) = _fit_valve(self.profile, o, self.T)
+            return valve, sol
         best: tuple[float, Any] | None = None
         for d in range(o.max_delay + 1):
-            ss, sol = solve(u[:nf], d)
+            ss, sol = self.solve(self.u[:self.nf], d)
             if best is None or ss < best[0]:
                 best = (ss, sol)
         assert best is not None
-        d, y, A, names, theta, res = best[1]
-    m, k = A.shape
+        return None, best[1]
+
+
+def _covariance(reg: _Regression, valve: tuple[float, float] | None, A: np.ndarray,
+                theta: np.ndarray, res: np.ndarray) -> tuple[np.ndarray, float]:
+    """The estimates' covariance, with the valve's two parameters beside the linear ones
+    (their columns of the Jacobian by central differences, one-sided at the bound 0), over
+    the effective number of samples of filtered data. Returns (covariance, n_eff)."""
+    T, o = reg.T, reg.o
+    m = A.shape[0]
     J = A
     if valve is not None:
-        # the Jacobian of the prediction A(tau, delta) theta in tau and delta, by central
-        # differences (one-sided at the bound 0), beside the linear columns
         cols = []
         for i, h in ((0, max(1e-4, 1e-3 * valve[0])), (1, max(2e-2 * T, 1e-3 * valve[1]))):
             lo, hi = list(valve), list(valve)
             lo[i], hi[i] = max(valve[i] - h, 0.0), valve[i] + h
-            ya = solve_at(profile, lo, theta)
-            yb = solve_at(profile, hi, theta)
+            ya = solve_at(reg.profile, lo, theta)
+            yb = solve_at(reg.profile, hi, theta)
             cols.append((yb - ya) / (hi[i] - lo[i]))
         J = np.column_stack([A, *cols])
     kk = J.shape[1]
-    n_eff = min(float(m), m * T * 2.0 * o.cutoff) if ba is not None else float(m)
+    n_eff = min(float(m), m * T * 2.0 * o.cutoff) if reg.ba is not None else float(m)
     dof = max(n_eff - kk, 1.0)
     s2 = float(res @ res) / m * n_eff / dof
     try:
@@ -598,12 +616,12 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
     except np.linalg.LinAlgError as exc:
         raise IdentificationError('the regressors are linearly dependent: the data do not '
                                   'excite x1, x2 and u independently') from exc
-    if valve is not None:
-        names = [*names, 'tau', 'valve_delay']
-    se = {nm: float(math.sqrt(max(cov[i, i], 0.0))) for i, nm in enumerate(names)}
-    est = dict(zip(names, (float(x) for x in theta)))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - float(res @ res) / ss_tot if ss_tot > 0.0 else 0.0
+    return cov, n_eff
+
+
+def _identifiable(est: dict[str, float], se: dict[str, float], o: FitOptions) -> None:
+    """The refusals of a solution the data do not determine: not finite, b0 <= 0, standard
+    errors of b0 or d1 beyond their limits."""
     if not all(math.isfinite(x) for x in est.values()):
         raise IdentificationError('the least-squares solution is not finite')
     if est['b0'] <= 0.0:
@@ -617,58 +635,134 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
             f'({100 * rel_b0:.1f} %, at most {100 * o.max_rel_se_b0:.0f} %), d1 = '
             f'{est["d1"]:.4g} +- {se["d1"]:.2g} ({100 * rel_d1:.1f} %, at most '
             f'{100 * o.max_rel_se_d1:.0f} %); excite longer, wider or stronger')
+
+
+def _valve_determined(valve: tuple[float, float], names: list[str], cov: np.ndarray,
+                      est: dict[str, float], se: dict[str, float], u_fit: np.ndarray, T: float,
+                      o: FitOptions) -> bool:
+    """The valve's estimates and their refusals: at the search's bound, an excitation that
+    does not reach it, a lag and a delay not told apart, a sum not determined. Returns
+    whether the lag and the delay are told apart (an excitation above the lag's corner)."""
+    tau, dl = valve
+    est['tau'], est['valve_delay'] = tau, dl
+    i, j = names.index('tau'), names.index('valve_delay')
+    se_sum = math.sqrt(max(cov[i, i] + cov[j, j] + 2.0 * cov[i, j], 0.0))
+    se['tau+delay'] = se_sum
+    if tau >= 0.99 * o.max_tau or dl >= 0.99 * o.max_valve_delay:
+        raise IdentificationError(
+            f'the valve comes out at the bound of the search (tau = {tau:.4g} s of at most '
+            f'{o.max_tau:g}, delay = {dl:.4g} s of at most {o.max_valve_delay:g}): a valve '
+            'this slow is beyond what the search covers, or something other than a lag '
+            'dominates; raise the bounds only if the valve really is that slow')
+    # the standard errors measure noise, not a model the data cannot tell apart. An
+    # excitation below the band-pass leaves only noise and what the model lacks to fit: a
+    # lag 2x off with a 4 % standard error (a multisine to 0.5 Hz, band-pass from 1 Hz)
+    inside = _power_share_above(u_fit, T, o.highpass, 0.0, o.cutoff)
+    if inside < o.min_power_in_band:
+        raise IdentificationError(
+            f'the excitation does not reach the valve: {100 * inside:.1f} % of its power '
+            f'lies in the fitted band {o.highpass:g}-{o.cutoff:g} Hz (at least '
+            f"{100 * o.min_power_in_band:.0f} %): raise the excitation's f_high well above "
+            f'{o.highpass:g} Hz')
+    # below the lag's corner tau and delta act alike: only their sum is seen (a valve of
+    # 7.5 ms delay and no lag came out at 7.2 ms in all); the split is reported as such
+    f_corner = 1.0 / (2.0 * math.pi * max(tau + dl, T))
+    split = _power_share_above(u_fit, T, 0.5 * f_corner, 0.0, o.cutoff) \
+        >= o.min_power_above_corner
+    se_tau = math.sqrt(max(cov[i, i], 0.0))
+    if split and se_tau > o.max_rel_se_tau * max(tau + dl, T):
+        raise IdentificationError(
+            f'the lag and the delay are not told apart: tau = {tau:.4g} +- {se_tau:.2g} s, '
+            f'delay = {dl:.4g} s (a standard error of tau above '
+            f'{100 * o.max_rel_se_tau:.0f} % of their sum); excite above the lag corner '
+            f'{1.0 / (2 * math.pi * max(tau + dl, T)):.3g} Hz, or longer')
+    if se_sum > o.max_rel_se_tau * max(tau + dl, T):
+        raise IdentificationError(
+            f'the valve is not determined: tau + delay = {tau + dl:.4g} +- {se_sum:.2g} s '
+            f'(at most {100 * o.max_rel_se_tau:.0f} %); excite above the lag corner '
+            f'(f_high of a few times 1 / (2 pi tau) = {1.0 / (2 * math.pi * max(tau, T)):.3g}'
+            ' Hz)')
+    return bool(split)
+
+
+def _validate(p: Fit, t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray, T: float,
+              n_fit: int, valve: tuple[float, float] | None, o: FitOptions) -> None:
+    """The fit run on the held-out end of the record against what the joint did there
+    (p.validation_fit, p.validation); refused below FitOptions.min_validation_fit."""
+    n = len(t)
+    # the input the joint saw: through the valve when it was fitted (over the whole record,
+    # so the held-out part starts with the valve's state)
+    u_joint = valve_input(u, T, *valve) if valve is not None else u
+    if n - n_fit <= 10:
+        return
+    s0 = None
+    if o.hysteresis:
+        s0 = stop_operators(x1[:n_fit + 1], p.hysteresis_thresholds)[-1]
+    sim = simulate_48(p, x1[n_fit], x2[n_fit], u_joint[n_fit:], T, s0)
+    meas = x1[n_fit:]
+    den = float(np.linalg.norm(meas - meas.mean()))
+    ok = np.all(np.isfinite(sim))
+    p.validation_fit = (100.0 * (1.0 - float(np.linalg.norm(meas - sim)) / den)
+                        if ok and den > 0.0 else -math.inf)
+    p.validation = {'t': t[n_fit:], 'x1': meas, 'x1_sim': sim, 'u': u[n_fit:]}
     if valve is not None:
-        tau, dl = valve
-        est['tau'], est['valve_delay'] = tau, dl
-        i, j = names.index('tau'), names.index('valve_delay')
-        se_sum = math.sqrt(max(cov[i, i] + cov[j, j] + 2.0 * cov[i, j], 0.0))
-        se['tau+delay'] = se_sum
-        if tau >= 0.99 * o.max_tau or dl >= 0.99 * o.max_valve_delay:
-            raise IdentificationError(
-                f'the valve comes out at the bound of the search (tau = {tau:.4g} s of at most '
-                f'{o.max_tau:g}, delay = {dl:.4g} s of at most {o.max_valve_delay:g}): a valve '
-                'this slow is beyond what the search covers, or something other than a lag '
-                'dominates; raise the bounds only if the valve really is that slow')
-        # the standard errors measure noise, not a model the data cannot tell apart. An
-        # excitation below the band-pass leaves only noise and what the model lacks to fit: a
-        # lag 2x off with a 4 % standard error (a multisine to 0.5 Hz, band-pass from 1 Hz)
-        inside = _power_share_above(u[:n_fit], T, o.highpass, 0.0, o.cutoff)
-        if inside < o.min_power_in_band:
-            raise IdentificationError(
-                f'the excitation does not reach the valve: {100 * inside:.1f} % of its power '
-                f'lies in the fitted band {o.highpass:g}-{o.cutoff:g} Hz (at least '
-                f"{100 * o.min_power_in_band:.0f} %): raise the excitation's f_high well above "
-                f'{o.highpass:g} Hz')
-        # below the lag's corner tau and delta act alike: only their sum is seen (a valve of
-        # 7.5 ms delay and no lag came out at 7.2 ms in all); the split is reported as such
-        f_corner = 1.0 / (2.0 * math.pi * max(tau + dl, T))
-        split = _power_share_above(u[:n_fit], T, 0.5 * f_corner, 0.0, o.cutoff) \
-            >= o.min_power_above_corner
-        se_tau = math.sqrt(max(cov[i, i], 0.0))
-        if split and se_tau > o.max_rel_se_tau * max(tau + dl, T):
-            raise IdentificationError(
-                f'the lag and the delay are not told apart: tau = {tau:.4g} +- {se_tau:.2g} s, '
-                f'delay = {dl:.4g} s (a standard error of tau above '
-                f'{100 * o.max_rel_se_tau:.0f} % of their sum); excite above the lag corner '
-                f'{1.0 / (2 * math.pi * max(tau + dl, T)):.3g} Hz, or longer')
-        if se_sum > o.max_rel_se_tau * max(tau + dl, T):
-            raise IdentificationError(
-                f'the valve is not determined: tau + delay = {tau + dl:.4g} +- {se_sum:.2g} s '
-                f'(at most {100 * o.max_rel_se_tau:.0f} %); excite above the lag corner '
-                f'(f_high of a few times 1 / (2 pi tau) = {1.0 / (2 * math.pi * max(tau, T)):.3g}'
-                ' Hz)')
-    valve_split = None if valve is None else bool(split)
+        p.validation['w'] = u_joint[n_fit:]
+    if not p.validation_fit >= o.min_validation_fit:
+        raise IdentificationError(
+            f'the fit predicts the held-out data poorly: {p.validation_fit:.1f} % (at least '
+            f'{o.min_validation_fit:.0f} %; b0 = {p.b0:.4g}, R^2 {p.r2:.3f}): the joint is '
+            'not (48) over this range, or the experiment changed part-way; excite longer '
+            'or within a smaller range' + refusal_hint(o, p.structure))
+
+
+def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
+        v: np.ndarray | None = None, options: FitOptions = FitOptions()) -> Fit:
+    """Fit (48) to a recorded loop.
+
+    Args:
+        t: sample times [s] (joint_states stamps).
+        x1, x2: measured angle and velocity at t.
+        u: the input applied over [t_k, t_k+1) (valve_applied).
+        v: the command sent (to measure saturation); None when not recorded.
+        options: filter, model options and refusal limits.
+
+    Returns:
+        The fit, with its quality and validation.
+
+    Raises:
+        IdentificationError: the data cannot identify the model (the message says why).
+    """
+    o = options
+    t, x1, x2, u, v, T, t_all = _experiment(t, x1, x2, u, v, o)
+    sat_frac = _excited(t, x1, u, v, o)
+    n = len(t)
+    n_fit = int(round(n * (1.0 - o.holdout)))
+    if n_fit < o.min_samples // 2:
+        raise IdentificationError(f'only {n_fit} samples left for the fit after the holdout')
+    reg = _Regression(x1, x2, u, T, n_fit, o)
+    valve, (d, y, A, names, theta, res) = reg.best()
+    cov, n_eff = _covariance(reg, valve, A, theta, res)
+    if valve is not None:
+        names = [*names, 'tau', 'valve_delay']
+    se = {nm: float(math.sqrt(max(cov[i, i], 0.0))) for i, nm in enumerate(names)}
+    est = dict(zip(names, (float(x) for x in theta)))
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(res @ res) / ss_tot if ss_tot > 0.0 else 0.0
+    _identifiable(est, se, o)
+    valve_split = None if valve is None else \
+        _valve_determined(valve, names, cov, est, se, u[:n_fit], T, o)
     structure = residual_structure(res, A[:, 0], A[:, 1], est['b0'] * float(np.std(u)))
-    structure['friction_velocity'] = fv
+    structure['friction_velocity'] = reg.fv
     if r2 < o.min_r2:
         raise IdentificationError(f'(48) explains only R^2 = {r2:.3f} of the acceleration (at '
                                   f'least {o.min_r2}): the joint is not linear over this '
                                   'range, or the data are not from one loop'
                                   + refusal_hint(o, structure))
+    h_r = reg.h_r
     p = Fit(d1=est['d1'], d2=est['d2'], b0=est['b0'], c=est.get('c', 0.0), b2=est.get('b2'),
             delay=d,
             se=se, r2=r2, residual_std=float(np.std(res)), n_samples=n,
-            n_effective=n_eff, period=T, duration=duration,
+            n_effective=n_eff, period=T, duration=float(t[-1] - t[0]),
             u_range=(float(np.min(u)), float(np.max(u))), saturated_fraction=sat_frac,
             x1_rms=float(np.sqrt(np.mean(x1 ** 2))), x2_rms=float(np.sqrt(np.mean(x2 ** 2))),
             validation_fit=float('nan'), idle_trimmed=t_all - float(t[-1] - t[0]),
@@ -677,28 +771,7 @@ def fit(t: np.ndarray, x1: np.ndarray, x2: np.ndarray, u: np.ndarray,
             hysteresis_thresholds=h_r,
             hysteresis_weights=tuple(est[f'h{j + 1}'] for j in range(len(h_r))))
     p.structure = structure
-    # the input the joint saw: through the valve when it was fitted (over the whole record,
-    # so the held-out part starts with the valve's state)
-    u_joint = valve_input(u, T, *valve) if valve is not None else u
-    if n - n_fit > 10:
-        s0 = None
-        if o.hysteresis:
-            s0 = stop_operators(x1[:n_fit + 1], p.hysteresis_thresholds)[-1]
-        sim = simulate_48(p, x1[n_fit], x2[n_fit], u_joint[n_fit:], T, s0)
-        meas = x1[n_fit:]
-        den = float(np.linalg.norm(meas - meas.mean()))
-        ok = np.all(np.isfinite(sim))
-        p.validation_fit = (100.0 * (1.0 - float(np.linalg.norm(meas - sim)) / den)
-                            if ok and den > 0.0 else -math.inf)
-        p.validation = {'t': t[n_fit:], 'x1': meas, 'x1_sim': sim, 'u': u[n_fit:]}
-        if valve is not None:
-            p.validation['w'] = u_joint[n_fit:]
-        if not p.validation_fit >= o.min_validation_fit:
-            raise IdentificationError(
-                f'the fit predicts the held-out data poorly: {p.validation_fit:.1f} % (at least '
-                f'{o.min_validation_fit:.0f} %; b0 = {p.b0:.4g}, R^2 {p.r2:.3f}): the joint is '
-                'not (48) over this range, or the experiment changed part-way; excite longer '
-                'or within a smaller range' + refusal_hint(o, p.structure))
+    _validate(p, t, x1, x2, u, T, n_fit, valve, o)
     return p
 
 
