@@ -569,15 +569,7 @@ class ControllerLoop:
             p = self.period
             gap = p is not None and dt > s.gap_periods * p
             if gap:
-                self._long_steps += 1
-                if self._long_steps >= _LONG_STEPS:
-                    # a gap is one long step and then the period again; long steps in a row
-                    # are a period longer than the one learnt (from two samples of a burst, or
-                    # the plant slowed down): learnt again from them, not counted as gaps
-                    self.log.info(f'the control period is {1e3 * dt:.3g} ms, not the '
-                                  f'{1e3 * p:.3g} ms learnt before: learnt again')
-                    self._long_steps = 0
-                    gap, p = False, None
+                gap, p = self._long_step(dt, p)
             elif self._long_steps:
                 self._long_steps = 0
             if gap:
@@ -594,29 +586,16 @@ class ControllerLoop:
             self._next_report_ns = (ns // NS_PER_S + 1) * NS_PER_S
         self.steps += 1
         if self.from_command:
-            last_sig = self.last_signals
-            if last_sig is None:
-                u = None
-            else:
-                u, b = last_sig[_V_CMD], self._u_M
-                u = b if u > b else (-b if u < -b else u)
+            u = self._u_of_command()
         if self._hold or self._hold_until:
-            if now < self._hold_until or self._hold:
-                self._hold = max(self._hold - 1, 0)
-                u = None                    # delta_u = 0 until the valve shows our commands
-            else:
-                self._hold_until = 0.0
+            u = self._held(now, u)
         if self.diverged is not None:
             self.observed = (ns, x1, x2)
             return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
         y, yd, ydd = ref
         lim = self.limiter
         if not (lim.lower <= y <= lim.upper and -lim.velocity <= yd <= lim.velocity):
-            y, yd, ydd = lim.apply(y, yd, ydd)
-            self._clamped_window += 1
-            if lim.new_excursion:
-                self.log.warn(f'reference clamped: {lim.last_why} (excursion '
-                              f'{lim.excursions}; node.position_limits, node.velocity_limit)')
+            y, yd, ydd = self._clamped(y, yd, ydd)
         elif not lim.inside:
             lim.inside = True
         try:
@@ -653,16 +632,7 @@ class ControllerLoop:
             la = self.latch
             # a moving joint cannot be pinned: only a still one (or a stretch to end) is checked
             if la.timeout > 0.0 and (abs(x2) < la.velocity or la.since is not None):
-                # a command and what the valve applied of it: the newest pair (wall mode), or u
-                # and the last step's command
-                cmd, app = (self._pair if self.paired and self._pair is not None
-                            else (last_sig.v_cmd, u))
-                was = la.latched
-                if la.update(ns * 1e-9, x2, sig.e, cmd, app, self.cfg.v_limit):
-                    self._latched(x1, x2, sig.e, cmd, app)
-                elif was and not la.latched:
-                    self.log.info(f'end-stop latch cleared: the joint moves or the valve is no '
-                                  f'longer saturated (x1={x1:.4g}, x2={x2:.4g})')
+                self._watch_latch(ns, x1, x2, sig, last_sig, u)
         self.last_signals = sig
         e = sig[_E]
         self._e2 += e * e
@@ -672,6 +642,62 @@ class ControllerLoop:
         # a latch that engaged here with its safe_voltage action acts from the next step on
         r = _new_result(StepResult, (sig[_V_CMD], sig, ns, due))
         return r if lockstep else self._sent_as(r)
+
+    def _long_step(self, dt: float, p: float) -> tuple[bool, float | None]:
+        """A step longer than gap_periods: a gap, unless it is the third in a row. Returns
+        (a gap, the period learnt: None to learn it again)."""
+        self._long_steps += 1
+        if self._long_steps < _LONG_STEPS:
+            return True, p
+        # a gap is one long step and then the period again; long steps in a row are a period
+        # longer than the one learnt (from two samples of a burst, or the plant slowed down):
+        # learnt again from them, not counted as gaps
+        self.log.info(f'the control period is {1e3 * dt:.3g} ms, not the {1e3 * p:.3g} ms '
+                      'learnt before: learnt again')
+        self._long_steps = 0
+        return False, None
+
+    def _u_of_command(self) -> float | None:
+        """node.applied_input command (no valve_applied): u is the last command, saturated
+        by the u_M the controller knows."""
+        last_sig = self.last_signals
+        if last_sig is None:
+            return None
+        u, b = last_sig[_V_CMD], self._u_M
+        return b if u > b else (-b if u < -b else u)
+
+    def _held(self, now: float, u: float | None) -> float | None:
+        """After a resume: u unknown (delta_u = 0) until the valve shows our commands."""
+        if now < self._hold_until or self._hold:
+            self._hold = max(self._hold - 1, 0)
+            return None
+        self._hold_until = 0.0
+        return u
+
+    def _clamped(self, y: float, yd: float, ydd: float) -> tuple[float, float, float]:
+        """A reference sample beyond the joint's limits, clamped (counted, said once per
+        excursion)."""
+        lim = self.limiter
+        y, yd, ydd = lim.apply(y, yd, ydd)
+        self._clamped_window += 1
+        if lim.new_excursion:
+            self.log.warn(f'reference clamped: {lim.last_why} (excursion {lim.excursions}; '
+                          'node.position_limits, node.velocity_limit)')
+        return y, yd, ydd
+
+    def _watch_latch(self, ns: int, x1: float, x2: float, sig: Signals, last_sig: Signals,
+                     u: float | None) -> None:
+        """The end-stop latch on a still joint: a command and what the valve applied of it (the
+        newest pair in wall mode, or u and the last step's command)."""
+        la = self.latch
+        cmd, app = (self._pair if self.paired and self._pair is not None
+                    else (last_sig.v_cmd, u))
+        was = la.latched
+        if la.update(ns * 1e-9, x2, sig.e, cmd, app, self.cfg.v_limit):
+            self._latched(x1, x2, sig.e, cmd, app)
+        elif was and not la.latched:
+            self.log.info(f'end-stop latch cleared: the joint moves or the valve is no longer '
+                          f'saturated (x1={x1:.4g}, x2={x2:.4g})')
 
     def _after_gap(self, period: float, now: float, gap: float, flagged: bool) -> float:
         """Bumpless recovery after a gap of ``gap`` seconds in the stamps: no Euler step of
