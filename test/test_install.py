@@ -345,7 +345,7 @@ def test_colcon_workspace(venv, tmp_path, symlink):
     # is that both work on the built package, so a fast subset of the unit tests (the whole
     # suite again took 226 s of every suite run; it runs in the main suite)
     sh([colcon, 'test', '--pytest-args', '-m', 'not dds and not install', '-k',
-        'test_contract or test_params or test_protocol or test_runtime or test_integrators '
+        'test_contract or test_params or test_protocol or test_settings or test_integrators '
         'or test_model or test_package_xml'], env=senv, cwd=ws, timeout=1200)
     res = subprocess.run([colcon, 'test-result', '--verbose'], env=senv, cwd=ws,
                          capture_output=True, text=True, timeout=120)
