@@ -10,7 +10,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
         'Excitation', 'ExcitationConfig', 'ExcitationLoop', 'FORMS',
     ),
     'identify': (
-        'controller_parameters', 'fit', 'FitOptions', 'GainRule', 'IdentificationError',
+        'controller_parameters', 'Fit', 'fit', 'FitOptions', 'GainRule', 'IdentificationError',
         'phase_bound', 'refusal_hint', 'stop_operators', 'valve_input',
     ),
 })

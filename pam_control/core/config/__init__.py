@@ -8,8 +8,8 @@ from pam_control.core.base import lazy_exports
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     'registry': (
-        'float_parameter_names', 'mode_parameters', 'node_records', 'parameter_names',
-        'SCENARIO_FREE',
+        'float_parameter_names', 'FOLLOWERS', 'follows_lockstep', 'mode_parameters',
+        'node_records', 'parameter_names', 'SCENARIO_FREE',
     ),
     'scenario': (
         'changed_plant', 'DEFAULT_SCENARIO', 'limit_warning', 'load_dict', 'load_scenario',
@@ -18,7 +18,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     ),
     'settings': (
         'ControllerNodeSettings', 'DriverSettings', 'ERROR', 'ExcitationNodeSettings',
-        'LOOP_TOPICS', 'OK', 'plant_health', 'PlantSimSettings', 'PlantWindow',
-        'RecorderSettings', 'ReferenceNodeSettings', 'WARN',
+        'LOOP_TOPICS', 'OK', 'PlantSimSettings', 'RecorderSettings', 'ReferenceNodeSettings',
+        'WARN',
     ),
 })

@@ -14,8 +14,8 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
         'StateBatch',
     ),
     'control_loop': (
-        'controller_health', 'ControllerLoop', 'held_reference', 'JOINT', 'left_bounds',
-        'matched_reference', 'StepResult',
+        'ControllerLoop', 'held_reference', 'JOINT', 'left_bounds', 'matched_reference',
+        'StepResult',
     ),
     'controller': (
         'Adaptation', 'AdaptiveBacksteppingController', 'command', 'Compensation',

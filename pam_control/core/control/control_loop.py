@@ -31,12 +31,13 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 from pam_control.core.base import NS_PER_S, SAME_STEP_NS, Log, PythonLog
+from pam_control.core.control.health import ControllerWindow, controller_health
 from pam_control.core.control.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
                                                  ControllerConfig, Signals, margin_of)
 from pam_control.core.errors import NumericalError
 from pam_control.core.control.latch import LatchDetector
 from pam_control.core.control.limits import ReferenceLimiter
-from pam_control.core.config.settings import ERROR, OK, WARN, ControllerNodeSettings
+from pam_control.core.config.settings import ControllerNodeSettings
 
 #: the joint the loop controls by default (``node.joint``)
 JOINT = 'pam_joint'
@@ -827,13 +828,13 @@ class ControllerLoop:
         last = self.last_signals
         margin_now = last.margin if last is not None else 1.0
         m_min = self._margin_min if self.steps != n0 else margin_now
-        level, message = controller_health(
+        level, message = controller_health(ControllerWindow(
             diverged=self.diverged, latched=self.latch.latched, margin_min=m_min,
             active=self.active, clamped_window=self._clamped_window,
             gap=(f'{self.missing()} for {now - self._last_rx:.2f} s' if self.in_gap else None),
             rejected_window=self._rejected_window, offset_max=self._offset_max,
             gaps_window=self._gaps_window, drift=drift, stepped=self.steps != n0,
-            settings=self.settings, tracking_rms=e_rms)
+            tracking_rms=e_rms), self.settings)
         region = getattr(c, 'region', None)
         values: list[tuple[str, Any]] = [
             ('recoverable_region', region.kind if region is not None else 'unknown'),
@@ -866,46 +867,3 @@ class ControllerLoop:
         self._filtered = 0
         self._e2, self._e_n, self._e_max = 0.0, 0, 0.0
         return level, message, [(k, str(v)) for k, v in values]
-
-
-def controller_health(*, diverged: str | None, latched: bool, margin_min: float,
-                      gap: str | None, rejected_window: int, offset_max: float,
-                      gaps_window: int, drift: float, stepped: bool,
-                      settings: ControllerNodeSettings, active: bool = True,
-                      clamped_window: int = 0, tracking_rms: float = 0.0) -> tuple[int, str]:
-    """The controller's diagnostic level and message for one report window, the most serious
-    finding first (a pure function of the window's figures)."""
-    s = settings
-    if diverged is not None:
-        return ERROR, f'diverged: {diverged}'
-    if latched:
-        return ERROR, ('end-stop latch: the joint is still while the valve is saturated toward '
-                       'the reference')
-    if margin_min < 0.0:
-        return ERROR, (f'outside the recoverable region (margin {margin_min:.3g}): no input '
-                       'within u_M brings the state back for sure')
-    if not active:
-        return OK, 'inactive (disarmed): not commanding'
-    if gap is not None:
-        return WARN, f'input gap: {gap}'
-    if rejected_window:
-        return WARN, f'{rejected_window} inputs not used in the last second'
-    if offset_max > s.clock_offset_warn:
-        return WARN, (f'joint_states stamps differ from this clock by up to '
-                      f'{1e3 * offset_max:.1f} ms: synchronise the clocks (chrony, PTP) or look '
-                      'for a delay')
-    if gaps_window:
-        return WARN, f'{gaps_window} input gaps in the last second'
-    if clamped_window:
-        return WARN, (f'reference beyond the joint limits: clamped at {clamped_window} steps '
-                      'in the last second')
-    if margin_min < s.margin_warn:
-        return WARN, f'near the edge of the recoverable region (margin {margin_min:.3g})'
-    if tracking_rms > s.tracking_warn:
-        return WARN, (f'tracking error {tracking_rms:.3g} rad RMS over the last second '
-                      f'(node.tracking_warn {s.tracking_warn:g})')
-    if drift > s.drift_warn:
-        return WARN, f'estimate drift {drift:.3g}'
-    if not stepped:
-        return WARN, 'no joint_states in the last second'
-    return OK, 'tracking'

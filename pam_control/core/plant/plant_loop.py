@@ -24,7 +24,8 @@ from pam_control.core.base import SAME_STEP_NS, Log, PythonLog
 from pam_control.core.plant.integrators import rk4_step2
 from pam_control.core.plant.model import PlantConfig, make_plant, sat
 from pam_control.core.plant.rig import Encoder, Friction, ValveLine
-from pam_control.core.config.settings import PlantSimSettings, PlantWindow, plant_health
+from pam_control.core.config.settings import PlantSimSettings
+from pam_control.core.plant.health import PlantWindow, plant_health
 
 
 def pace(deadline: float, h: float) -> float:
@@ -448,7 +449,7 @@ class PlantLoop:
     # -- reports -----------------------------------------------------------------------------
     def window(self) -> tuple[PlantWindow, list[float]]:
         """The report window since the last call (for
-        :func:`core.config.settings.plant_health`) and its loop delays, sorted; then a new
+        :func:`core.plant.health.plant_health`) and its loop delays, sorted; then a new
         window."""
         with self.lock:
             delays = sorted(self._delay_window)
@@ -463,14 +464,14 @@ class PlantLoop:
             commanded=self.v is not None, watchdog_engaged=self.safe, trips_window=trips,
             trips_total=self.watchdog_trips, received=received, rejected=rejected,
             delay_p50=delays[len(delays) // 2] if delays else 0.0,
-            ignored_total=self.ignored), delays
+            ignored_total=self.ignored, period=self.period), delays
 
     def report(self, publish_rate: float) -> tuple[int, str, list[tuple[str, str]]]:
         """The diagnostic of the window since the last report (level, message, key-values;
-        :func:`core.config.settings.plant_health`), and a new window."""
+        :func:`core.plant.health.plant_health`), and a new window."""
         window, delays = self.window()
         s = self.settings
-        level, message = plant_health(window, s, self.period)
+        level, message = plant_health(window, s)
         values = (
             ('mode', s.mode), ('watchdog', 'engaged' if self.safe else 'ok'),
             ('publish_rate_hz', f'{publish_rate:.1f}'), ('sim_time_s', f'{self.t:.3f}'),

@@ -9,10 +9,10 @@ import math
 import pytest
 from fakes import Clock, Log
 
-from pam_control.core.control.control_loop import (JOINT, ControllerLoop, controller_health,
-                                                   held_reference, left_bounds, matched_reference)
+from pam_control.core.control.control_loop import (JOINT, ControllerLoop, held_reference,
+                                                   left_bounds, matched_reference)
 from pam_control.core.control.controller import Signals
-from pam_control.core.config.settings import ERROR, OK, WARN, ControllerNodeSettings
+from pam_control.core.config.settings import ERROR, WARN, ControllerNodeSettings
 from pam_control.core.config.scenario import load_scenario, resolve_b0
 
 MS = 1_000_000          # ns
@@ -250,16 +250,6 @@ def test_wall_mode_pairs_applied_values_with_their_commands():
     assert r2.signals.u == pytest.approx(r.command * 0.5)
     _, _, values = loop.report()
     assert float(dict(values)['saturation_fraction']) == 1.0
-
-
-def test_health_order_is_most_serious_first():
-    base = dict(diverged=None, latched=False, margin_min=1.0, gap=None, rejected_window=0,
-                offset_max=0.0, gaps_window=0, drift=0.0, stepped=True,
-                settings=ControllerNodeSettings())
-    assert controller_health(**base) == (OK, 'tracking')
-    assert controller_health(**{**base, 'stepped': False})[0] == WARN
-    assert controller_health(**{**base, 'margin_min': -0.1, 'rejected_window': 3})[0] == ERROR
-    assert 'input gap' in controller_health(**{**base, 'gap': 'x', 'rejected_window': 3})[1]
 
 
 def test_reconfigure_keeps_the_state():
