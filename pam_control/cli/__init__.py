@@ -4,6 +4,7 @@ pam-fake-device, pam-check-driver."""
 from __future__ import annotations
 
 import _thread
+import argparse
 import functools
 import os
 import sys
@@ -14,6 +15,25 @@ from pathlib import Path
 
 from pam_control.core.errors import ConfigError
 from pam_control.process import broken_pipe, ignore_sigint_at_exit
+
+
+def add_set(ap: argparse.ArgumentParser,
+            help: str = 'override a parameter, e.g. controller.gains.c1=2.0 (repeatable)') -> None:
+    """``--set KEY=VALUE`` (repeatable), into ``overrides``: the same flag in every command."""
+    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
+                    help=help)
+
+
+def add_params_file(ap: argparse.ArgumentParser, help: str) -> None:
+    """``--params-file FILE`` (repeatable), into ``params_files``: a ROS params file."""
+    ap.add_argument('--params-file', dest='params_files', action='append', default=[],
+                    type=Path, metavar='FILE', help=help)
+
+
+def add_out(ap: argparse.ArgumentParser, help: str = 'output directory',
+            required: bool = True) -> None:
+    """``--out DIR`` (a path)."""
+    ap.add_argument('--out', type=Path, required=required, help=help)
 
 
 def interruptible(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:

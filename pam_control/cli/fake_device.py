@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pam_control.cli import interruptible
+from pam_control.cli import add_set, interruptible
 from pam_control.core.wire.device import FAULTS, DeviceServer, PtyLink, ValveBoard
 from pam_control.core.errors import ConfigError
 from pam_control.core.config.scenario import load_scenario
@@ -56,8 +56,7 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='pam-fake-device', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('scenario', help='a shipped scenario or a YAML file (its plant is emulated)')
-    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
-                    help='override a scenario key (dotted)')
+    add_set(ap, 'override a scenario key (dotted)')
     ap.add_argument('--link', default='/tmp/pam_valve',
                     help='the symlink to the terminal the driver opens (default %(default)s)')
     ap.add_argument('--step', action='store_true',
@@ -84,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     faults = _faults(args.faults)
     if args.rate <= 0.0 or args.late_s < 0.0 or args.disconnect_s < 0.0:
         raise ConfigError('', '--rate must be > 0, --late-s and --disconnect-s >= 0')
-    sc = load_scenario(args.scenario, args.set)
+    sc = load_scenario(args.scenario, args.overrides)
     try:
         board = ValveBoard(sc.plant, control_rate=sc.sim.control_rate,
                            substeps=sc.sim.substeps, physics_rate=args.rate,

@@ -40,7 +40,7 @@ import yaml
 
 from pam_control.bag_io import BagError, read_bag, role
 from pam_control.core.base import stamp_ns
-from pam_control.cli import interruptible
+from pam_control.cli import add_out, interruptible
 from pam_control.core.bringup.identify import (Fit, FitOptions, GainRule, IdentificationError,
                                                controller_parameters, fit)
 
@@ -208,7 +208,7 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='pam-identify', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('bag', type=Path)
-    ap.add_argument('--out', type=Path, required=True, help='the params file to write')
+    add_out(ap, 'the params file to write')
     ap.add_argument('--report', type=Path, default=None, metavar='DIR',
                     help='write fit.json and validation.png here')
     ap.add_argument('--control-rate', type=float, default=None,

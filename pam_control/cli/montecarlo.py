@@ -18,11 +18,10 @@ import argparse
 import json
 import math
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 from pam_control import compare
-from pam_control.cli import interruptible
+from pam_control.cli import add_out, interruptible
 
 PAPER_CASES = tuple(c.label for c in compare.CASES if c.paper)
 
@@ -49,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--seed', type=int, default=2026)
     ap.add_argument('--controllers', default='paper_sign,paper_remedy,no_aux,pid',
                     help='comma-separated, of: ' + ', '.join(compare.CONTROLLERS))
-    ap.add_argument('--out', type=Path, required=True, help='output directory')
+    add_out(ap)
     ap.add_argument('--scheduler', metavar='ADDRESS',
                     help='a running dask.distributed scheduler, e.g. tcp://host:8786')
     ap.add_argument('--workers', type=int, metavar='N',

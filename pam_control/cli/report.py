@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from pam_control.cli import interruptible
+from pam_control.cli import add_out, add_set, interruptible
 from pam_control.bag_io import BagError, describe, loop_series, read_bag, recorded_span
 from pam_control.cli.sim import write_outputs
 from pam_control.core.errors import ConfigError
@@ -30,10 +30,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='pam-report', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('bag', type=Path)
-    ap.add_argument('--out', type=Path, required=True)
+    add_out(ap)
     ap.add_argument('--scenario', help='scenario for metric settings and parameters '
                                        '(default: the one stored in the bag)')
-    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE')
+    add_set(ap, "a metric setting or parameter, after the bag's own (repeatable)")
     ap.add_argument('--format', choices=('csv', 'npz'), default='csv')
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
-from pam_control.cli import interruptible
+from pam_control.cli import add_out, add_set, interruptible
 from pam_control.cli.sim import write_outputs
 from pam_control.core.config.scenario import (VARIANTS, load_scenario, scenario_names,
                                               variant_overrides)
@@ -40,9 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of pam-reproduce."""
     ap = argparse.ArgumentParser(prog='pam-reproduce', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument('--out', type=Path, required=True, help='output directory')
-    ap.add_argument('--set', dest='overrides', action='append', default=[],
-                    metavar='KEY=VALUE', help='override applied to every scenario')
+    add_out(ap)
+    add_set(ap, 'override applied to every scenario')
     ap.add_argument('--variant', action='append', default=[], choices=sorted(VARIANTS),
                     help='a named reading of the paper, applied before --set: ' + '; '.join(
                         f'{k}: {v[0]}' for k, v in VARIANTS.items()))

@@ -33,6 +33,7 @@ from pam_control.core.control.limits import check_position_limits
 from pam_control.core.config.scenario import (limit_warning, load_scenario, params_file_overrides,
                                               parse_override)
 from pam_control.process import pipe_safe
+from pam_control.cli import add_out, add_params_file, add_set
 
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 #: ROS_DOMAIN_IDs that are safe on Linux: the DDS ports of the others reach into the kernel's
@@ -338,9 +339,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulated seconds (default 20; with --excite the experiment's "
                          'excitation.duration plus 1 s)')
     ap.add_argument('--mode', choices=('lockstep', 'wall'), default='lockstep')
-    ap.add_argument('--out', type=Path, required=True)
-    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
-                    help='parameter for every node, e.g. controller.gains.c1=2.0')
+    add_out(ap)
+    add_set(ap, 'parameter for every node, e.g. controller.gains.c1=2.0')
     ap.add_argument('--record', action='store_true', help='record every loop topic to OUT/bag')
     ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     ap.add_argument('--report', action='store_true',
@@ -353,10 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--excite', action='store_true',
                     help='the excitation experiment (excitation.*) instead of the controller: '
                          'record it with --record, then pam-identify OUT/bag')
-    ap.add_argument('--params-file', dest='params_files', action='append', default=[],
-                    type=Path, metavar='FILE',
-                    help='a ROS params file for the nodes, after the scenario (e.g. the '
-                         'controller file pam-identify writes); repeatable')
+    add_params_file(ap, 'a ROS params file for the nodes, after the scenario (e.g. the '
+                        'controller file pam-identify writes); repeatable')
     args = ap.parse_args(argv)
     if args.dds_delivery and not args.composed:
         ap.error('--dds-delivery is an option of --composed')

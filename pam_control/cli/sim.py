@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.cli import interruptible
+from pam_control.cli import add_out, add_params_file, add_set, interruptible
 from pam_control.core.errors import ConfigError
 from pam_control.core.bringup.excitation import Excitation
 from pam_control.core.config.scenario import (VARIANTS, limit_warning, load_scenario,
@@ -56,18 +56,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='pam-sim', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('scenario', nargs='?', help='scenario name or YAML file')
-    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
-                    help='override a parameter, e.g. controller.gains.c1=2.0 (repeatable)')
+    add_set(ap)
     ap.add_argument('--variant', action='append', default=[], choices=sorted(VARIANTS),
                     help='a named reading of the paper, applied before --set: ' + '; '.join(
                         f'{k}: {v[0]}' for k, v in VARIANTS.items()))
-    ap.add_argument('--out', type=Path, help='output directory')
+    add_out(ap, required=False)
     ap.add_argument('--format', choices=('csv', 'npz'), default='csv')
     ap.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     ap.add_argument('--list', action='store_true', help='list the shipped scenarios')
-    ap.add_argument('--params-file', dest='params_files', action='append', default=[],
-                    type=Path, metavar='FILE',
-                    help="the controller's parameters from a ROS params file (its "
+    add_params_file(ap, "the controller's parameters from a ROS params file (its "
                          'adaptive_controller or /** section, e.g. what pam-identify writes), '
                          'applied before --set; node.* settings are for the ROS node only')
     ap.add_argument('--excite', action='store_true',
