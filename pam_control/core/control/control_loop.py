@@ -60,6 +60,9 @@ _new_result = tuple.__new__     # a StepResult without the Python-level NamedTup
 #: positions in Signals read on every step (a tuple index is cheaper than a field name)
 _V_CMD, _MARGIN = SIGNAL_NAMES.index('v_cmd'), SIGNAL_NAMES.index('margin')
 _E = SIGNAL_NAMES.index('e')
+#: the steps of tracking error kept for a report (100 s at 1 kHz: a bound where nothing
+#: reports)
+_E_KEPT = 100_000
 
 
 def left_bounds(x1: float, x2: float, sig: Signals, state_bound: float,
@@ -162,8 +165,11 @@ class ControllerLoop:
         self._last_warn = -math.inf
         self.last_signals: Signals | None = None
         self._margin_min = 1.0                # over the report window
-        #: the tracking error e = x1 - y_r over the report window: sum of squares, steps, max |e|
-        self._e2, self._e_n, self._e_max = 0.0, 0, 0.0
+        #: the tracking error e = x1 - y_r of each step of the report window (its RMS and max
+        #: are taken at the report: one append a step is the cheapest record; the last
+        #: _E_KEPT steps, where nothing reports, as offline)
+        self._e_window: deque[float] = deque(maxlen=_E_KEPT)
+        self._e_add = self._e_window.append
         self._outside = 0                     # steps outside the region, in the window
         self.outside_total = 0
         self._filtered = 0                    # steps the remedy changed the command
@@ -635,11 +641,7 @@ class ControllerLoop:
             if la.timeout > 0.0 and (abs(x2) < la.velocity or la.since is not None):
                 self._watch_latch(ns, x1, x2, sig, last_sig, u)
         self.last_signals = sig
-        e = sig[_E]
-        self._e2 += e * e
-        self._e_n += 1
-        if e > self._e_max or -e > self._e_max:
-            self._e_max = abs(e)
+        self._e_add(sig[_E])
         # a latch that engaged here with its safe_voltage action acts from the next step on
         r = _new_result(StepResult, (sig[_V_CMD], sig, ns, due))
         return r if lockstep else self._sent_as(r)
@@ -823,8 +825,9 @@ class ControllerLoop:
         c = self.ctrl
         drift = max(abs(c.d1_hat - a.d10), abs(c.d2_hat - a.d20), abs(c.D_hat - a.D0))
         sat_frac = sum(self._sat_window) / len(self._sat_window) if self._sat_window else 0.0
-        e_rms = math.sqrt(self._e2 / self._e_n) if self._e_n else 0.0
-        e_max = self._e_max
+        ew = self._e_window
+        e_rms = math.sqrt(math.fsum(e * e for e in ew) / len(ew)) if ew else 0.0
+        e_max = max(map(abs, ew)) if ew else 0.0
         last = self.last_signals
         margin_now = last.margin if last is not None else 1.0
         m_min = self._margin_min if self.steps != n0 else margin_now
@@ -865,5 +868,5 @@ class ControllerLoop:
             self._margin_min = margin_now
         self._outside = 0
         self._filtered = 0
-        self._e2, self._e_n, self._e_max = 0.0, 0, 0.0
+        ew.clear()
         return level, message, [(k, str(v)) for k, v in values]
