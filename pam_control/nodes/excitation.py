@@ -119,9 +119,16 @@ class ExcitationNode(LifecycleNode):
             self.pub_plain.publish(self._plain)
 
     def _log(self) -> None:
+        """What the loop asks to log. One call a severity: rclpy ties a call site to the
+        severity of its first call ("Logger severity cannot be changed between calls")."""
         log = self.get_logger()
         for level, message in self.loop.take_log():
-            getattr(log, level)(message)
+            if level == 'error':
+                log.error(message)
+            elif level == 'warn':
+                log.warn(message)
+            else:
+                log.info(message)
 
     def _on_joint_state(self, msg: JointState) -> None:
         v = self.loop.joint_state(stamp_ns(msg.header.stamp), msg.name, msg.position,
