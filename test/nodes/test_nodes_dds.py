@@ -357,7 +357,11 @@ def test_recoverable_margin_on_diagnostics(tmp_path, action):
     # on /diagnostics for the right reason, then the configured action; with the remedy the
     # state never leaves, and nothing says ERROR.
     extra = {'report': [],
-             'safe_voltage': ['--set', 'node.unrecoverable_action=safe_voltage'],
+             # 8 s: the process lives 0.5 s of wall time after the latch, for an outside
+             # reader to take the last batches of controller_state before its writer exits
+             # (4 s: a clean clone's collector once ended at 1.099 s, six batches short)
+             'safe_voltage': ['--set', 'node.unrecoverable_action=safe_voltage',
+                              '--duration', '8'],
              'remedy': ['--set', 'controller.saturation.remedy=filter']}[action]
     col = dds.Collector(tmp_path, topics=['valve_command', 'diagnostics', 'controller_state'])
     try:
