@@ -20,6 +20,11 @@ def split_ns(ns: int) -> tuple[int, int]:
     return divmod(ns, NS_PER_S)
 
 
+def s_to_ns(t: float) -> int:
+    """Seconds as integer nanoseconds, rounded as every stamp of the package is."""
+    return int(round(t * 1e9))
+
+
 def stamp_ns(st: Any) -> int:
     """A builtin_interfaces Time or Duration (a message, or a rosbags record) in integer
     nanoseconds."""

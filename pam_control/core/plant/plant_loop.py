@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from pam_control.core.base import SAME_STEP_NS, Log, PythonLog
+from pam_control.core.base import SAME_STEP_NS, Log, PythonLog, s_to_ns
 from pam_control.core.plant.integrators import rk4_step2
 from pam_control.core.plant.model import PlantConfig, make_plant, sat
 from pam_control.core.plant.rig import Encoder, Friction, ValveLine
@@ -402,7 +402,7 @@ class PlantLoop:
         """Lockstep: step k goes out. Its time t_k (:meth:`lockstep_time`), its stamp [ns] (the
         /clock's and the joint state's, rounded to the nanosecond as a stamp is), and its
         command awaited from now. Returns the stamp."""
-        self.step_ns = int(round(self.lockstep_time() * 1e9))
+        self.step_ns = s_to_ns(self.lockstep_time())
         self.lockstep_sent()
         return self.step_ns
 

@@ -12,13 +12,10 @@ start), y_r(0) until then.
 
 from __future__ import annotations
 
-from pam_control.core.base import NS_PER_S, split_ns
+from pam_control.core.base import NS_PER_S, SAME_STEP_NS, split_ns
 from pam_control.core.config.settings import ReferenceNodeSettings
 from pam_control.core.control.limits import ReferenceLimiter
 from pam_control.core.plant.reference import ReferenceFn, Triple
-
-#: two /clock stamps within this are the same time (both sides round to the nanosecond) [ns]
-_SAME_NS = 1000
 
 
 class ReferenceWindows:
@@ -84,7 +81,7 @@ class ReferenceWindows:
         report = ns >= self._next_report_ns
         if report:
             self._next_report_ns = (ns // NS_PER_S + 1) * NS_PER_S
-        window = self._next_ns is None or ns >= self._next_ns - _SAME_NS
+        window = self._next_ns is None or ns >= self._next_ns - SAME_STEP_NS
         if window:
             self._next_ns = ns + self._period_ns
         elif ns == self._last_clock_ns:

@@ -8,7 +8,7 @@ from typing import Any
 
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pam_control.core.base import set_stamp
+from pam_control.core.base import s_to_ns, set_stamp
 from pam_control.core.control.control_loop import JOINT
 
 __all__ = ['CONTROL_QOS', 'FORWARD_QOS', 'JOINT', 'LOOP_QOS', 'msg_class', 's_to_stamp',
@@ -54,8 +54,7 @@ def stamp_to_s(stamp: Any) -> float:
 
 def s_to_stamp(t: float, msg_stamp: Any) -> None:
     """Write t [s] into a builtin_interfaces/Time, rounding to the nanosecond."""
-    ns = int(round(t * 1e9))
-    set_stamp(msg_stamp, ns)
+    set_stamp(msg_stamp, s_to_ns(t))
 
 
 def diagnostics(node: Any, task: str, hardware_id: str, level: int, message: str,
