@@ -121,8 +121,11 @@ class ExcitationNode(LifecycleNode):
     def _log(self) -> None:
         """What the loop asks to log. One call a severity: rclpy ties a call site to the
         severity of its first call ("Logger severity cannot be changed between calls")."""
+        logs = self.loop.take_log()
+        if not logs:                # the common case, at every joint state
+            return
         log = self.get_logger()
-        for level, message in self.loop.take_log():
+        for level, message in logs:
             if level == 'error':
                 log.error(message)
             elif level == 'warn':

@@ -66,8 +66,9 @@ class Reference(Node):
         sim_time = bool(self.get_parameter('use_sim_time').value)
         self.pub = self.create_publisher(JointTrajectory, 'reference',
                                          stream_qos(follows_lockstep(sim_time), st.loop_qos))
-        if self.windows.short_window():
-            self.get_logger().warn(self.windows.short_window())
+        short = self.windows.short_window()
+        if short:
+            self.get_logger().warn(short)
         self._joint_names = [JOINT]
         # limits and clamp counts, once a second: of wall time (a steady timer), or in sim
         # time at each whole second of /clock, stamped with it (a timer on a sim clock set

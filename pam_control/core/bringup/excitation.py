@@ -301,8 +301,11 @@ class ExcitationLoop:
         return v
 
     def take_log(self) -> list[tuple[str, str]]:
-        """What to log since the last call: (level: info, warn or error; message)."""
-        out, self._logs = self._logs, []
+        """What to log since the last call: (level: info, warn or error; message). Called at
+        every joint state: nothing is allocated when there is nothing."""
+        out = self._logs
+        if out:
+            self._logs = []
         return out
 
     def health(self) -> tuple[int, str, list[tuple[str, object]]]:
