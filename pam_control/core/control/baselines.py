@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pam_control.core.control.controller import Signals
+from pam_control.core.control.controller import Signals, limit
 from pam_control.core.errors import NumericalError
 from pam_control.core.params import param
 
@@ -102,8 +102,7 @@ class PIDController:
                 self.integral += dt * pe
         e_dot = y_r_dot - x2
         v = c.kp * e + c.ki * self.integral + c.kd * e_dot + c.kff * y_r_ddot
-        lim = c.v_limit
-        v_cmd = v if -lim <= v <= lim else math.copysign(lim, v)
+        v_cmd = limit(v, c.v_limit)
         if v - v != 0.0:
             raise NumericalError(f'PID output overflowed: v={v}, integral={self.integral}')
         self._prev = (e, v)

@@ -409,28 +409,48 @@ class StepGains(NamedTuple):
                    cfg.compensation.coulomb_velocity)
 
 
+def limit(v: float, v_limit: float) -> float:
+    """v_cmd: v within the hardware bound +-v_limit (not in the paper; inf = off). The one
+    home of that clip: the law, the valve lead, :func:`command` and the baselines call it."""
+    return v if -v_limit <= v <= v_limit else math.copysign(v_limit, v)
+
+
+def box(d1_hat: float, d2_hat: float, D_hat: float,
+        bound: float) -> tuple[float, float, float]:
+    """The projection of the estimates (28) onto their box: D_hat >= 0, and each within
+    +-bound (adaptation.projection_bound; inf = off). The step and :func:`project` call it."""
+    if D_hat < 0.0:
+        D_hat = 0.0
+    if bound == _INF:
+        return d1_hat, d2_hat, D_hat
+    return (min(max(d1_hat, -bound), bound), min(max(d2_hat, -bound), bound),
+            min(D_hat, bound))
+
+
 def make_law(k: StepGains) -> tuple[Callable[..., tuple[float, ...]],
                                      Callable[..., tuple[float, float, float, float, float]]]:
     """The law (15), (19), (26), (25) and the rates (14), (28), written once, for the gains ``k``
     (closed over: the hot path reads them as plain locals).
 
     Returns:
-        ``evaluate(x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat)`` giving
-        (v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta) at one instant (v of (25) and
-        v_cmd, v limited to +-v_limit), and
+        ``evaluate(x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat, hysteresis=0)``
+        giving (v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta) at one instant (v of
+        (25) and v_cmd, :func:`limit`; ``hysteresis``: the compensated sum taken from (26)),
+        and
         ``derivatives(x1, x2, z2, r1, r2, d1_hat, d2_hat, D_hat, delta_u)`` giving
         (r1_dot, r2_dot, d1_hat_dot, d2_hat_dot, D_hat_dot).
     """
     (c1, c2, ck1, ck2, b0, eta_d1, eta_d2, eta_D, l_d1, l_d2, l_D, d10, d20, D0, _, d_term,
      boundary_layer, delta0, epsilon, delta_c, delta_x1, delta_x2, v_gain, v_limit,
      auxiliary, coulomb, coulomb_velocity) = k
-    tanh, copysign = math.tanh, math.copysign
+    tanh = math.tanh
+    clipped = v_limit != _INF                   # v_limit = inf: v_cmd is v
     delta_fixed = delta_x1 == 0.0 and delta_x2 == 0.0      # (11) is then delta_c
 
     def evaluate(x1: float, x2: float, y_r: float, y_r_dot: float, y_r_ddot: float,
-                 r1: float, r2: float, d1_hat: float, d2_hat: float,
-                 D_hat: float) -> tuple[float, float, float, float, float, float, float,
-                                        float]:
+                 r1: float, r2: float, d1_hat: float, d2_hat: float, D_hat: float,
+                 hysteresis: float = 0.0) -> tuple[float, float, float, float, float, float,
+                                                   float, float]:
         z1 = x1 - y_r - r1                                   # (15)
         alpha1 = -c1 * z1 - ck1 * r1                         # (19)
         z2 = x2 - alpha1 - y_r_dot - r2                      # (15)
@@ -449,9 +469,11 @@ def make_law(k: StepGains) -> tuple[Callable[..., tuple[float, ...]],
                      - delta * psi_sgn(z2 * delta / epsilon, delta0))         # (26), (27)
         if coulomb:                                 # Compensation, not in the paper
             alpha_bar += coulomb * tanh((alpha1 + y_r_dot + r2) / coulomb_velocity)
+        if hysteresis:                              # Compensation, not in the paper
+            alpha_bar -= hysteresis
         v = alpha_bar * v_gain                      # (25), v_form
-        v_cmd = v if -v_limit <= v <= v_limit else copysign(v_limit, v)
-        return v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta
+        return (v, limit(v, v_limit) if clipped else v, alpha_bar, z1, z2, alpha1, alpha1_dot,
+                delta)
 
     def derivatives(x1: float, x2: float, z2: float, r1: float, r2: float, d1_hat: float,
                     d2_hat: float, D_hat: float,
@@ -512,19 +534,13 @@ def command(cfg: ControllerConfig, b0: float, alpha_bar: float) -> tuple[float, 
     the valve, and (14) accounts for both.
     """
     v = alpha_bar * (1.0 / b0 if cfg.v_form == 'inverse_b0' else 1.0)
-    lim = cfg.v_limit
-    return v, (v if -lim <= v <= lim else math.copysign(lim, v))
+    return v, limit(v, cfg.v_limit)
 
 
 def project(cfg: ControllerConfig, d1_hat: float, d2_hat: float,
             D_hat: float) -> tuple[float, float, float]:
-    """Projection of the estimates onto their box (off when the bound is inf)."""
-    m = cfg.adaptation.projection_bound
-    if D_hat < 0.0:
-        D_hat = 0.0
-    if m == _INF:
-        return d1_hat, d2_hat, D_hat
-    return (min(max(d1_hat, -m), m), min(max(d2_hat, -m), m), min(D_hat, m))
+    """Projection of the estimates onto the box of ``cfg`` (:func:`box`)."""
+    return box(d1_hat, d2_hat, D_hat, cfg.adaptation.projection_bound)
 
 
 def margin_of(cfg: ControllerConfig, b0: float, x1: float, x2: float, d1_hat: float,
@@ -537,23 +553,19 @@ def margin_of(cfg: ControllerConfig, b0: float, x1: float, x2: float, d1_hat: fl
         return 1.0
     rb = cfg.robust
     delta = rb.delta_c + rb.delta_x1 * abs(x1) + rb.delta_x2 * abs(x2)
-    r, _ = _region_of(sc, b0, u_M, d1_hat, d2_hat, D_hat + delta)
-    return _margin(r, x1, x2)
+    return _region_of(sc, b0, u_M, d1_hat, d2_hat, D_hat + delta, x1, x2)[2]
 
 
 def _region_of(sc: Saturation, b0: float, u_M: float, d1_hat: float, d2_hat: float,
-               eta_estimate: float) -> tuple[Region, float]:
-    """The region per ``sc.model`` and ``sc.eta``, and the disturbance bound used."""
+               eta_estimate: float, x1: float, x2: float) -> tuple[Region, float, float]:
+    """The region per ``sc.model`` and ``sc.eta``, the disturbance bound used, and the margin
+    of (x1, x2) in it (:func:`~pam_control.core.control.recoverable.margin`, finite for a
+    topic: clipped at -1000, an empty region too; 0 where it is not known)."""
     d1, d2 = (d1_hat, d2_hat) if sc.model == 'estimates' else (sc.d1, sc.d2)
     eta = eta_estimate if sc.eta == 'estimate' else sc.eta_max
-    return region_or_plane(d1, d2, b0, u_M, eta), eta
-
-
-def _margin(r: Region, x1: float, x2: float) -> float:
-    """:func:`~pam_control.core.control.recoverable.margin`, finite for a topic: clipped at -1000
-    (an empty region too), 0 where it is not known."""
+    r = region_or_plane(d1, d2, b0, u_M, eta)
     m = region_margin(r, x1, x2)
-    return m if m > -1000.0 else (0.0 if m != m else -1000.0)
+    return r, eta, (m if m > -1000.0 else (0.0 if m != m else -1000.0))
 
 
 def _non_finite(x1: float, x2: float, y_r: float, y_r_dot: float, y_r_ddot: float,
@@ -687,14 +699,7 @@ class AdaptiveBacksteppingController:
                 u_used = pv if u is None else u
                 delta_u = u_used - pv
             else:
-                # what the valve took from the lead's output, seen through the lead's inverse
-                # (tau_f s + 1) / (tau s + 1) = 1/N + (1 - 1/N) / (tau s + 1): zero when
-                # nothing clips
-                pu = self._pu
-                u_used = pu if u is None else u
-                a = dt / (lead[0] + dt)
-                self._inv += a * (u_used - pu - self._inv)
-                delta_u = (u_used - pu) / lead[2] + (1.0 - 1.0 / lead[2]) * self._inv
+                u_used, delta_u = self._through_lead_inverse(u, dt)
             # forward Euler of (14) and (28) over the last period, then the projection
             r1_dot, r2_dot, d1_dot, d2_dot, D_dot = self._derivatives(
                 px1, px2, pz2, r1, r2, d1_hat, d2_hat, D_hat, delta_u)
@@ -703,21 +708,12 @@ class AdaptiveBacksteppingController:
             d1_hat += dt * d1_dot
             d2_hat += dt * d2_dot
             D_hat += dt * D_dot
-            if D_hat < 0.0:
-                D_hat = 0.0
             pbound = self._pbound
-            if pbound != _INF:
-                d1_hat = min(max(d1_hat, -pbound), pbound)
-                d2_hat = min(max(d2_hat, -pbound), pbound)
-                D_hat = min(D_hat, pbound)
+            if D_hat < 0.0 or pbound != _INF:      # box() can change them: not a no-op call
+                d1_hat, d2_hat, D_hat = box(d1_hat, d2_hat, D_hat, pbound)
         v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta = self._evaluate(
-            x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat)
-        if self._stops:
-            alpha_bar = self._hysteresis(x1, alpha_bar)
-            v = alpha_bar * self.gains.v_gain
-            if lead is None:
-                lim = self.gains.v_limit
-                v_cmd = v if -lim <= v <= lim else math.copysign(lim, v)
+            x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat,
+            self._hysteresis(x1) if self._stops else 0.0)
         # every input enters v (26) with a nonzero weight, and u enters the sum: one test
         # catches a NaN or inf anywhere, before any state is kept
         st = r1 + r2 + d1_hat + d2_hat + D_hat + v + u_used
@@ -728,15 +724,7 @@ class AdaptiveBacksteppingController:
         self.d1_hat, self.d2_hat, self.D_hat = d1_hat, d2_hat, D_hat
         self._prev = (x1, x2, z2, v)
         if lead is not None:
-            # (tau s + 1) / (tau_f s + 1) = N - (N - 1) / (tau_f s + 1), backward Euler; it
-            # starts (and restarts after a gap) at u = v
-            if prev is None:
-                self._lp, self._inv = v, 0.0
-            else:
-                self._lp += dt / (lead[1] + dt) * (v - self._lp)
-            self._pu = u_lead = lead[2] * v - (lead[2] - 1.0) * self._lp
-            lim = self.gains.v_limit
-            v_cmd = u_lead if -lim <= u_lead <= lim else math.copysign(lim, u_lead)
+            v_cmd = self._lead_output(v, dt, prev is None)
         if self._guarded:
             margin, v_cmd = self._guard(x1, x2, u, delta + D_hat, v_cmd)
         else:
@@ -746,19 +734,42 @@ class AdaptiveBacksteppingController:
                                       alpha1, alpha1_dot, d1_hat, d2_hat, D_hat, x1 - y_r,
                                       margin))
 
-    def _hysteresis(self, x1: float, alpha_bar: float) -> float:
-        """(26) less the fitted hysteresis sum_j h_j s_j(x1) (Compensation, not in the paper):
-        the stop operators follow x1's change since the last step (across a gap too: the
-        muscle's hysteresis does not forget)."""
+    def _through_lead_inverse(self, u: float | None, dt: float) -> tuple[float, float]:
+        """(u used, delta_u) with the valve lead on: what the valve took from the lead's
+        output, seen through the lead's inverse (tau_f s + 1) / (tau s + 1) = 1/N + (1 - 1/N)
+        / (tau s + 1): zero when nothing clips."""
+        tau, _, n = self._lead
+        pu = self._pu
+        u_used = pu if u is None else u
+        self._inv += dt / (tau + dt) * (u_used - pu - self._inv)
+        return u_used, (u_used - pu) / n + (1.0 - 1.0 / n) * self._inv
+
+    def _lead_output(self, v: float, dt: float, first: bool) -> float:
+        """v_cmd with the valve lead on: (tau s + 1) / (tau_f s + 1) = N - (N - 1) / (tau_f s
+        + 1) of v, backward Euler, within v_limit; it starts (and restarts after a gap) at
+        u = v."""
+        _, tau_f, n = self._lead
+        if first:
+            self._lp, self._inv = v, 0.0
+        else:
+            self._lp += dt / (tau_f + dt) * (v - self._lp)
+        self._pu = u_lead = n * v - (n - 1.0) * self._lp
+        return limit(u_lead, self.gains.v_limit)
+
+    def _hysteresis(self, x1: float) -> float:
+        """The fitted hysteresis sum_j h_j s_j(x1) that (26) less it compensates (Compensation,
+        not in the paper): the stop operators follow x1's change since the last step (across a
+        gap too: the muscle's hysteresis does not forget)."""
         dx = 0.0 if self._sx1 is None or x1 - x1 != 0.0 else x1 - self._sx1
         self._sx1 = x1
         s = self._s
+        total = 0.0
         for j, (r, h) in enumerate(self._stops):
             e = s[j] + dx
             e = r if e > r else (-r if e < -r else e)
             s[j] = e
-            alpha_bar -= h * e
-        return alpha_bar
+            total += h * e
+        return total
 
     def _guard(self, x1: float, x2: float, u: float | None, eta_estimate: float,
                v_cmd: float) -> tuple[float, float]:
@@ -772,13 +783,9 @@ class AdaptiveBacksteppingController:
         if sc.u_M_observed and u is not None and self._v_sent is not None \
                 and abs(u) < abs(self._v_sent) - 1e-9 * max(1.0, abs(u)) and abs(u) > 0.0:
             self.u_M_known = abs(u)           # the valve saturated at |u|
-        # _region_of, inline (the controller's every step)
-        d1, d2 = (self.d1_hat, self.d2_hat) if sc.model == 'estimates' else (sc.d1, sc.d2)
-        eta = eta_estimate if sc.eta == 'estimate' else sc.eta_max
-        self.region = r = region_or_plane(d1, d2, self.b0, self.u_M_known, eta)
-        margin = region_margin(r, x1, x2)     # _margin, inline
-        if not margin > -1000.0:
-            margin = 0.0 if margin != margin else -1000.0
+        self.region, eta, margin = _region_of(sc, self.b0, self.u_M_known, self.d1_hat,
+                                              self.d2_hat, eta_estimate, x1, x2)
+        r = self.region
         self.filter_active = False
         if sc.remedy == 'filter':
             lim = safe_limit(r, x1, x2, self.b0, eta, sc.keep_margin, sc.gamma)
