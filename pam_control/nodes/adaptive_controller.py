@@ -201,7 +201,7 @@ class AdaptiveController(LifecycleNode):
 
     # -- messages in -------------------------------------------------------------------------
     def _on_applied_stamped(self, msg: JointState) -> None:
-        if not self.loop.paired and self._sub_applied is not None:
+        if not self.loop.applied_input.paired and self._sub_applied is not None:
             self.destroy_subscription(self._sub_applied)    # the plain one is not needed now
             self._entities.remove(self._sub_applied)
             self._sub_applied = None

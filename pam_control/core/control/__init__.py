@@ -7,8 +7,14 @@ What other code imports from its modules, from the package too (core.base.lazy_e
 from pam_control.core.base import lazy_exports
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, {
+    'applied': (
+        'AppliedInput',
+    ),
     'baselines': (
         'PIDConfig', 'PIDController',
+    ),
+    'gaps': (
+        'GapWatch',
     ),
     'batch': (
         'StateBatch',
@@ -18,9 +24,9 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
         'StepResult',
     ),
     'controller': (
-        'Adaptation', 'AdaptiveBacksteppingController', 'command', 'Compensation',
-        'ControllerConfig', 'law', 'make_law', 'margin_of', 'project', 'psi_sgn', 'rates',
-        'Robust', 'SIGNAL_NAMES', 'Signals', 'StepGains',
+        'Adaptation', 'AdaptiveBacksteppingController', 'box', 'command', 'Compensation',
+        'ControllerConfig', 'law', 'limit', 'make_law', 'margin_of', 'project', 'psi_sgn',
+        'rates', 'Robust', 'SIGNAL_NAMES', 'Signals', 'StepGains',
     ),
     'latch': (
         'LatchDetector', 'longest_pinned', 'pinned',

@@ -31,10 +31,12 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 from pam_control.core.base import NS_PER_S, SAME_STEP_NS, Log, PythonLog
+from pam_control.core.control.applied import AppliedInput
 from pam_control.core.control.health import ControllerWindow, controller_health
 from pam_control.core.control.controller import (SIGNAL_NAMES, AdaptiveBacksteppingController,
                                                  ControllerConfig, Signals, margin_of)
 from pam_control.core.errors import NumericalError
+from pam_control.core.control.gaps import GapWatch
 from pam_control.core.control.latch import LatchDetector
 from pam_control.core.control.limits import ReferenceLimiter
 from pam_control.core.config.settings import ControllerNodeSettings
@@ -109,8 +111,39 @@ def matched_reference(windows: Sequence[tuple[list[int], list[Reference]]],
     return None
 
 
-#: steps in a row longer than gap_periods periods that make a new period, not gaps
-_LONG_STEPS = 3
+class ReportWindow:
+    """What the loop counts between two reports (its diagnostics): cleared at each report,
+    but the saturation record, which is the last 1000 commands'."""
+
+    __slots__ = ('rejected', 'clamped', 'offset_max', 'margin_min', 'saturated', 'e', 'e_add',
+                 'outside', 'filtered', 'since', 'next_ns')
+
+    def __init__(self, now: float, lockstep: bool) -> None:
+        self.rejected = 0                     # inputs not used
+        self.clamped = 0                      # steps with the reference clamped to the limits
+        self.offset_max = 0.0                 # largest |clock - stamp| [s]
+        self.margin_min = 1.0                 # the smallest recoverable margin
+        #: whether the valve saturated each of the last 1000 commands
+        self.saturated: deque[bool] = deque(maxlen=1000)
+        #: the tracking error e = x1 - y_r of each step (its RMS and max are taken at the
+        #: report: one append a step is the cheapest record; the last _E_KEPT steps, where
+        #: nothing reports, as offline)
+        self.e: deque[float] = deque(maxlen=_E_KEPT)
+        self.e_add = self.e.append
+        self.outside = 0                      # steps outside the recoverable region
+        self.filtered = 0                     # steps the remedy changed the command
+        self.since = (now, 0)                 # (clock, steps) at the last report
+        #: lockstep: the next whole second of the stamps at which a report is due
+        self.next_ns = NS_PER_S if lockstep else None
+
+    def clear(self, now: float, steps: int, margin_now: float | None) -> None:
+        """A new window (the margin's minimum from the margin now, when there is one)."""
+        self.rejected = self.clamped = self.outside = self.filtered = 0
+        self.offset_max = 0.0
+        if margin_now is not None:
+            self.margin_min = margin_now
+        self.e.clear()
+        self.since = (now, steps)
 
 
 class ControllerLoop:
@@ -142,58 +175,27 @@ class ControllerLoop:
         self.latch = LatchDetector(s.latch_timeout, s.latch_velocity, s.latch_error)
         # reference windows, newest last: (sample times [ns], samples (y_r, y_r_dot, y_r_ddot))
         self.windows: deque[tuple[list[int], list[Reference]]] = deque(maxlen=8)
-        self._u: float | None = None          # the latest plain valve_applied
-        #: wall mode: the commands sent, by the stamp they answer, for pairing the applied ones
-        self._sent: dict[int, float] = {}
-        self._sent_order: deque[int] = deque()
-        #: the levels the valve was last seen to clip at (from paired values) [V]
-        self._clip = (-math.inf, math.inf)
-        self._pair: tuple[float, float] | None = None   # (command, applied): the newest pair
-        #: applied values come stamped: pairs are used (the plain ones are then ignored)
-        self.paired = False
-        self.n_plain = 0                      # plain valve_applied values received
-        self._n_applied = 0
+        #: what the valve applied of our commands: the u of each step
+        self.applied_input = AppliedInput()
         self.steps = 0
         self._pending: deque[tuple[int, Sequence[str], Sequence[float],
                                    Sequence[float]]] = deque()
         self.last_stamp: int | None = None
         self.diverged: str | None = None
-        self.rejected = 0
-        self._rejected_window = 0
-        self.clamped = 0
-        self._sat_window: deque[bool] = deque(maxlen=1000)
+        self.rejected = 0                     # inputs not used, since the start
+        self.clamped = 0                      # steps with dt clamped, since the start
         self._last_warn = -math.inf
         self.last_signals: Signals | None = None
-        self._margin_min = 1.0                # over the report window
-        #: the tracking error e = x1 - y_r of each step of the report window (its RMS and max
-        #: are taken at the report: one append a step is the cheapest record; the last
-        #: _E_KEPT steps, where nothing reports, as offline)
-        self._e_window: deque[float] = deque(maxlen=_E_KEPT)
-        self._e_add = self._e_window.append
-        self._outside = 0                     # steps outside the region, in the window
-        self.outside_total = 0
-        self._filtered = 0                    # steps the remedy changed the command
+        self.outside_total = 0                # steps outside the region, since the start
         self._off_grid_warned = False
         #: the remedy may change the command (the controller says when: filter_active)
         self._remedy = controller is None and cfg.saturation.remedy != 'none'
-        self.period: float | None = None      # the control period, from the stamps (EMA)
-        self._long_steps = 0                   # steps in a row longer than a gap
-        self._hold = 0                        # steps left with delta_u = 0 after a gap
-        self._hold_until = 0.0                # ... and until this time (monotonic)
-        now = clock()
-        self._last_rx = now                   # when the last step ran
-        self._last_js = now                   # when the last joint state arrived
-        self.in_gap = False
-        self._gap_cause = ''                  # what the gap lacks, as logged
-        self.gaps = 0
-        self._gaps_window = 0
-        self._offset_max = 0.0                # largest |clock - stamp| in the window [s]
-        self._report_prev = (now, 0)
-        #: lockstep: the next whole second of the stamps at which a report is due
-        self._next_report_ns = NS_PER_S if lockstep else None
+        #: the period, the input gaps and the hold of u after them
+        self.gap = GapWatch(s, lockstep, self.log, clock)
+        #: what the next report says
+        self.window = ReportWindow(clock(), lockstep)
         #: the reference within the joint's limits
         self.limiter = ReferenceLimiter(s.position_limits, s.velocity_limit)
-        self._clamped_window = 0              # clamped steps in the report window
         self._joint = s.joint
         #: commanding (armed); False: inputs are checked and observed, no step runs
         self.active = True
@@ -215,6 +217,7 @@ class ControllerLoop:
 
     def set_settings(self, s: ControllerNodeSettings) -> None:
         self.settings = s
+        self.gap.settings = s
         la = self.latch
         la.timeout, la.velocity, la.error = s.latch_timeout, s.latch_velocity, s.latch_error
         self.limiter.set(s.position_limits, s.velocity_limit)
@@ -240,7 +243,7 @@ class ControllerLoop:
         command: the node refuses to deactivate there."""
         self.active = False
         self._pending.clear()
-        self._sat_window.clear()        # what the valve did of our commands: none now
+        self.window.saturated.clear()   # what the valve did of our commands: none now
         ns = self.last_stamp or 0
         self.log.info(f'disarmed: safe voltage {self.settings.safe_voltage} V, then no command '
                       'until armed again; estimates kept')
@@ -249,16 +252,10 @@ class ControllerLoop:
 
     def _resume(self) -> None:
         self.ctrl.resume()
-        self.in_gap = False
-        now = self._clock()
-        self._last_rx = now
-        g = self.settings.gap_periods
-        self._hold = int(math.ceil(g))
-        if not self.lockstep and self.period is not None:
-            self._hold_until = now + 2.0 * g * self.period
+        self.gap.resume()
         if self.lockstep:
             # the applied values that came while not stepping answer no step of ours
-            self._n_applied = self.steps
+            self.applied_input.n = self.steps
 
     def unsafe(self) -> str | None:
         """Why resuming now would not be safe, or None: judged on the newest joint state,
@@ -267,7 +264,7 @@ class ControllerLoop:
         obs = self.observed
         if obs is None:
             return 'no valid joint state since the latch: the state is not known'
-        if not self.lockstep and self._clock() - self._last_js > s.stale_timeout:
+        if not self.lockstep and self._clock() - self.gap.last_js > s.stale_timeout:
             return f'no joint state for more than {s.stale_timeout} s: the state is not known'
         _, x1, x2 = obs
         if abs(x1) >= s.state_bound or abs(x2) >= s.state_bound:
@@ -321,7 +318,7 @@ class ControllerLoop:
             c.reset()
         self.diverged = None
         la.latched, la.since = False, None
-        self._outside = 0
+        self.window.outside = 0
         self.resets += 1
         self._resume()
         msg = (f'reset: cleared "{what}"; resuming with r1 = r2 = 0 and '
@@ -420,53 +417,36 @@ class ControllerLoop:
 
     def applied(self, u: float) -> tuple[StepResult, ...]:
         """A plain valve_applied value [V]. Lockstep: the steps it completes."""
-        self.n_plain += 1
-        if self.n_plain == 2000 and not self.lockstep:
+        a = self.applied_input
+        if not a.plain(u):
+            self.reject('non-finite valve_applied')
+        if a.n_plain == 2000 and not self.lockstep:
             self.log.warn(
                 'valve_applied comes without valve_applied_stamped: delta_u of (14) pairs each '
                 'applied value with the last command, which the valve may not have applied yet '
                 '(a driver should publish the stamped one: docs/nodes.md, valve-driver '
                 'contract)')
-        if math.isfinite(u):
-            self._u = u
-        else:
-            self.reject('non-finite valve_applied')
-        self._n_applied += 1
         return self._drain() if self.lockstep else _NONE
 
     def applied_stamped(self, stamp_ns: int, effort: Sequence[float]) -> None:
         """Wall mode: the valve's applied voltage (the one value of ``effort``) and the stamp
-        of the command it answers. Paired with that command, it says whether the valve
-        saturated and at which level; from the first one on, the plain values are not used."""
-        if not self.paired:
-            self.paired = True
-            self._u = None
-        v = self._sent.get(stamp_ns)
-        if v is None or len(effort) != 1:
-            return            # the safe voltage, or not a command of ours (or forgotten)
-        u = effort[0]
-        if not math.isfinite(u):
+        of the command it answers (:meth:`AppliedInput.stamped`): from the first one on, the
+        plain values are not used."""
+        try:
+            saturated = self.applied_input.stamped(stamp_ns, effort)
+        except ValueError:
             self.reject('non-finite valve_applied_stamped')
             return
-        tol = 1e-9 * max(1.0, abs(u))
-        lo, hi = self._clip
-        if u < v - tol:
-            hi = u                        # the valve applied less: it clips from above at u
-        elif u > v + tol:
-            lo = u
-        else:                             # applied as asked: no clip within |v|
-            hi, lo = max(hi, v), min(lo, v)
-        self._clip = (lo, hi)
-        self._pair = (v, u)
-        if self.active:     # disarmed, the valve applies the safe voltage: not a saturation
-            self._sat_window.append(abs(u - v) > tol)
+        # disarmed, the valve applies the safe voltage: not a saturation
+        if saturated is not None and self.active:
+            self.window.saturated.append(saturated)
 
     def joint_state(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
                     velocities: Sequence[float], now_ns: int = 0) -> tuple[StepResult, ...]:
         """A joint state (``now_ns``: this machine's ROS time, for its age; wall mode). Returns
         the steps it runs: one in wall mode (none if the input is not used), in lockstep those
         whose reference and applied input are here."""
-        self._last_js = self._clock()
+        self.gap.last_js = self._clock()
         if not self.active:
             self._observe(stamp_ns, names, positions, velocities)
             return _NONE
@@ -474,11 +454,8 @@ class ControllerLoop:
             self._pending.append((stamp_ns, names, positions, velocities))
             return self._drain()
         ref = held_reference(self.windows, stamp_ns)
-        if self.paired:
-            u = None if self.last_signals is None else \
-                min(max(self.last_signals.v_cmd, self._clip[0]), self._clip[1])
-        else:
-            u = self._u
+        last = self.last_signals
+        u = self.applied_input.of_wall_step(None if last is None else last.v_cmd)
         r = self._process(stamp_ns, names, positions, velocities, now_ns, ref, u)
         return _NONE if r is None else (r,)
 
@@ -489,7 +466,7 @@ class ControllerLoop:
             ns, names, positions, velocities = self._pending[0]
             # the plant publishes one valve_applied per step, before joint_states: step k needs
             # the (k+1)-th, which carries the u of the last period
-            if self._n_applied <= self.steps and not self.from_command:
+            if self.applied_input.n <= self.steps and not self.from_command:
                 break
             ref = matched_reference(self.windows, ns)
             if ref is None:
@@ -511,7 +488,7 @@ class ControllerLoop:
                     break
                 ref = held_reference(w, ns)
             self._pending.popleft()
-            r = self._process(ns, names, positions, velocities, 0, ref, self._u)
+            r = self._process(ns, names, positions, velocities, 0, ref, self.applied_input.u)
             if r is not None:
                 out.append(r)
         return tuple(out)
@@ -538,8 +515,9 @@ class ControllerLoop:
         if not self.lockstep:
             # sim time moves only when the loop moves: a lockstep sample cannot be stale
             age = now_ns - ns
-            if abs(age) > self._offset_max * 1e9:
-                self._offset_max = abs(age) * 1e-9
+            w = self.window
+            if abs(age) > w.offset_max * 1e9:
+                w.offset_max = abs(age) * 1e-9
             if age > self.settings.stale_timeout * 1e9:
                 self.reject(f'stale joint_states ({age * 1e-9:.3f} s old)')
                 return None
@@ -557,45 +535,32 @@ class ControllerLoop:
         What the node runs after its checks, and the simulator at every sample."""
         s = self.settings
         lockstep = self.lockstep
+        g = self.gap
         if lockstep:
             now = 0.0           # gaps are watched, and held, in wall time: wall mode only
             flagged = False
         else:
             now = self._clock()
-            flagged = self.in_gap               # watch_gap saw this gap while it lasted
-            if flagged:
-                self.in_gap = False
-                self.log.info(f'inputs back after {now - self._last_rx:.3f} s; resuming with '
-                              'r1, r2 and the estimates of before the gap')
-            self._last_rx = now
+            flagged = g.back(now)
         last = self.last_stamp
         if last is None:
             dt = 0.0
         else:
-            dt = (ns - last) * 1e-9
-            p = self.period
-            gap = p is not None and dt > s.gap_periods * p
-            if gap:
-                gap, p = self._long_step(dt, p)
-            elif self._long_steps:
-                self._long_steps = 0
-            if gap:
-                dt = self._after_gap(p, now, dt, flagged)
-            else:
-                self.period = dt if p is None else 0.99 * p + 0.01 * dt
-                if dt < s.dt_min or dt > s.dt_max:
-                    self.clamped += 1
-                    dt = min(max(dt, s.dt_min), s.dt_max)
+            dt, after_gap = g.dt((ns - last) * 1e-9, now, flagged)
+            if after_gap:
+                self.ctrl.resume()      # no Euler step of (14), (28) across the gap
+            elif dt < s.dt_min or dt > s.dt_max:
+                self.clamped += 1
+                dt = min(max(dt, s.dt_min), s.dt_max)
         self.last_stamp = ns
-        nxt = self._next_report_ns
+        w = self.window
+        nxt = w.next_ns
         due = nxt is not None and ns >= nxt
         if due:
-            self._next_report_ns = (ns // NS_PER_S + 1) * NS_PER_S
+            w.next_ns = (ns // NS_PER_S + 1) * NS_PER_S
         self.steps += 1
-        if self.from_command:
-            u = self._u_of_command()
-        if self._hold or self._hold_until:
-            u = self._held(now, u)
+        if self.from_command or g.hold or g.hold_until:
+            u = self._applied_u(now, u)
         if self.diverged is not None:
             self.observed = (ns, x1, x2)
             return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
@@ -620,61 +585,50 @@ class ControllerLoop:
                 self.diverge(why)
                 return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
         if m < 1.0:                          # only with a known u_M (1: not computed)
-            if m < self._margin_min:
-                self._margin_min = m
+            if m < w.margin_min:
+                w.margin_min = m
             if m < 0.0:
                 self._left_region(m, x1, x2)
                 if self.diverged is not None:
                     return self._sent_as(_new_result(StepResult,
                                                      (s.safe_voltage, None, ns, due)))
         if self._remedy and self.ctrl.filter_active:
-            self._filtered += 1
+            w.filtered += 1
         last_sig = self.last_signals
         if last_sig is not None:
-            if u is not None and not self.paired:
+            if u is not None and not self.applied_input.paired:
                 # lockstep, or a driver without stamps: u answers the last step's command
                 au = abs(u)
-                self._sat_window.append(abs(u - last_sig[_V_CMD]) > 1e-9 * (au if au > 1.0
+                w.saturated.append(abs(u - last_sig[_V_CMD]) > 1e-9 * (au if au > 1.0
                                                                             else 1.0))
             la = self.latch
             # a moving joint cannot be pinned: only a still one (or a stretch to end) is checked
             if la.timeout > 0.0 and (abs(x2) < la.velocity or la.since is not None):
                 self._watch_latch(ns, x1, x2, sig, last_sig, u)
         self.last_signals = sig
-        self._e_add(sig[_E])
+        w.e_add(sig[_E])
         # a latch that engaged here with its safe_voltage action acts from the next step on
         r = _new_result(StepResult, (sig[_V_CMD], sig, ns, due))
         return r if lockstep else self._sent_as(r)
 
-    def _long_step(self, dt: float, p: float) -> tuple[bool, float | None]:
-        """A step longer than gap_periods: a gap, unless it is the third in a row. Returns
-        (a gap, the period learnt: None to learn it again)."""
-        self._long_steps += 1
-        if self._long_steps < _LONG_STEPS:
-            return True, p
-        # a gap is one long step and then the period again; long steps in a row are a period
-        # longer than the one learnt (from two samples of a burst, or the plant slowed down):
-        # learnt again from them, not counted as gaps
-        self.log.info(f'the control period is {1e3 * dt:.3g} ms, not the {1e3 * p:.3g} ms '
-                      'learnt before: learnt again')
-        self._long_steps = 0
-        return False, None
+    def _applied_u(self, now: float, u: float | None) -> float | None:
+        """The u of this step where it is not the valve_applied value received (step_sample
+        asks only then; the controller reads None as u = v, delta_u = 0):
 
-    def _u_of_command(self) -> float | None:
-        """node.applied_input command (no valve_applied): u is the last command, saturated
-        by the u_M the controller knows."""
-        last_sig = self.last_signals
-        if last_sig is None:
+        - node.applied_input command (no valve_applied): the last command, saturated by the
+          u_M the controller knows;
+        - after a resume: unknown until the valve shows our commands.
+        """
+        if self.from_command:
+            last_sig = self.last_signals
+            if last_sig is None:
+                u = None
+            else:
+                c, b = last_sig[_V_CMD], self._u_M
+                u = b if c > b else (-b if c < -b else c)
+        g = self.gap
+        if (g.hold or g.hold_until) and g.held(now):
             return None
-        u, b = last_sig[_V_CMD], self._u_M
-        return b if u > b else (-b if u < -b else u)
-
-    def _held(self, now: float, u: float | None) -> float | None:
-        """After a resume: u unknown (delta_u = 0) until the valve shows our commands."""
-        if now < self._hold_until or self._hold:
-            self._hold = max(self._hold - 1, 0)
-            return None
-        self._hold_until = 0.0
         return u
 
     def _clamped(self, y: float, yd: float, ydd: float) -> tuple[float, float, float]:
@@ -682,7 +636,7 @@ class ControllerLoop:
         excursion)."""
         lim = self.limiter
         y, yd, ydd = lim.apply(y, yd, ydd)
-        self._clamped_window += 1
+        self.window.clamped += 1
         if lim.new_excursion:
             self.log.warn(f'reference clamped: {lim.last_why} (excursion {lim.excursions}; '
                           'node.position_limits, node.velocity_limit)')
@@ -693,8 +647,8 @@ class ControllerLoop:
         """The end-stop latch on a still joint: a command and what the valve applied of it (the
         newest pair in wall mode, or u and the last step's command)."""
         la = self.latch
-        cmd, app = (self._pair if self.paired and self._pair is not None
-                    else (last_sig.v_cmd, u))
+        a = self.applied_input
+        cmd, app = (a.pair if a.paired and a.pair is not None else (last_sig.v_cmd, u))
         was = la.latched
         if la.update(ns * 1e-9, x2, sig.e, cmd, app, self.cfg.v_limit):
             self._latched(x1, x2, sig.e, cmd, app)
@@ -702,70 +656,20 @@ class ControllerLoop:
             self.log.info(f'end-stop latch cleared: the joint moves or the valve is no longer '
                           f'saturated (x1={x1:.4g}, x2={x2:.4g})')
 
-    def _after_gap(self, period: float, now: float, gap: float, flagged: bool) -> float:
-        """Bumpless recovery after a gap of ``gap`` seconds in the stamps: no Euler step of
-        (14), (28) across it, and no delta_u of the safe voltage the plant applied meanwhile.
-        A gap that watch_gap did not see (this process was stalled itself) is counted and
-        logged here. Returns the dt of the step."""
-        if not flagged:
-            self.gaps += 1
-            self._gaps_window += 1
-            self.log.warn(f'input gap: joint_states stamps {gap:.3f} s apart (this process, or '
-                          'what feeds it, stalled); resuming with r1, r2 and the estimates of '
-                          'before the gap')
-        self.ctrl.resume()
-        # delta_u = 0 for gap_periods steps and twice that in time: samples queued during the
-        # gap come in a burst, and the plant applies our commands (and valve_applied shows
-        # them) only once fresh ones reach it
-        g = self.settings.gap_periods
-        self._hold = int(math.ceil(g))
-        if not self.lockstep:
-            self._hold_until = now + 2.0 * g * period
-        return period
-
     def _sent_as(self, r: StepResult) -> StepResult:
         """Wall mode: the command is remembered by its stamp, to pair the applied values."""
-        if not self.lockstep:              # a second's worth
-            ns = r.stamp_ns
-            self._sent[ns] = r.command
-            self._sent_order.append(ns)
-            if len(self._sent_order) > 1000:
-                self._sent.pop(self._sent_order.popleft(), None)
+        if not self.lockstep:
+            self.applied_input.sent(r.stamp_ns, r.command)
         return r
 
     def watch_gap(self) -> None:
-        """Wall mode, called often (100 Hz): the start of an input gap is logged when it
-        starts, not after. A gap that started without joint states (the plant stalled too)
-        and goes on once they arrive again lacks the reference: said once, not counted again."""
-        if self.period is None:
-            return
-        if self.in_gap:
-            if self._gap_cause == 'no joint_states':
-                cause = self.missing()
-                if cause != self._gap_cause:
-                    self._gap_cause = cause
-                    self.log.warn(f'input gap goes on: {cause}')
-            return
-        quiet = self._clock() - self._last_rx
-        if quiet > max(self.settings.gap_periods * self.period, 0.02):
-            self.in_gap = True
-            self.gaps += 1
-            self._gaps_window += 1
-            self._gap_cause = cause = self.missing()
-            self.log.warn(f'input gap: {cause} for {quiet:.3f} s (last step at stamp '
-                          f"{(self.last_stamp or 0) * 1e-9:.3f} s); the plant's watchdog will "
-                          'apply its safe voltage')
-
-    def missing(self) -> str:
-        """What a gap lacks: the joint states, or (they arrive, no step runs) the reference."""
-        fresh = self._clock() - self._last_js < max(self.settings.gap_periods
-                                                    * (self.period or 0.0), 0.02)
-        return 'no current reference (joint_states arrive)' if fresh else 'no joint_states'
+        """Wall mode, called often (100 Hz): :meth:`GapWatch.watch`."""
+        self.gap.watch(self.last_stamp)
 
     def reject(self, why: str) -> None:
         """An input not used: counted, and logged at most once a second."""
         self.rejected += 1
-        self._rejected_window += 1
+        self.window.rejected += 1
         now = self._clock()
         if now - self._last_warn > 1.0:
             self._last_warn = now
@@ -782,7 +686,8 @@ class ControllerLoop:
     def _left_region(self, m: float, x1: float, x2: float) -> None:
         """A step outside the recoverable region (margin < 0): logged once per report window,
         counted every step."""
-        if not self._outside:
+        w = self.window
+        if not w.outside:
             c = self.ctrl
             r = c.region
             why = (f'state left the recoverable region of (48) (margin {m:.3g}, |w x| with w = '
@@ -795,7 +700,7 @@ class ControllerLoop:
                 self.diverge(why)
             else:
                 self.log.error(why)
-        self._outside += 1
+        w.outside += 1
         self.outside_total += 1
 
     def _latched(self, x1: float, x2: float, e: float, v_cmd: float, u: float | None) -> None:
@@ -818,25 +723,24 @@ class ControllerLoop:
         if self.steps:
             self.save_state()
         now = self._clock()
-        t0, n0 = self._report_prev
+        w = self.window
+        t0, n0 = w.since
         rate = (self.steps - n0) / max(now - t0, 1e-9)
-        self._report_prev = (now, self.steps)
         a = self.cfg.adaptation
         c = self.ctrl
         drift = max(abs(c.d1_hat - a.d10), abs(c.d2_hat - a.d20), abs(c.D_hat - a.D0))
-        sat_frac = sum(self._sat_window) / len(self._sat_window) if self._sat_window else 0.0
-        ew = self._e_window
+        sat_frac = sum(w.saturated) / len(w.saturated) if w.saturated else 0.0
+        ew = w.e
         e_rms = math.sqrt(math.fsum(e * e for e in ew) / len(ew)) if ew else 0.0
         e_max = max(map(abs, ew)) if ew else 0.0
         last = self.last_signals
         margin_now = last.margin if last is not None else 1.0
-        m_min = self._margin_min if self.steps != n0 else margin_now
+        m_min = w.margin_min if self.steps != n0 else margin_now
         level, message = controller_health(ControllerWindow(
             diverged=self.diverged, latched=self.latch.latched, margin_min=m_min,
-            active=self.active, clamped_window=self._clamped_window,
-            gap=(f'{self.missing()} for {now - self._last_rx:.2f} s' if self.in_gap else None),
-            rejected_window=self._rejected_window, offset_max=self._offset_max,
-            gaps_window=self._gaps_window, drift=drift, stepped=self.steps != n0,
+            active=self.active, clamped_window=w.clamped, gap=self.gap.open_gap(now),
+            rejected_window=w.rejected, offset_max=w.offset_max,
+            gaps_window=self.gap.window, drift=drift, stepped=self.steps != n0,
             tracking_rms=e_rms), self.settings)
         region = getattr(c, 'region', None)
         values: list[tuple[str, Any]] = [
@@ -846,13 +750,13 @@ class ControllerLoop:
             ('steps_outside_region', self.outside_total),
             ('u_M_known', f'{getattr(c, "u_M_known", math.inf):.6g}'),
             ('remedy', self.cfg.saturation.remedy),
-            ('remedy_active_steps', self._filtered),
+            ('remedy_active_steps', w.filtered),
             ('loop_rate_hz', f'{rate:.1f}'), ('steps', self.steps),
             ('tracking_rms', f'{e_rms:.4g}'), ('tracking_max', f'{e_max:.4g}'),
             ('saturation_fraction', f'{sat_frac:.3f}'), ('rejected_inputs', self.rejected),
-            ('rejected_inputs_window', self._rejected_window), ('input_gaps', self.gaps),
-            ('input_gaps_window', self._gaps_window),
-            ('stamp_offset_max_ms', f'{1e3 * self._offset_max:.3f}'),
+            ('rejected_inputs_window', w.rejected), ('input_gaps', self.gap.count),
+            ('input_gaps_window', self.gap.window),
+            ('stamp_offset_max_ms', f'{1e3 * w.offset_max:.3f}'),
             ('dt_clamped', self.clamped), ('estimate_drift', f'{drift:.4g}'),
             ('d1_hat', f'{c.d1_hat:.6g}'), ('d2_hat', f'{c.d2_hat:.6g}'),
             ('D_hat', f'{c.D_hat:.6g}'), ('diverged', self.diverged or 'no'),
@@ -860,13 +764,8 @@ class ControllerLoop:
             ('latch_events', self.latch.events), ('active', 'yes' if self.active else 'no'),
             ('resets', self.resets),
             ('reference_clamped_steps', self.limiter.clamped),
-            ('reference_clamped_window', self._clamped_window),
+            ('reference_clamped_window', w.clamped),
             ('reference_excursions', self.limiter.excursions)]
-        self._rejected_window = self._gaps_window = self._clamped_window = 0
-        self._offset_max = 0.0
-        if last is not None:
-            self._margin_min = margin_now
-        self._outside = 0
-        self._filtered = 0
-        ew.clear()
+        w.clear(now, self.steps, margin_now if last is not None else None)
+        self.gap.window = 0
         return level, message, [(k, str(v)) for k, v in values]

@@ -66,7 +66,7 @@ def test_rearm_is_bumpless_no_integration_across_the_pause_and_delta_u_zero():
     assert s.delta_u == 0.0
     assert abs(s.r2) <= 2 * max(abs(before.r2), 1e-9) and abs(s.v) <= 2 * abs(before.v) + 1e-9
     assert (s.d1_hat, s.d2_hat) == pytest.approx((before.d1_hat, before.d2_hat), abs=1e-3)
-    assert loop.gaps == 0                                     # a pause is not an input gap
+    assert loop.gap.count == 0                                     # a pause is not an input gap
 
 
 def test_lockstep_rearm_does_not_wait_for_applied_values_of_the_pause():

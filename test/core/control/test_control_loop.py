@@ -120,13 +120,14 @@ def test_a_gap_resumes_bumplessly_and_holds_delta_u():
     est = (loop.ctrl.d1_hat, loop.ctrl.d2_hat, loop.ctrl.D_hat)
     clock.t += 0.05
     loop.watch_gap()
-    assert loop.in_gap and loop.gaps == 1 and 'input gap: no joint_states' in log.lines[-1][1]
+    assert loop.gap.in_gap and loop.gap.count == 1
+    assert 'input gap: no joint_states' in log.lines[-1][1]
     loop.reference(window(60 * MS, n=40))
     (r,) = loop.joint_state(60 * MS, [JOINT], [0.01], [0.0], 60 * MS)
     # no Euler step across the gap: the estimates are those of before it; delta_u = 0
     assert (r.signals.d1_hat, r.signals.d2_hat, r.signals.D_hat) == est
     assert r.signals.delta_u == 0.0
-    assert not loop.in_gap and 'inputs back' in log.lines[-1][1]
+    assert not loop.gap.in_gap and 'inputs back' in log.lines[-1][1]
     # and delta_u = 0 for gap_periods steps after it, whatever u says
     for k in range(61, 66):
         (r,) = loop.joint_state(k * MS, [JOINT], [0.01], [0.0], k * MS)
@@ -146,7 +147,7 @@ def test_a_gap_of_the_reference_is_named_as_such_even_when_it_starts_with_the_pl
         js(loop, k * MS)
         loop.watch_gap()
     gaps = [m for _, m in log.lines if 'input gap' in m]
-    assert loop.gaps == 1 and len(gaps) == 1, gaps
+    assert loop.gap.count == 1 and len(gaps) == 1, gaps
     assert gaps[0].startswith('input gap: no current reference (joint_states arrive)')
 
     # the plant stalls when the gap starts (no joint states either), then comes back
@@ -164,7 +165,7 @@ def test_a_gap_of_the_reference_is_named_as_such_even_when_it_starts_with_the_pl
         js(loop, k * MS)
         loop.watch_gap()
     gaps = [m for _, m in log.lines if 'input gap' in m]
-    assert loop.gaps == 1, gaps
+    assert loop.gap.count == 1, gaps
     assert gaps[-1] == 'input gap goes on: no current reference (joint_states arrive)', gaps
     assert len(gaps) == 2
 
@@ -179,10 +180,10 @@ def test_a_gap_this_process_did_not_watch_is_counted_and_logged_at_the_step():
     loop.reference(window(510 * MS, n=40))
     clock.t += 0.5
     (r,) = js(loop, 510 * MS)
-    assert loop.gaps == 1 and r.signals.delta_u == 0.0
+    assert loop.gap.count == 1 and r.signals.delta_u == 0.0
     assert 'input gap' in log.lines[-1][1] and 'resuming with r1, r2' in log.lines[-1][1]
     loop.watch_gap()                    # the step ran just now: no second count
-    assert loop.gaps == 1
+    assert loop.gap.count == 1
 
 
 def test_dt_is_clamped():
@@ -294,6 +295,6 @@ def test_a_period_learnt_from_two_samples_in_a_burst_is_learnt_again():
     for ns in stamps:
         clock.t = ns * 1e-9
         js(loop, ns, x1=0.001)
-    assert loop.gaps <= 2, loop.gaps
-    assert loop.period == pytest.approx(0.005, rel=0.05), loop.period
+    assert loop.gap.count <= 2, loop.gap.count
+    assert loop.gap.period == pytest.approx(0.005, rel=0.05), loop.gap.period
     assert any('period' in m for _, m in log.lines), log.lines

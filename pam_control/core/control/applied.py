@@ -1,0 +1,96 @@
+"""What the valve applied of the controller's commands: the u of (14), as the loop hears it.
+
+Two ways in, one record of them:
+
+- plain ``valve_applied`` values: the latest is u (lockstep: one per step, in order);
+- wall mode, ``valve_applied_stamped``: each applied value carries the stamp of the command it
+  answers, so it is paired with that command. The pair says whether the valve saturated it and
+  at which levels the valve clips; from the first stamped value on, the plain ones are not used
+  and u of a step is the last command within those levels.
+
+ROS-free: :class:`~pam_control.core.control.control_loop.ControllerLoop` holds one and does the
+logging and the counting of what is refused.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+
+#: the commands remembered for pairing (a second's worth at 1 kHz)
+SENT_KEPT = 1000
+
+
+class AppliedInput:
+    """The applied input u of the loop's steps (see the module's docstring)."""
+
+    __slots__ = ('u', 'paired', 'n_plain', 'n', 'clip', 'pair', '_sent', '_order')
+
+    def __init__(self) -> None:
+        self.u: float | None = None           # the latest plain valve_applied
+        #: applied values come stamped: pairs are used (the plain ones are then ignored)
+        self.paired = False
+        self.n_plain = 0                      # plain valve_applied values received
+        self.n = 0                            # ... counted for lockstep's one per step
+        #: the levels the valve was last seen to clip at (from paired values) [V]
+        self.clip = (-math.inf, math.inf)
+        self.pair: tuple[float, float] | None = None   # (command, applied): the newest pair
+        self._sent: dict[int, float] = {}     # the commands sent, by the stamp they answer
+        self._order: deque[int] = deque()
+
+    def plain(self, u: float) -> bool:
+        """A plain valve_applied value [V]; False (and u kept) when it is not finite."""
+        self.n_plain += 1
+        self.n += 1
+        if u - u != 0.0:
+            return False
+        self.u = u
+        return True
+
+    def sent(self, stamp_ns: int, command: float) -> None:
+        """Wall mode: a command sent, remembered by its stamp to pair the applied values."""
+        self._sent[stamp_ns] = command
+        order = self._order
+        order.append(stamp_ns)
+        if len(order) > SENT_KEPT:
+            self._sent.pop(order.popleft(), None)
+
+    def stamped(self, stamp_ns: int, effort: Sequence[float]) -> bool | None:
+        """Wall mode: the applied voltage (the one value of ``effort``) of the command sent at
+        ``stamp_ns``. Returns whether the valve saturated that command; None when it answers no
+        command of ours (the safe voltage, or one forgotten).
+
+        Raises:
+            ValueError: the applied value is not finite.
+        """
+        if not self.paired:
+            self.paired = True
+            self.u = None
+        v = self._sent.get(stamp_ns)
+        if v is None or len(effort) != 1:
+            return None
+        u = effort[0]
+        if u - u != 0.0:
+            raise ValueError(f'non-finite applied value {u!r}')
+        tol = 1e-9 * max(1.0, abs(u))
+        lo, hi = self.clip
+        if u < v - tol:
+            hi = u                        # the valve applied less: it clips from above at u
+        elif u > v + tol:
+            lo = u
+        else:                             # applied as asked: no clip within |v|
+            hi, lo = max(hi, v), min(lo, v)
+        self.clip = (lo, hi)
+        self.pair = (v, u)
+        return abs(u - v) > tol
+
+    def of_wall_step(self, last_command: float | None) -> float | None:
+        """The u of a wall-mode step: paired, the last command within the levels the valve
+        clips at (None before the first command); else the latest plain value."""
+        if not self.paired:
+            return self.u
+        if last_command is None:
+            return None
+        lo, hi = self.clip
+        return min(max(last_command, lo), hi)
