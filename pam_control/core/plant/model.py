@@ -24,9 +24,10 @@ force map. :class:`LinearPlant` is (48).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol, Union
+from typing import Any, NamedTuple, Protocol, Union
 
 import numpy as np
 
@@ -253,31 +254,77 @@ def _noise(cfg: NoiseDisturbance) -> Disturbance:
     return w
 
 
+#: each term's formula of t, x1 and x2, written once, and the constants it reads from its
+#: configuration: :func:`make_disturbance` compiles their sum into eta, and the plants compile
+#: it into their derivative (the integrator's four stages a step then make no call for it)
+_TERMS: dict[type, tuple[str, tuple[tuple[str, str], ...]]] = {
+    PaperCase1Disturbance: ('A * sin(x1 + x2) * cos(t)', (('A', 'amplitude'),)),
+    PaperCase2Disturbance: ('A * sin(x2)', (('A', 'amplitude'),)),
+    ConstantDisturbance: ('A', (('A', 'amplitude'),)),
+    SineDisturbance: ('A * sin(w * t + ph)', (('A', 'amplitude'), ('w', 'omega'),
+                                               ('ph', 'phase'))),
+}
+
+
+class Compiled(NamedTuple):
+    """A disturbance as a Python expression of t, x1, x2 and the names it reads."""
+
+    expression: str
+    namespace: dict[str, Any]
+
+
+def compiled(name: str, args: str, body: str, namespace: dict[str, Any]) -> Callable[..., Any]:
+    """The function ``name(args)`` of ``body`` (its lines, with their indentation), compiled
+    with ``namespace`` as its globals: the hot paths' code built once from formulas written
+    once."""
+    ns = dict(namespace)
+    exec(compile(f'def {name}({args}):\n{body}\n', f'<pam_control {name}>', 'exec'), ns)
+    return ns[name]
+
+
+def disturbance_terms(terms: tuple[DisturbanceConfig, ...]) -> Compiled | None:
+    """The sum of the configured terms as one expression (None: no term). A noise term is a
+    call of its generator; the others are their formulas with their constants."""
+    if not terms:
+        return None
+    parts: list[str] = []
+    ns: dict[str, Any] = {'sin': math.sin, 'cos': math.cos}
+    for i, c in enumerate(terms):
+        if isinstance(c, NoiseDisturbance):
+            ns[f'noise_{i}'] = _noise(c)
+            parts.append(f'noise_{i}(t, x1, x2)')
+            continue
+        expr, consts = _TERMS[type(c)]
+        for sym, field in consts:
+            ns[f'{sym}_{i}'] = float(getattr(c, field))
+            expr = re.sub(rf'\b{sym}\b', f'{sym}_{i}', expr)
+        parts.append(expr)
+    return Compiled(' + '.join(f'({p})' for p in parts), ns)
+
+
 def make_disturbance(terms: tuple[DisturbanceConfig, ...]) -> Disturbance | None:
     """Build eta(t, x1, x2) (or vartheta) as the sum of the configured terms.
 
     Returns:
-        The function, or None when there is no term (the plant then skips the call).
+        The function, or None when there is no term (the plant then skips it).
     """
-    parts: list[Disturbance] = []
-    sin, cos = math.sin, math.cos      # locals of the lambdas: called 4 times per RK4 step
-    for c in terms:
-        A = c.amplitude
-        if isinstance(c, PaperCase1Disturbance):
-            parts.append(lambda t, x1, x2, A=A: A * sin(x1 + x2) * cos(t))
-        elif isinstance(c, PaperCase2Disturbance):
-            parts.append(lambda t, x1, x2, A=A: A * sin(x2))
-        elif isinstance(c, ConstantDisturbance):
-            parts.append(lambda t, x1, x2, A=A: A)
-        elif isinstance(c, SineDisturbance):
-            parts.append(lambda t, x1, x2, A=A, w=c.omega, ph=c.phase: A * sin(w * t + ph))
-        else:
-            parts.append(_noise(c))
-    if not parts:
+    d = disturbance_terms(terms)
+    if d is None:
         return None
-    if len(parts) == 1:
-        return parts[0]
-    return lambda t, x1, x2: sum(f(t, x1, x2) for f in parts)
+    eta = compiled('eta', 't, x1, x2', f'    return {d.expression}', d.namespace)
+    eta.compiled = d                   # type: ignore[attr-defined]  # for the plants
+    return eta
+
+
+def _with(disturbance: Disturbance | None) -> tuple[str, dict[str, Any]]:
+    """`` + (eta)`` for a derivative's source and the names it reads ('' and {} without one;
+    a disturbance not made by :func:`make_disturbance` is called)."""
+    if disturbance is None:
+        return '', {}
+    d = getattr(disturbance, 'compiled', None)
+    if d is None:
+        return ' + eta(t, x1, x2)', {'eta': disturbance}
+    return f' + ({d.expression})', d.namespace
 
 
 # ---------------------------------------------------------------------------------------------
@@ -317,15 +364,11 @@ class LinearPlant:
         return self._deriv(t, x1, x2, u)
 
     def _make_deriv(self) -> Callable[[float, float, float, float], tuple[float, float]]:
-        # the integrator's hot path: (48) with its coefficients as locals
-        d1, d2, b0, eta = self.d1, self.d2, self.b0, self.eta
-        if eta is None:
-            def deriv(t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
-                return x2, d1 * x1 + d2 * x2 + b0 * u
-        else:
-            def deriv(t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
-                return x2, d1 * x1 + d2 * x2 + b0 * u + eta(t, x1, x2)
-        return deriv
+        # the integrator's hot path: (48) with its coefficients and eta's formula compiled in
+        eta, ns = _with(self.eta)
+        return compiled('deriv', 't, x1, x2, u',
+                        f'    return x2, d1 * x1 + d2 * x2 + b0 * u{eta}',
+                        {**ns, 'd1': self.d1, 'd2': self.d2, 'b0': self.b0})
 
     def constrain(self, x1: float, x2: float) -> tuple[float, float]:
         """The linear model has no end stops."""
@@ -340,6 +383,23 @@ class LinearPlant:
 #: ``hysteresis_strain``: the loop's branches are then piecewise-linear approximations of a
 #: smooth curve
 HYSTERESIS_ELEMENTS = 8
+
+
+#: (4) with :meth:`PhysicalPlant.forces` inline, every constant a name of the compiled
+#: function's globals, and vartheta's formula where it is added (the integrator's hot path)
+_PHYSICAL_DERIV = """\
+    e1 = eps0 + a * x1
+    e2 = eps0 - a * x1
+    e1 = 0.0 if e1 < 0.0 else (eps_max if e1 > eps_max else e1)
+    e2 = 0.0 if e2 < 0.0 else (eps_max if e2 > eps_max else e2)
+    P1 = P0 + ku * u
+    P2 = P0 - ku * u
+    P1 = 0.0 if P1 < 0.0 else (Ps if P1 > Ps else P1)
+    P2 = 0.0 if P2 < 0.0 else (Ps if P2 > Ps else P2)
+    F1 = P1 * (C1 * e1 * e1 + C2 * e1 + C3) + C4
+    F2 = P2 * (C1 * e2 * e2 + C2 * e2 + C3) + C4
+    T = r * ((F1 if F1 > 0.0 else 0.0) - (F2 if F2 > 0.0 else 0.0)) - b_v * x2{vartheta}
+    return x2, T * inv_J"""
 
 
 class PhysicalPlant:
@@ -415,41 +475,22 @@ class PhysicalPlant:
         if self.hyst is not None:
             return self._make_deriv_hysteresis()
         c = self.cfg
-        C1, C2, C3, C4, eps0, eps_max, a = c.C1, c.C2, c.C3, c.C4, c.eps0, c.eps_max, self.a
-        ku, P0, Ps, r, b_v, inv_J = c.ku, self.P0, c.P_supply, c.r, c.b_v, 1.0 / c.J
-        w = self.vartheta
-
-        def deriv(t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
-            e1 = eps0 + a * x1
-            e2 = eps0 - a * x1
-            e1 = 0.0 if e1 < 0.0 else (eps_max if e1 > eps_max else e1)
-            e2 = 0.0 if e2 < 0.0 else (eps_max if e2 > eps_max else e2)
-            P1 = P0 + ku * u
-            P2 = P0 - ku * u
-            P1 = 0.0 if P1 < 0.0 else (Ps if P1 > Ps else P1)
-            P2 = 0.0 if P2 < 0.0 else (Ps if P2 > Ps else P2)
-            F1 = P1 * (C1 * e1 * e1 + C2 * e1 + C3) + C4
-            F2 = P2 * (C1 * e2 * e2 + C2 * e2 + C3) + C4
-            T = r * ((F1 if F1 > 0.0 else 0.0) - (F2 if F2 > 0.0 else 0.0)) - b_v * x2
-            if w is not None:
-                T += w(t, x1, x2)
-            return x2, T * inv_J
-        return deriv
+        vartheta, ns = _with(self.vartheta)
+        return compiled('deriv', 't, x1, x2, u', _PHYSICAL_DERIV.format(vartheta=vartheta), {
+            **ns, 'C1': c.C1, 'C2': c.C2, 'C3': c.C3, 'C4': c.C4, 'eps0': c.eps0,
+            'eps_max': c.eps_max, 'a': self.a, 'ku': c.ku, 'P0': self.P0, 'Ps': c.P_supply,
+            'r': c.r, 'b_v': c.b_v, 'inv_J': 1.0 / c.J})
 
     def _make_deriv_hysteresis(self) -> Callable[[float, float, float, float],
                                                  tuple[float, float]]:
         # (4) through :meth:`forces`, whose factors the hysteresis sets between the steps (the
         # rig's path; the plain deriv above stays free of them)
-        forces, r, b_v, inv_J, w = self.forces, self.cfg.r, self.cfg.b_v, 1.0 / self.cfg.J, \
-            self.vartheta
-
-        def deriv(t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
-            F1, F2 = forces(x1, u)
-            T = r * (F1 - F2) - b_v * x2
-            if w is not None:
-                T += w(t, x1, x2)
-            return x2, T * inv_J
-        return deriv
+        vartheta, ns = _with(self.vartheta)
+        return compiled('deriv', 't, x1, x2, u',
+                        '    F1, F2 = forces(x1, u)\n'
+                        f'    return x2, (r * (F1 - F2) - b_v * x2{vartheta}) * inv_J',
+                        {**ns, 'forces': self.forces, 'r': self.cfg.r, 'b_v': self.cfg.b_v,
+                         'inv_J': 1.0 / self.cfg.J})
 
     def constrain(self, x1: float, x2: float) -> tuple[float, float]:
         """Inelastic end stops at +-theta_max."""

@@ -100,3 +100,26 @@ def test_disturbances():
     assert seq1 == seq2                                   # same seed, same sequence
     assert n1(0.011, 0, 0) == n1(0.019, 0, 0)             # held over the hold interval
     assert 0.08 < float(__import__('numpy').std(seq1[::3])) < 0.12
+
+
+def test_the_plants_compile_the_disturbance_into_their_derivative_with_the_same_floats(phys):
+    # each term's formula is written once (model._TERMS) and compiled into eta and into the
+    # plants' deriv: the integrator's stages make no call for it, and the floats are those of
+    # x2_dot = (48) + eta(t, x1, x2) and T = (4) + vartheta, in that order
+    terms = tuple(build(DisturbanceConfig, s) for s in (
+        {'kind': 'paper_case1', 'amplitude': 0.2}, {'kind': 'sine', 'amplitude': 0.3,
+                                                    'omega': 2.0, 'phase': 0.1},
+        {'kind': 'noise', 'amplitude': 0.05, 'seed': 3, 'hold': 0.01}))
+    eta = make_disturbance(terms)
+    plain = LinearPlant(LinearPlantConfig(d1=1.0, d2=-0.5, b0=2.0), 0.75)
+    fused = LinearPlant(LinearPlantConfig(d1=1.0, d2=-0.5, b0=2.0), 0.75, eta)
+    called = LinearPlant(LinearPlantConfig(d1=1.0, d2=-0.5, b0=2.0), 0.75,
+                         lambda t, x1, x2: eta(t, x1, x2))      # not made here: called
+    pp = PhysicalPlant(phys, 5.0)
+    pf = PhysicalPlant(phys, 5.0, eta)
+    for t, x1, x2, u in ((0.0, 0.1, -0.2, 0.3), (1.234, -0.4, 0.7, -1.1), (7.5, 0.0, 0.0, 0.0)):
+        w = eta(t, x1, x2)
+        x2d = plain.deriv(t, x1, x2, u)[1] + w
+        assert fused.deriv(t, x1, x2, u) == called.deriv(t, x1, x2, u) == (x2, x2d)
+        T = pp.deriv(t, x1, x2, u)[1] * phys.J
+        assert pf.deriv(t, x1, x2, u)[1] == pytest.approx((T + w) / phys.J, rel=1e-14)
