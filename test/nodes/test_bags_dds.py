@@ -17,7 +17,7 @@ from pam_control.core.sim.simulator import simulate
 
 import dds
 
-pytestmark = pytest.mark.dds
+pytestmark = [pytest.mark.dds, pytest.mark.xdist_group('lockstep_bag')]
 LOOP = ('joint_states', 'controller_state', 'valve_command', 'valve_applied', 'reference',
         '/clock')
 
@@ -146,6 +146,8 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
     ctrl = dds.start_node('adaptive_controller', {'adaptive_controller': {
         'scenario': 'case1_sin', 'use_sim_time': True, 'node.sync': 'lockstep'}}, tmp_path)
     try:
+        # discovery between the controller and the collector, which the replay's wait for a
+        # subscriber on its own topics cannot see
         time.sleep(2.0)
         r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
                             str(lockstep_bag / 'bag'), '--topics', 'joint_states',
@@ -154,7 +156,6 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
                             '--remap', 'valve_command:=recorded_valve_command'],
                            env=dds.env(), capture_output=True, text=True, timeout=200)
         assert r.returncode == 0, dds.explain(r, tmp_path)
-        time.sleep(1.0)
     finally:
         data = col.stop()
         dds.stop(ctrl)
@@ -173,15 +174,21 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
 def test_the_recorder_flushes_on_signals(tmp_path, sig):
     params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 500.0},
               'recorder': {'output': str(tmp_path / 'bag')}}
+    col = dds.Collector(tmp_path, topics=['joint_states'])
     procs = [dds.start_node(n, params, tmp_path) for n in
              ('recorder', 'adaptive_controller', 'reference', 'plant_sim')]
     try:
-        time.sleep(8.0)
+        # 5 s of the loop at 500 Hz, heard outside the recorder too
+        assert dds.wait_for(lambda: col.count('joint_states') >= 2500
+                            or any(p.poll() is not None for p in procs), 120), \
+            dds.explain(tmp_path)
+        col.stop()
         t_kill = time.monotonic()
         procs[0].send_signal(sig)
         rc = procs[0].wait(timeout=30)
         took = time.monotonic() - t_kill         # while the loop still runs at 500 Hz
     finally:
+        col.stop()
         dds.stop(*procs)
     info, msgs = read_bag(tmp_path / 'bag')
     n = info.count('joint_states')
@@ -325,15 +332,22 @@ def test_the_recorder_stores_the_qos_its_matched_publishers_offer(tmp_path):
     from rosbags.highlevel import AnyReader
     params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 200.0},
               'recorder': {'output': str(tmp_path / 'bag')}}
+    col = dds.Collector(tmp_path, topics=['controller_state', 'diagnostics'])
     procs = [dds.start_node('recorder', params, tmp_path)]
     try:
         assert dds.wait_for(lambda: 'recording' in (tmp_path / 'recorder.log').read_text(), 60)
         procs += [dds.start_node(n, params, tmp_path)
                   for n in ('adaptive_controller', 'reference', 'plant_sim')]
-        time.sleep(6.0)
+        # the loop publishes both reliable topics (2 s of controller_state at 200 Hz, two
+        # reports of the controller), heard outside the recorder too
+        assert dds.wait_for(lambda: col.count('controller_state') >= 400
+                            and col.count('diagnostics:/adaptive_controller') >= 2, 120), \
+            dds.explain(tmp_path)
+        col.stop()
         procs[0].send_signal(signal.SIGINT)
         assert procs[0].wait(timeout=30) == 0, dds.explain(tmp_path)
     finally:
+        col.stop()
         dds.stop(*procs)
     with AnyReader([tmp_path / 'bag']) as reader:
         offered = {c.topic: c.ext.offered_qos_profiles[0].reliability.name

@@ -3,6 +3,9 @@ configured from the identified file, on both muscles; the excitation's limits; t
 latch of the controller node.
 
 Lockstep runs are deterministic, so the targets hold on a loaded machine; the timeouts are wide.
+The excitation runs as separate processes over DDS, as a lab records it; the closed loops from
+the identified file run composed (one process, a third of the CPU time of three): lockstep, the
+two are the same floats (test_nodes_dds's lockstep test compares both with the offline run).
 """
 
 from __future__ import annotations
@@ -51,10 +54,10 @@ def test_bring_up_from_data_over_dds_on_both_muscles(tmp_path, muscle):
     params = yaml.safe_load(ident.read_text())['/**/adaptive_controller']['ros__parameters']
     for name in (sin, step):
         out = tmp_path / name
-        r = pam_run(out, name, '--params-file', str(ident), '--report', '--set',
+        r = pam_run(out, name, '--params-file', str(ident), '--report', '--composed', '--set',
                     'node.lockstep_timeout=10.0')
         assert r.returncode == 0, dds.explain(r, out)
-        log = (out / 'adaptive_controller.log').read_text()
+        log = (out / 'loop.log').read_text()
         # the controller runs on the identified b0, not the plant's
         b0 = float(re.search(r'b0 = ([0-9.eE+-]+),', log).group(1))
         assert b0 == pytest.approx(params['controller.b0'], rel=1e-5)
@@ -140,11 +143,11 @@ def test_bring_up_from_data_over_dds_on_the_rig(tmp_path):
     assert params['controller.compensation.coulomb'] > 0.0
     for name, rms_max in (('rig_sin', 0.022), ('rig_step', 0.01)):
         out = tmp_path / name
-        r = pam_run(out, name, '--params-file', str(ident), '--report', '--set',
+        r = pam_run(out, name, '--params-file', str(ident), '--report', '--composed', '--set',
                     'node.lockstep_timeout=10.0', timeout=900)
         assert r.returncode == 0, dds.explain(r, out)
         m = json.loads((out / 'report' / 'metrics.json').read_text())
         # measured 0.0050 and 0.0015 rad (targets 0.02 and 0.01), no limit cycle, no latch
         assert m['bounded'] and m['rms_error'] <= rms_max, m
         assert m['saturation_fraction'] < 0.05 and m['limit_cycle'] is False, m
-        assert 'end-stop latch' not in (out / 'adaptive_controller.log').read_text()
+        assert 'end-stop latch' not in (out / 'loop.log').read_text()

@@ -57,25 +57,29 @@ def test_arm_disarm_rearm_and_refused_transitions(tmp_path):
         assert dds.wait_for(lambda: 'node.autostart is false' in
                             (tmp_path / 'adaptive_controller.log').read_text(), 60), \
             dds.explain(tmp_path)
-        time.sleep(3.0)
+        time.sleep(3.0)             # an absence is watched over a time: 3 s unconfigured
         assert col.count('valve_command_stamped') == 0          # unconfigured: no command
         got = lifecycle('get', 'configure', 'get', 'activate', 'get')
         assert [g.get('state') or g.get('success') for g in got] == [
             'unconfigured', True, 'inactive', True, 'active'], got
         assert dds.wait_for(lambda: col.count('valve_command_stamped') > 400, 60)
         t_armed_1 = time.monotonic()
-        time.sleep(4.0)
+        # the envelope before the disarm: 3 s of controller_state at 200 Hz
+        n_armed = col.count('controller_state')
+        assert dds.wait_for(lambda: col.count('controller_state') >= n_armed + 600, 90)
         got = lifecycle('deactivate', 'bogus', 'id:99', 'get')
         t_off = time.monotonic()
         assert [g.get('state', g.get('success')) for g in got] == [
             True, False, False, 'inactive'], got
-        time.sleep(3.0)
+        time.sleep(3.0)             # an absence is watched over a time: 5 s disarmed
         n_off = col.count('valve_command_stamped')
         time.sleep(2.0)
         assert col.count('valve_command_stamped') == n_off       # nothing while disarmed
         assert lifecycle('activate')[0]['success'] is True
         assert dds.wait_for(lambda: col.count('valve_command_stamped') > n_off + 400, 60)
-        time.sleep(2.0)
+        # the 2 s after the re-arm in controller_state: 400 steps at 200 Hz, and some more
+        n_on = col.count('controller_state')
+        assert dds.wait_for(lambda: col.count('controller_state') >= n_on + 200, 90)
         alive = all(p.poll() is None for p in procs.values())
         got = lifecycle('deactivate', 'cleanup', 'get', 'shutdown', 'get')
         assert [g.get('state', g.get('success')) for g in got] == [
@@ -111,7 +115,7 @@ def test_reset_clears_a_divergence_and_refuses_while_unsafe(tmp_path):
     log = tmp_path / 'adaptive_controller.log'
     try:
         assert dds.wait_for(lambda: 'diverged' in log.read_text(), 60), dds.explain(tmp_path)
-        time.sleep(2.0)
+        time.sleep(2.0)             # the joint comes to rest under the safe voltage
         # the joint (near 0 under the safe voltage) beyond limits set now: refused, with why
         assert set_param('node.position_limits', '[0.9, 1.0]')['successful']
         (r,) = lifecycle('reset')
@@ -123,7 +127,10 @@ def test_reset_clears_a_divergence_and_refuses_while_unsafe(tmp_path):
         assert r['success'] is True and 'cleared' in r['message'], r
         t_reset = time.monotonic()
         assert dds.wait_for(lambda: col.count('valve_command_stamped') > n0 + 400, 60)
-        time.sleep(3.0)
+        # two reports of the loop from 1.5 s after the reset on
+        d0 = col.count('diagnostics:/adaptive_controller: loop')
+        assert dds.wait_for(lambda: col.count('diagnostics:/adaptive_controller: loop')
+                            >= d0 + 2, 90)
         alive = all(p.poll() is None for p in procs.values())
     finally:
         data = col.stop()

@@ -5,7 +5,6 @@ it on /diagnostics. physical_step (0 -> 0.8 rad) on limits of +-0.4 rad (control
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -24,9 +23,10 @@ def test_a_reference_beyond_the_limits_is_clamped_by_both_nodes(tmp_path):
     names = ('adaptive_controller', 'reference', 'plant_sim')
     procs = [dds.start_node(n, params, tmp_path) for n in names]
     try:
-        assert dds.wait_for(lambda: 'the loop started' in
-                            (tmp_path / 'reference.log').read_text(), 60), dds.explain(tmp_path)
-        time.sleep(8.0)                  # the step at 1 s, 0.5 s long: 6 s at the limit
+        # the step at 1 s, 0.5 s long, then 6 s at the limit: 8 s of the loop at 200 Hz
+        assert dds.wait_for(lambda: col.count('controller_state') >= 1600
+                            or any(p.poll() is not None for p in procs), 120), \
+            dds.explain(tmp_path)
         alive = all(p.poll() is None for p in procs)
     finally:
         data = col.stop()

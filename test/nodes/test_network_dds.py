@@ -37,7 +37,10 @@ def test_old_commands_are_rejected_and_do_not_feed_the_watchdog(tmp_path):
                            env=dds.env(), capture_output=True, text=True, timeout=120)
         assert 'sent' in r.stdout, r.stdout + r.stderr
         n_old = int(r.stdout.split()[1])
-        time.sleep(1.5)
+        # the 0.5 s of watchdog after the last fresh one, and 1 s more: 1.5 s at 200 Hz
+        n_end = col.count('valve_applied')
+        assert dds.wait_for(lambda: col.count('valve_applied') >= n_end + 300, 60), \
+            dds.explain(tmp_path)
     finally:
         data = col.stop()
         dds.stop(plant)
@@ -80,13 +83,23 @@ def test_bumpless_recovery_after_a_3_s_gap(tmp_path, stopped):
     names = ('adaptive_controller', 'reference', 'plant_sim')
     procs = dict(zip(names, (dds.start_node(n, params, tmp_path) for n in names)))
     try:
-        assert dds.wait_for(lambda: (tmp_path / 'plant_sim.log').stat().st_size > 0, 30)
-        time.sleep(8.0)
+        # 6 s of the loop at 200 Hz before the gap
+        assert dds.wait_for(lambda: col.count('controller_state') >= 1200
+                            or any(p.poll() is not None for p in procs.values()), 120), \
+            dds.explain(tmp_path)
         procs[stopped].send_signal(signal.SIGSTOP)
-        time.sleep(3.0)
+        time.sleep(3.0)                     # what the test is about: a gap of 3 s
         procs[stopped].send_signal(signal.SIGCONT)
         t_back = time.monotonic()
-        time.sleep(5.0)
+        # 4 s of the loop after it, and two of each node's reports
+        n_back = col.count('controller_state')
+        d_back = (col.count('diagnostics:/adaptive_controller'),
+                  col.count('diagnostics:/plant_sim'))
+        assert dds.wait_for(lambda: col.count('controller_state') >= n_back + 800
+                            and col.count('diagnostics:/adaptive_controller') >= d_back[0] + 2
+                            and col.count('diagnostics:/plant_sim') >= d_back[1] + 2
+                            or any(p.poll() is not None for p in procs.values()), 120), \
+            dds.explain(tmp_path)
         alive = all(p.poll() is None for p in procs.values())
     finally:
         data = col.stop()

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pam_control.bag_io import loop_series, read_bag
 from pam_control.core.config.scenario import load_scenario
 from pam_control.core.sim.simulator import simulate
 
@@ -44,56 +45,44 @@ def series(collected, topic, name):
     ids=['separate', 'composed', 'physical_composed', 'physical_composed_dds', 'rig_composed'])
 def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenario, composed):
     # case1_sin (and physical_sin, composed: intra-process, and through DDS between its nodes)
-    # for 12 s in lockstep. The plant's t and the
-    # reference's sample times are the offline simulator's very floats: the psi_sgn term of (26)
-    # (slope 1/delta0^4) turns a last-bit difference into 1e-6 rad within seconds. The loop itself
-    # must complete every step (the plant's own count: 12001 samples, 12001 commands, no time-out),
-    # and every sample the collector received must equal the offline run (same RK4, same ZOH, same
-    # controller code) at its stamp to 1e-9. The collector is not part of the loop: on a starved
-    # machine it may miss a few samples, so it must hold 90 % of them, not all. The error after t =
-    # 10 s stays within the offline bound of test_scenarios (rms < 0.03 rad). rig_sin: every
-    # effect of the rig (the valve's lag, delay and deadband, hysteresis, friction, the encoder)
-    # lives in PlantLoop, which plant_sim and the simulator share: the same floats again.
-    col = dds.Collector(tmp_path, topics=['joint_states', 'controller_state'])
-    try:
-        r = pam_run(tmp_path, scenario, '--duration', '12',
-                    '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0',
-                    *composed)
-        assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
-    finally:
-        data = col.stop()
+    # for 12 s in lockstep. The plant's t and the reference's sample times are the offline
+    # simulator's very floats: the psi_sgn term of (26) (slope 1/delta0^4) turns a last-bit
+    # difference into 1e-6 rad within seconds. The loop itself must complete every step (the
+    # plant's own count: 12001 samples, 12001 commands, no time-out), and every step, as the
+    # run's own recorder holds it (pam-run --record: the bag has every step, which a collector
+    # outside the run does not when the run's writers exit before it has read their last
+    # messages: 1790 of the last 2001 under two suites' load), must equal the offline run (same
+    # RK4, same ZOH, same controller code) at its stamp to 1e-9. The error after t = 10 s stays
+    # within the offline bound of test_scenarios (rms < 0.03 rad). rig_sin: every effect of the
+    # rig (the valve's lag, delay and deadband, hysteresis, friction, the encoder) lives in
+    # PlantLoop, which plant_sim and the simulator share: the same floats again.
+    r = pam_run(tmp_path, scenario, '--duration', '12', '--record',
+                '--set', 'node.lockstep_timeout=10.0', *composed)
+    assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
     stats = json.loads((tmp_path / 'run' / 'loop_stats.json').read_text())
     assert stats['delivery'] == ('intra-process' if composed[-1:] == ['--composed'] else 'dds')
     assert stats['joint_states_published'] == 12001 and stats['commands_received'] == 12001
     assert stats['lockstep_timeouts'] == 0 and stats['ignored_commands'] == 0
+    info, msgs = read_bag(tmp_path / 'run' / 'bag')
+    assert info.recovered is None
+    assert info.counts['/joint_states'] == 12001, info.counts
+    rec = loop_series(msgs)
     off = simulate(load_scenario(scenario, ['sim.duration=12.0']))
-
-    def by_stamp(stamps):
-        k = np.rint(np.asarray(stamps) * 1000).astype(int)
-        assert len(set(k)) == len(k), 'a stamp came twice'
-        np.testing.assert_allclose(stamps, off['t'][k], atol=1e-9)
-        return k
-
-    js = data['joint_states']
-    k = by_stamp([m[1] for m in js])
-    assert len(k) >= 0.9 * 12001, len(k)
+    t = rec['t']
+    assert len(t) == 12001
+    k = np.rint(t * 1000).astype(int)
+    np.testing.assert_array_equal(k, np.arange(12001))
+    np.testing.assert_allclose(t, off['t'], rtol=0, atol=1e-9)
     rig = scenario.startswith('rig')
     if rig:     # the encoder's x1, as the controller measured it offline (e = y1 - y_r)
-        np.testing.assert_allclose([m[2][0] for m in js], off['e'][k] + off['y_r'][k],
-                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(rec['x1'], off['e'] + off['y_r'], rtol=0, atol=1e-9)
     else:
-        np.testing.assert_allclose([m[2][0] for m in js], off['x1'][k], rtol=0, atol=1e-9)
-        np.testing.assert_allclose([m[3][0] for m in js], off['x2'][k], rtol=0, atol=1e-9)
-    tc, v = series(data, 'controller_state', 'v')
-    kc = by_stamp(tc)
-    np.testing.assert_allclose(v, off['v'][kc], rtol=0, atol=1e-9)
-    _, e = series(data, 'controller_state', 'e')
-    np.testing.assert_allclose(e, off['e'][kc], rtol=0, atol=1e-9)
-    tail = kc >= 10000
-    assert tail.sum() >= 0.9 * 2001
-    assert float(np.sqrt(np.mean(e[tail] ** 2))) < (0.06 if rig else 0.03)   # test_scenario
-    _, v_cmd = series(data, 'controller_state', 'v_cmd')
-    assert np.all(np.isfinite(v_cmd))
+        np.testing.assert_allclose(rec['x1'], off['x1'], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(rec['x2'], off['x2'], rtol=0, atol=1e-9)
+    for name in ('v', 'v_cmd', 'e'):
+        np.testing.assert_allclose(rec[name], off[name], rtol=0, atol=1e-9, err_msg=name)
+    tail = k >= 10000
+    assert float(np.sqrt(np.mean(rec['e'][tail] ** 2))) < (0.06 if rig else 0.03)  # test_scenario
 
 
 def test_wall_clock_loop_runs_at_200_hz_for_10_s(tmp_path):
@@ -135,11 +124,16 @@ def test_plant_watchdog_engages_when_the_controller_is_killed(tmp_path):
     procs = [dds.start_node(n, params, tmp_path) for n in
              ('adaptive_controller', 'reference', 'plant_sim')]
     try:
-        assert dds.wait_for(lambda: (tmp_path / 'plant_sim.log').stat().st_size > 0, 30)
-        time.sleep(6.0)                         # the loop runs with commands
+        # the loop runs with commands: 3 s of them at 200 Hz
+        assert dds.wait_for(lambda: col.count('valve_command') > 600, 90), dds.explain(tmp_path)
         procs[0].send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
-        time.sleep(3.0)
+        n_kill = col.count('valve_applied')
+        d_kill = col.count('diagnostics:/plant_sim')
+        # 3 s more of the plant at 200 Hz, and two of its reports since the kill
+        assert dds.wait_for(lambda: col.count('valve_applied') > n_kill + 600
+                            and col.count('diagnostics:/plant_sim') >= d_kill + 2, 90), \
+            dds.explain(tmp_path)
     finally:
         data = col.stop()
         dds.stop(*procs)
@@ -161,11 +155,17 @@ def test_corrupted_joint_states_and_references_are_dropped_and_flagged(tmp_path)
     procs = [dds.start_node(n, params, tmp_path) for n in
              ('adaptive_controller', 'reference', 'plant_sim')]
     try:
-        time.sleep(4.0)
+        # the loop commands (1 s of it at 200 Hz) before the injection
+        assert dds.wait_for(lambda: col.count('valve_command') > 200, 90), dds.explain(tmp_path)
         inj = subprocess.run([sys.executable, str(dds.HERE / 'inject.py'), '20'],
                              env=dds.env(), capture_output=True, text=True, timeout=120)
         assert 'injected' in inj.stdout, inj.stdout + inj.stderr
-        time.sleep(1.5)
+        # after it, two reports of the controller (the second counts every bad message) and
+        # 1.5 s of commands at 200 Hz
+        n0, d0 = col.count('valve_command'), col.count('diagnostics:/adaptive_controller')
+        assert dds.wait_for(lambda: col.count('valve_command') > n0 + 300
+                            and col.count('diagnostics:/adaptive_controller') >= d0 + 2, 90), \
+            dds.explain(tmp_path)
         alive = procs[0].poll() is None
     finally:
         data = col.stop()
@@ -233,16 +233,20 @@ def test_invalid_parameters_are_rejected(tmp_path):
 def test_each_node_runs_alone_with_no_params_file_and_stops_on_sigint(tmp_path, name):
     # `ros2 run pam_control <name>` with no params file: the default scenario, no error
     log = tmp_path / f'{name}.log'
+    col = dds.Collector(tmp_path, topics=['diagnostics'])
     p = subprocess.Popen([sys.executable, '-m', f'pam_control.nodes.{name}'], env=dds.env(),
                          stdout=log.open('wb'), stderr=subprocess.STDOUT,
                          start_new_session=True)
     try:
-        time.sleep(4.0)
+        # up, and its timers run: two of its statuses on /diagnostics (one a second)
+        assert dds.wait_for(lambda: col.count(f'diagnostics:/{name}') >= 2
+                            or p.poll() is not None, 90), dds.explain(log)
         assert p.poll() is None, dds.explain(log)
         p.send_signal(signal.SIGINT)
         assert p.wait(timeout=30) == 0
     finally:
         dds.stop(p)
+        col.stop()
     assert 'Traceback' not in log.read_text()
 
 
@@ -313,17 +317,19 @@ def loop_process(tmp, *ros_args, code=''):
 def test_composed_loop_stops_on_sigint(tmp_path):
     # wall mode, no end: SIGINT stops all three nodes of the one process, exit 0, no traceback,
     # and the plant's statistics are written (its close() ran)
+    col = dds.Collector(tmp_path, topics=['valve_command'])
     proc, log = loop_process(tmp_path, '-p', 'scenario:=physical_sin',
                              '-p', f'node.stats_file:={tmp_path / "stats.json"}')
     try:
-        assert dds.wait_for(lambda: 'adaptive_controller: b0' in log.read_text(), 60), \
-            dds.explain(log)
-        time.sleep(3.0)
+        # the loop commands: 600 commands seen outside (the plant counts more)
+        assert dds.wait_for(lambda: col.count('valve_command') > 600
+                            or proc.poll() is not None, 90), dds.explain(log)
         assert proc.poll() is None, dds.explain(log)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0, dds.explain(log)
     finally:
         dds.stop(proc)
+        col.stop()
     stats = json.loads((tmp_path / 'stats.json').read_text())
     assert stats['commands_received'] > 500, stats
     assert 'Traceback' not in log.read_text()
@@ -410,7 +416,6 @@ def test_composed_lockstep_plant_reports_diagnostics_every_sim_second(tmp_path):
                              '-p', 'node.wait_for_subscribers:=2')
     try:
         assert proc.wait(timeout=180) == 0, dds.explain(log)
-        time.sleep(1.0)
     finally:
         dds.stop(proc)
     data = col.stop()
@@ -445,10 +450,14 @@ def test_nodes_started_in_any_order_seconds_apart_close_the_loop(tmp_path, scena
     col = dds.Collector(tmp_path, topics=['controller_state', 'diagnostics'])
     procs = []
     try:
-        for name in order:
+        for i, name in enumerate(order):
+            if i:
+                time.sleep(3.0)  # what the test is about: each node 3 s after the one before
             procs.append(dds.start_node(name, params, tmp_path))
-            time.sleep(3.0)
-        time.sleep(8.0)          # the loop runs from the first command on
+        # the loop runs 8 s from its first command on: 1600 steps at 200 Hz
+        assert dds.wait_for(lambda: col.count('controller_state') >= 1600
+                            or any(p.poll() is not None for p in procs), 120), \
+            dds.explain(tmp_path)
         assert all(p.poll() is None for p in procs), dds.explain(tmp_path)
     finally:
         dds.stop(*procs)
@@ -474,13 +483,13 @@ def test_nodes_started_in_any_order_seconds_apart_close_the_loop(tmp_path, scena
 def test_a_gap_of_the_reference_is_not_called_a_gap_of_joint_states(tmp_path):
     # seen: with the reference gone, the controller logged "input gap: no joint_states"
     params = {'/**': {'scenario': 'physical_sin'}, 'plant_sim': {'node.publish_rate': 200.0}}
+    col = dds.Collector(tmp_path, topics=['valve_command'])
     procs = [dds.start_node(n, params, tmp_path)
              for n in ('adaptive_controller', 'reference', 'plant_sim')]
     log = tmp_path / 'adaptive_controller.log'
     try:
-        assert dds.wait_for(lambda: 'the loop started' in
-                            (tmp_path / 'reference.log').read_text(), 60), dds.explain(tmp_path)
-        time.sleep(2.0)
+        # the loop runs: 2 s of commands at 200 Hz
+        assert dds.wait_for(lambda: col.count('valve_command') > 400, 90), dds.explain(tmp_path)
         # a loaded host stalls the plant now and then (gaps of joint_states, rightly named as
         # such, seen before the kill in CI); what counts is what the reference's gap is called
         n0 = len(log.read_text())
@@ -489,6 +498,7 @@ def test_a_gap_of_the_reference_is_not_called_a_gap_of_joint_states(tmp_path):
                             in log.read_text()[n0:], 30), dds.explain(log)
     finally:
         dds.stop(*procs)
+        col.stop()
 
 
 def test_wall_mode_saturation_counts_only_real_saturation(tmp_path):
@@ -500,9 +510,10 @@ def test_wall_mode_saturation_counts_only_real_saturation(tmp_path):
     procs = [dds.start_node(n, params, tmp_path)
              for n in ('adaptive_controller', 'reference', 'plant_sim')]
     try:
-        assert dds.wait_for(lambda: 'the loop started' in
-                            (tmp_path / 'reference.log').read_text(), 60), dds.explain(tmp_path)
-        time.sleep(8.0)
+        # 8 s of the loop at 500 Hz, and five of the controller's reports
+        assert dds.wait_for(lambda: col.count('controller_state') >= 4000
+                            and col.count('diagnostics:/adaptive_controller') >= 5, 120), \
+            dds.explain(tmp_path)
     finally:
         dds.stop(*procs)
         data = col.stop()
@@ -525,7 +536,7 @@ def test_lockstep_starts_when_the_reference_matches_after_the_first_clock(tmp_pa
     # on a loaded host: the controller matched the reference after its one window of step 0).
     params = {'/**': {'scenario': 'case1_sin'},
               'plant_sim': {'node.mode': 'lockstep', 'node.duration': 2.0,
-                            'node.lockstep_timeout': 30.0, 'node.wait_for_subscribers': 1,
+                            'node.lockstep_timeout': 60.0, 'node.wait_for_subscribers': 1,
                             'node.stats_file': str(tmp_path / 'stats.json')},
               'adaptive_controller': {'node.sync': 'lockstep', 'use_sim_time': True},
               'reference': {'use_sim_time': True},
@@ -536,11 +547,12 @@ def test_lockstep_starts_when_the_reference_matches_after_the_first_clock(tmp_pa
     try:
         # the loop has started (its first /clock is out) before the reference exists
         assert dds.wait_for(lambda: 'lockstep' in (tmp_path / 'plant_sim.log').read_text(), 60)
-        time.sleep(3.0)
+        time.sleep(3.0)      # what the test is about: a reference 3 s late
         procs['reference'] = dds.start_node('reference', params, tmp_path)
-        # the 30 s timeout would end step 0 only after this
+        # the 60 s timeout would end step 0 only after this (25 s were too few for 2 s of
+        # the loop under two suites' load)
         try:
-            rc = procs['plant_sim'].wait(timeout=25)
+            rc = procs['plant_sim'].wait(timeout=50)
         except subprocess.TimeoutExpired:
             rc = None
         assert rc == 0, dds.explain(tmp_path)

@@ -63,7 +63,11 @@ def test_wall_mode_at_200_hz_through_the_ros2_control_topics(tmp_path):
         assert dds.wait_for(lambda: col.count('controller_state') > 2000, 90), \
             dds.explain(tmp_path)
         t0 = time.monotonic()
-        time.sleep(10.0)
+        # 10 s more of the loop at 200 Hz
+        n0 = col.count('controller_state')
+        assert dds.wait_for(lambda: col.count('controller_state') >= n0 + 2000
+                            or any(p.poll() is not None for p in procs), 120), \
+            dds.explain(tmp_path)
         alive = all(p.poll() is None for p in procs)
     finally:
         data = col.stop()
@@ -107,7 +111,6 @@ def test_lockstep_through_the_ros2_control_topics_equals_the_offline_run(tmp_pat
              dds.start_node('plant_sim', params, tmp_path, remaps=PLANT_REMAPS)]
     try:
         assert procs[2].wait(timeout=300) == 0, dds.explain(tmp_path)
-        time.sleep(1.0)
     finally:
         data = col.stop()
         dds.stop(*procs)

@@ -59,7 +59,6 @@ def test_lockstep_through_the_emulated_board_equals_the_offline_rig_run(tmp_path
              dds.start_node('valve_driver', params, tmp_path)]
     try:
         assert procs[2].wait(timeout=300) == 0, dds.explain(tmp_path)
-        time.sleep(1.0)
     finally:
         data = col.stop()
         dds.stop(*procs)
@@ -200,7 +199,7 @@ def test_check_driver_refuses_without_max_voltage_or_a_still_joint(tmp_path):
                             'node.hold_until_command': False}}
     p = dds.start_node('plant_sim', params, tmp_path)
     try:
-        time.sleep(1.0)
+        time.sleep(1.0)             # what the test is about: the joint drifts for a second
         r = check_driver(tmp_path, '--max-voltage', '0.3')
     finally:
         dds.stop(p)
@@ -230,8 +229,11 @@ def test_each_fault_over_dds_is_counted_and_the_loop_recovers(tmp_path):
             marks[kind.split()[0]] = time.monotonic()   # the collector's clock
             dev.stdin.write(kind + '\n')
             dev.stdin.flush()
-            time.sleep(2.0)
-        time.sleep(2.0)
+            time.sleep(2.0)         # each fault in a 2 s window of its own
+        # the loop after the last: 2 s of joint_states at 200 Hz
+        n_last = col.count('joint_states')
+        assert dds.wait_for(lambda: col.count('joint_states') >= n_last + 400, 90), \
+            dds.explain(tmp_path)
         alive = [p.poll() is None for p in procs]
     finally:
         data = col.stop()
