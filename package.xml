@@ -29,6 +29,7 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- dask and distributed (pam-montecarlo's optional cluster, the [dask] extra) have no rosdep
        key: pip install "pam_control[dask]"; the tests that need them skip without them -->

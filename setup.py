@@ -21,8 +21,8 @@ setup(
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'rosbags>=0.10',
                       'tqdm', 'pyserial'],
     extras_require={
-        'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support', 'scipy',
-                 'colcon-common-extensions', 'dask', 'distributed', 'rosdep'],
+        'test': ['pytest', 'pytest-xdist', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support',
+                 'scipy', 'colcon-common-extensions', 'dask', 'distributed', 'rosdep'],
         'bench': ['scipy', 'dask', 'distributed'],
         'dask': ['dask', 'distributed'],
     },

@@ -3,11 +3,20 @@
 #   bash scripts/test.sh              the whole suite: what .ci/run runs
 #   bash scripts/test.sh --fast       no DDS, no install, nothing slow: the loop while working
 # Further arguments go to pytest (bash scripts/test.sh --fast -k controller).
+# The tests run in parallel (pytest-xdist), one worker a core up to 4 (PAM_TEST_WORKERS=N sets
+# it; 1 runs them in this process): each DDS test talks on a ROS_DOMAIN_ID of its own, locked
+# against every other worker and run on the machine (test/helpers/dds.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+cores=$(nproc 2>/dev/null || echo 2)
+workers=${PAM_TEST_WORKERS:-$(( cores < 4 ? cores : 4 ))}
+par=()
+if [ "$workers" -gt 1 ]; then
+  par=(-n "$workers" --dist loadgroup)
+fi
 if [ "${1:-}" = --fast ]; then
   shift
-  exec .venv/bin/python -m pytest -q test -m "not dds and not install and not slow" "$@"
+  exec .venv/bin/python -m pytest -q "${par[@]}" test -m "not dds and not install and not slow" "$@"
 fi
-exec .venv/bin/python -m pytest -q test "$@"
+exec .venv/bin/python -m pytest -q "${par[@]}" test "$@"

@@ -34,7 +34,7 @@ import pytest
 
 import dds
 
-pytestmark = [pytest.mark.install, pytest.mark.dds]
+pytestmark = [pytest.mark.install, pytest.mark.dds, pytest.mark.xdist_group('install')]
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
