@@ -67,23 +67,22 @@ class LatchDetector:
 def longest_pinned(t: np.ndarray, x2: np.ndarray, e: np.ndarray, v_cmd: np.ndarray,
                    u_next: np.ndarray, v_limit: float, velocity: float = 0.05,
                    error: float = 0.02) -> float:
-    """The longest pinned stretch [s] of a recorded run (offline metrics).
+    """The longest pinned stretch [s] of a recorded run (offline metrics), by :func:`pinned`,
+    the rule the node's detector applies each step.
 
     ``u_next[k]`` is the input applied over [t_k, t_k+1) answering v_cmd[k] (the simulator's
     u_applied).
     """
     if len(t) < 2:
         return 0.0
-    still = (np.abs(x2) < velocity) & (np.abs(e) > error) & (v_cmd * e < 0.0)
-    at_limit = (np.abs(v_cmd) >= v_limit * (1.0 - 1e-9)) if v_limit != math.inf else False
-    held = np.abs(u_next) < np.abs(v_cmd) - 1e-6 * np.maximum(1.0, np.abs(v_cmd))
-    p = still & (at_limit | held)
     best, start = 0.0, None
-    for k in range(len(t)):
-        if p[k]:
+    for tk, x2k, ek, vk, uk in zip(t.tolist(), x2.tolist(), e.tolist(), v_cmd.tolist(),
+                                   u_next.tolist()):
+        if pinned(x2k, ek, vk, uk, v_limit, velocity, error):
             if start is None:
-                start = t[k]
-            best = max(best, t[k] - start)
+                start = tk
+            if tk - start > best:
+                best = tk - start
         else:
             start = None
     return float(best)
