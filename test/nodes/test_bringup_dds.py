@@ -5,7 +5,7 @@ latch of the controller node.
 Lockstep runs are deterministic, so the targets hold on a loaded machine; the timeouts are wide.
 The excitation runs as separate processes over DDS, as a lab records it; the closed loops from
 the identified file run composed (one process, a third of the CPU time of three): lockstep, the
-two are the same floats (test_nodes_dds's lockstep test compares both with the offline run).
+two are the same floats (test_lockstep_dds compares both with the offline run).
 """
 
 from __future__ import annotations
