@@ -247,8 +247,7 @@ class ControllerLoop:
         ns = self.last_stamp or 0
         self.log.info(f'disarmed: safe voltage {self.settings.safe_voltage} V, then no command '
                       'until armed again; estimates kept')
-        return self._sent_as(_new_result(StepResult, (self.settings.safe_voltage, None, ns,
-                                                      False)))
+        return self._safe(ns, False)
 
     def _resume(self) -> None:
         self.ctrl.resume()
@@ -563,7 +562,7 @@ class ControllerLoop:
             u = self._applied_u(now, u)
         if self.diverged is not None:
             self.observed = (ns, x1, x2)
-            return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
+            return self._safe(ns, due)
         y, yd, ydd = ref
         lim = self.limiter
         if not (lim.lower <= y <= lim.upper and -lim.velocity <= yd <= lim.velocity):
@@ -574,7 +573,7 @@ class ControllerLoop:
             sig = self.ctrl.step(x1, x2, y, yd, ydd, u, dt)
         except NumericalError as exc:
             self.diverge(f'numerical error: {exc}')
-            return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
+            return self._safe(ns, due)
         # left_bounds' cheap test inline (one per step); the rule itself when it fails
         B, S = s.state_bound, s.signal_bound
         v, _, _, _, _, _, _, r1, r2, _, _, d1, d2, Dh, _, m = sig
@@ -583,15 +582,14 @@ class ControllerLoop:
             why = left_bounds(x1, x2, sig, B, S)
             if why is not None:
                 self.diverge(why)
-                return self._sent_as(_new_result(StepResult, (s.safe_voltage, None, ns, due)))
+                return self._safe(ns, due)
         if m < 1.0:                          # only with a known u_M (1: not computed)
             if m < w.margin_min:
                 w.margin_min = m
             if m < 0.0:
                 self._left_region(m, x1, x2)
                 if self.diverged is not None:
-                    return self._sent_as(_new_result(StepResult,
-                                                     (s.safe_voltage, None, ns, due)))
+                    return self._safe(ns, due)
         if self._remedy and self.ctrl.filter_active:
             w.filtered += 1
         last_sig = self.last_signals
@@ -610,6 +608,11 @@ class ControllerLoop:
         # a latch that engaged here with its safe_voltage action acts from the next step on
         r = _new_result(StepResult, (sig[_V_CMD], sig, ns, due))
         return r if lockstep else self._sent_as(r)
+
+    def _safe(self, ns: int, due: bool) -> StepResult:
+        """The safe voltage sent for the step of stamp ``ns`` (diverged, latched, disarmed)."""
+        return self._sent_as(_new_result(StepResult, (self.settings.safe_voltage, None, ns,
+                                                      due)))
 
     def _applied_u(self, now: float, u: float | None) -> float | None:
         """The u of this step where it is not the valve_applied value received (step_sample
