@@ -106,7 +106,7 @@ def test_no_bad_frame_is_applied_or_reported_over_10000_faults(tmp_path, sc):
 
 
 def test_the_boards_watchdog_applies_the_safe_voltage_when_requests_stop(tmp_path, sc):
-    dev = Board(tmp_path)
+    dev = Board(tmp_path, record=True)
     lp, backend = make_loop(sc, dev.path, safe_voltage=0.25, device_watchdog_timeout=0.05)
     try:
         assert lp.initial_reading(5.0)
@@ -116,12 +116,15 @@ def test_the_boards_watchdog_applies_the_safe_voltage_when_requests_stop(tmp_pat
         t0 = time.monotonic()
         while dev.board.plant.u != 0.25 and time.monotonic() - t0 < 2.0:
             time.sleep(0.001)
-        after = time.monotonic() - t0
         assert lp._exchange(None, 0.05)
     finally:
         dev.close()
     assert dev.board.plant.u == 0.25 and lp.reading.status & proto.WATCHDOG
-    assert 0.05 <= after < 0.05 + 0.2           # the timeout, plus a loaded machine's tick
+    # the board's own times: from the voltage set to its watchdog's safe voltage (this thread
+    # may hear the reply late on a loaded machine: seen 41 ms from it to the trip)
+    t_set = max(t for t, why, _ in dev.board.applied_log if why == 'set')
+    t_trip = min(t for t, why, _ in dev.board.applied_log if why == 'watchdog')
+    assert 0.05 <= t_trip - t_set < 0.05 + 0.2   # the timeout, plus a loaded machine's tick
     assert lp.device_watchdog_trips == 1
 
 
@@ -181,7 +184,7 @@ def test_replies_that_stop_are_an_error_and_the_safe_voltage_until_a_fresh_comma
 
 
 def test_a_disconnect_is_an_error_then_recovered_without_a_restart(tmp_path, sc):
-    dev = Board(tmp_path)
+    dev = Board(tmp_path, record=True)
     lp, backend = make_loop(sc, dev.path, safe_voltage=0.1, reconnect_interval=0.05,
                             watchdog_timeout=5.0)
     seen = {}
@@ -189,12 +192,12 @@ def test_a_disconnect_is_an_error_then_recovered_without_a_restart(tmp_path, sc)
     def on_period(n, t):
         lp.command_plain(0.5)
         if 'cut' not in seen and t > 0.3:
-            seen['cut'] = t
+            seen['cut'], seen['cut_at'] = t, time.monotonic()
             dev.server.command('disconnect 0.3')
         if not lp.link_up and 'down' not in seen:
             seen['down'] = t
         if 'down' in seen and lp.link_up and 'up' not in seen:
-            seen['up'] = t
+            seen['up'], seen['up_at'] = t, time.monotonic()
     try:
         assert lp.initial_reading(5.0)
         pub = run_wall(lp, 1.5, on_period)
@@ -210,8 +213,10 @@ def test_a_disconnect_is_an_error_then_recovered_without_a_restart(tmp_path, sc)
     assert seen['up'] - (seen['cut'] + 0.3) < 0.05 + 0.4
     resumed = [t for t, r in pub if t > seen['up'] and r.applied == 0.5]
     assert resumed and resumed[0] - (seen['cut'] + 0.3) < 1.0
-    # the board's own watchdog took it to its safe voltage while it was cut off
-    assert dev.board.stats.watchdog_trips == 1
+    # the board's own watchdog took it to its safe voltage while it was cut off (a loaded
+    # machine that stalls this loop past the board's timeout trips it once more: seen, -n 3)
+    trips = [t for t, why, _ in dev.board.applied_log if why == 'watchdog']
+    assert any(seen['cut_at'] < t < seen['up_at'] for t in trips), (trips, seen)
 
 
 def test_a_board_reset_is_configured_again(tmp_path, sc):
