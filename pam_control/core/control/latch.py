@@ -17,20 +17,21 @@ clears it. No ROS import: the controller node and the offline metrics use it.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 
-def pinned(x2: float, e: float, v_cmd: float, u: float | None, v_limit: float,
-           velocity: float, error: float) -> bool:
-    """One step of the rule above (e = x1 - y_r; u None: not measured)."""
-    if not abs(x2) < velocity or not abs(e) > error:
-        return False
-    if v_cmd * e >= 0.0:                 # not pushing toward the reference
-        return False
-    at_limit = v_limit != math.inf and abs(v_cmd) >= v_limit * (1.0 - 1e-9)
-    held_back = u is not None and abs(u) < abs(v_cmd) - 1e-6 * max(1.0, abs(v_cmd))
-    return at_limit or held_back
+def pinned(x2: Any, e: Any, v_cmd: Any, u: Any, v_limit: float, velocity: float,
+           error: float) -> Any:
+    """The rule above (e = x1 - y_r; u NaN: not measured), written once for one step (floats:
+    the node's detector) and for a whole run (numpy arrays: the offline metric)."""
+    a = abs(v_cmd)
+    # still, short of the reference, and pushing toward it
+    toward = (abs(x2) < velocity) & (abs(e) > error) & (v_cmd * e < 0.0)
+    at_limit = (a >= v_limit * (1.0 - 1e-9)) & (v_limit != math.inf)
+    held_back = abs(u) < a - 1e-6 * np.maximum(1.0, a)
+    return toward & (at_limit | held_back)
 
 
 class LatchDetector:
@@ -51,7 +52,8 @@ class LatchDetector:
         """Feed one step at time t [s]; True on the step the latch engages."""
         if self.timeout <= 0.0:
             return False
-        if not pinned(x2, e, v_cmd, u, v_limit, self.velocity, self.error):
+        if not pinned(x2, e, v_cmd, math.nan if u is None else u, v_limit, self.velocity,
+                      self.error):
             self.since = None
             self.latched = False
             return False
@@ -67,22 +69,22 @@ class LatchDetector:
 def longest_pinned(t: np.ndarray, x2: np.ndarray, e: np.ndarray, v_cmd: np.ndarray,
                    u_next: np.ndarray, v_limit: float, velocity: float = 0.05,
                    error: float = 0.02) -> float:
-    """The longest pinned stretch [s] of a recorded run (offline metrics), by :func:`pinned`,
-    the rule the node's detector applies each step.
+    """The longest pinned stretch [s] of a recorded run (offline metrics), by :func:`pinned`
+    on the whole run, the rule the node's detector applies each step.
 
     ``u_next[k]`` is the input applied over [t_k, t_k+1) answering v_cmd[k] (the simulator's
     u_applied).
     """
     if len(t) < 2:
         return 0.0
+    p = pinned(np.asarray(x2), np.asarray(e), np.asarray(v_cmd), np.asarray(u_next), v_limit,
+               velocity, error)
     best, start = 0.0, None
-    for tk, x2k, ek, vk, uk in zip(t.tolist(), x2.tolist(), e.tolist(), v_cmd.tolist(),
-                                   u_next.tolist()):
-        if pinned(x2k, ek, vk, uk, v_limit, velocity, error):
-            if start is None:
-                start = tk
-            if tk - start > best:
-                best = tk - start
+    for k in np.flatnonzero(np.diff(np.concatenate(([0], p.astype(np.int8), [0])))):
+        # the edges of the pinned stretches: a rise at k starts one, a fall at k ends it at k-1
+        if start is None:
+            start = t[k]
         else:
+            best = max(best, t[k - 1] - start)
             start = None
     return float(best)

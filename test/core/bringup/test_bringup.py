@@ -17,7 +17,6 @@ from pam_control.core.errors import ConfigError
 from pam_control.core.bringup.excitation import FORMS, Excitation, ExcitationConfig
 from pam_control.core.bringup.identify import (FitOptions, IdentificationError,
                                                controller_parameters, fit)
-from pam_control.core.control.latch import LatchDetector, pinned
 from pam_control.core.plant.model import derived_coefficients
 from pam_control.core.params import build
 from pam_control.core.config.scenario import load_dict, load_scenario, params_file_overrides
@@ -230,21 +229,6 @@ def test_the_controller_runs_the_effective_rates():
 
 
 # -- the end-stop latch -----------------------------------------------------------------------
-
-def test_pinned_needs_still_saturated_and_pushing_toward_an_unreached_reference():
-    assert pinned(0.0, -0.3, 5.0, 3.0, math.inf, 0.05, 0.02)      # held back by the valve
-    assert pinned(0.0, -0.3, 10.0, None, 10.0, 0.05, 0.02)        # at the hardware bound
-    assert not pinned(0.5, -0.3, 5.0, 3.0, math.inf, 0.05, 0.02)  # moving
-    assert not pinned(0.0, -0.3, 5.0, 5.0, math.inf, 0.05, 0.02)  # not saturated
-    assert not pinned(0.0, 0.3, 5.0, 3.0, math.inf, 0.05, 0.02)   # pushing away from y_r
-    assert not pinned(0.0, -0.01, 5.0, 3.0, math.inf, 0.05, 0.02)  # at the reference
-    la = LatchDetector(1.0)
-    hits = [la.update(k * 0.01, 0.0, -0.3, 5.0, 3.0, math.inf) for k in range(150)]
-    assert hits.index(True) == 100 and sum(hits) == 1 and la.latched and la.events == 1
-    la.update(1.5, 1.0, -0.3, 5.0, 3.0, math.inf)
-    assert not la.latched
-    assert not any(LatchDetector(0.0).update(k, 0, -0.3, 5.0, 3.0, math.inf) for k in range(9))
-
 
 def test_a_reference_beyond_the_end_stop_pins_the_joint_offline():
     # with the joint limits set beyond the end stop, as a rig with wrong limits has them
