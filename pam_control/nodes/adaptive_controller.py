@@ -47,7 +47,8 @@ from pam_control.core.config.settings import ControllerNodeSettings
 from pam_control.core.config.scenario import resolve_b0
 from pam_control.nodes.common.lifecycle import (destroy_entities, guard_change_state, spin,
                                                 start_managed)
-from pam_control.nodes.common.messages import FORWARD_QOS, LOOP_QOS, diagnostics, stream_qos
+from pam_control.nodes.common.messages import (FORWARD_QOS, LOOP_QOS, delivered, diagnostics,
+                                               stream_qos)
 from pam_control.nodes.common.parameters import ShownB0, declare_node, usage, validated_updates
 from pam_control.nodes.common.intra import reuses_message
 
@@ -271,6 +272,7 @@ class AdaptiveController(LifecycleNode):
             return
         try:
             self.flush_state()
+            delivered(self, self.pub_state, self.pub_diag)
         except Exception as exc:  # noqa: BLE001 - a context already shut down: nothing to do
             self.get_logger().warn(f'last controller_state batch not published: {exc}')
 

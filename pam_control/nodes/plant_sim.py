@@ -39,7 +39,8 @@ from pam_control.core.plant.plant_loop import PlantLoop
 from pam_control.core.config.settings import PlantSimSettings
 from pam_control.core.base import set_stamp, stamp_ns
 from pam_control.nodes.common.lifecycle import spin
-from pam_control.nodes.common.messages import JOINT, LOOP_QOS, diagnostics, s_to_stamp, stream_qos
+from pam_control.nodes.common.messages import (JOINT, LOOP_QOS, delivered, diagnostics,
+                                               s_to_stamp, stream_qos)
 from pam_control.nodes.common.parameters import declare_node, usage, validated_updates
 from pam_control.nodes.common.intra import publisher_count, subscription_count
 
@@ -269,6 +270,11 @@ class PlantSim(Node):
         self._running = False
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        try:
+            delivered(self, self.pub_js, self.pub_applied, self.pub_applied_stamped,
+                      self.pub_diag, self.pub_clock)
+        except Exception as exc:  # noqa: BLE001 - a context already shut down: nothing to do
+            self.get_logger().warn(f'last messages not confirmed delivered: {exc}')
         if self.settings.stats_file:
             with open(self.settings.stats_file, 'w') as fh:
                 json.dump(self.stats(), fh, indent=2)

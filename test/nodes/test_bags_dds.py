@@ -113,10 +113,12 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
     # --start counts from the first message replayed (the recorder's clock stamped the first
     # command a few sim ms into the run)
     want = [m.msg.data for m in msgs if m.t_ns >= msgs[0].t_ns + 9_000_000_000]
-    # the last 3 s of the bag: about 3001 commands, give or take a few. The bag's time is the
-    # recorder's receive time on its sim clock, which follows /clock a few steps behind now and
-    # then (3002 and 2998 seen), and DDS orders nothing across writers
-    assert abs(len(want) - 3001) <= 10, len(want)
+    # from 9 s after the first command to the end of the bag: one command a ms, give or take a
+    # few. The bag's time is the recorder's receive time on its sim clock, which follows /clock
+    # a few steps behind now and then (the first command stamped at 0 to 14 ms seen, and the
+    # window 3002 to 2988 commands long with it), and DDS orders nothing across writers
+    span_ms = (msgs[-1].t_ns - msgs[0].t_ns) * 1e-6 - 9000.0
+    assert abs(len(want) - (span_ms + 1)) <= 10, (len(want), span_ms)
     # playback starts at --start: the replay published exactly the bag's messages from there
     assert f'replayed {len(want)} messages' in r.stderr, r.stderr
     # the values are the bag's, in its order: the collector's subscription is best effort and

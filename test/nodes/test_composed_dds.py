@@ -71,14 +71,16 @@ def test_composed_lockstep_plant_reports_diagnostics_every_sim_second(tmp_path):
     finally:
         dds.stop(proc)
     data = col.stop()
-    names = [d[2] for d in data['diagnostics']]
-    plant = [n for n in names if n.startswith('/plant_sim')]
-    ctrl = [n for n in names if n.startswith('/adaptive_controller')]
-    ref = [n for n in names if n.startswith('/reference')]
-    # 8 whole sim seconds: one report each (a margin of 2 for the collector's best effort); the
-    # reference too (seen: 2 reports in 80 s of sim time, its wall timer starved)
-    assert len(plant) >= 6 and len(ctrl) >= 6 and len(ref) >= 6, \
-        (len(plant), len(ctrl), len(ref), dds.explain(log))
+    by_node = {n: sorted(d[1] for d in data['diagnostics'] if d[2].startswith(f'/{n}'))
+               for n in ('plant_sim', 'adaptive_controller', 'reference')}
+    # 8 whole sim seconds: one report each, the reference's too (seen: 2 reports in 80 s of sim
+    # time, its wall timer starved). What the collector heard of them, a second of sim time
+    # apart: it may hear the first ones only once its /diagnostics subscription has matched,
+    # after the loop started (seen under three suite workers: the last 3 of 8)
+    for n, stamps in by_node.items():
+        assert len(stamps) >= 3, (n, stamps, dds.explain(log))
+        gaps = np.diff(stamps)
+        assert np.all(np.abs(gaps - 1.0) < 0.05), (n, stamps)
     # every status on the one clock of the run, sim time (seen: plant_sim in wall time,
     # 1797727499.8, beside the controller's 31.0)
     stamps = [d[1] for d in data['diagnostics']]

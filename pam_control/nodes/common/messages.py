@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import importlib
+import time
 from collections.abc import Iterable
 from typing import Any
 
+from rclpy.duration import Duration
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_control.core.base import s_to_ns, set_stamp
@@ -71,3 +73,27 @@ def diagnostics(node: Any, task: str, hardware_id: str, level: int, message: str
     arr = DiagnosticArray(status=[st])
     arr.header.stamp = node.get_clock().now().to_msg() if stamp is None else stamp
     return arr
+
+
+#: how long a node that stops waits for its reliable subscribers to acknowledge what it sent [s]
+ACK_TIMEOUT = 2.0
+
+
+def delivered(node: Any, *pubs: Any, timeout: float = ACK_TIMEOUT) -> bool:
+    """Wait until every reliable subscriber has acknowledged what ``pubs`` sent, ``timeout``
+    at most (best-effort publishers return at once). A node calls it as it stops: reliable data
+    not yet acknowledged dies with its writer, and a recorder or a monitor on a loaded machine
+    then misses the last messages (seen: a lockstep bag one controller_state short, 1200 of
+    1201). False, said in the log, when some were not acknowledged in time."""
+    end = time.monotonic() + timeout          # one deadline for them all
+    late = []
+    for pub in pubs:
+        if pub is None:
+            continue
+        left = max(end - time.monotonic(), 0.0)
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            late.append(pub.topic_name)
+    if late:
+        node.get_logger().warn(f'{", ".join(late)}: not every subscriber acknowledged the last '
+                               f'messages within {timeout} s')
+    return not late
