@@ -3,17 +3,17 @@
 #   bash scripts/test.sh              the whole suite: what .ci/run runs
 #   bash scripts/test.sh --fast       no DDS, no install, nothing slow: the loop while working
 # Further arguments go to pytest (bash scripts/test.sh --fast -k controller).
-# The tests run in parallel (pytest-xdist): one worker more than the cores, 4 at most
-# (PAM_TEST_WORKERS=N sets it; 1 runs them in this process). A quarter of the suite's time is
-# DDS tests watching a loop on the wall clock, so one more worker than cores keeps both busy:
-# 12 min with 3 workers, 17 with 2, 27 with 1 on this 2-core machine (2026-12-22). Each DDS test
-# talks on a ROS_DOMAIN_ID of its own, locked against every other worker and run on the
+# The tests run in parallel (pytest-xdist): one worker a core, 4 at most (PAM_TEST_WORKERS=N
+# sets it; 1 runs them in this process). On this 2-core machine (2026-12-22): 27 min with 1,
+# 17 with 2; 11 with 3, but then the tests that time the wall clock (replay's timing,
+# pam-check-driver, the driver's reply timeouts) failed, 3 of 502 a run in 3 runs. Each DDS
+# test talks on a ROS_DOMAIN_ID of its own, locked against every other worker and run on the
 # machine (test/helpers/dds.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 cores=$(nproc 2>/dev/null || echo 2)
-workers=${PAM_TEST_WORKERS:-$(( cores + 1 < 4 ? cores + 1 : 4 ))}
+workers=${PAM_TEST_WORKERS:-$(( cores < 4 ? cores : 4 ))}
 par=()
 if [ "$workers" -gt 1 ]; then
   par=(-n "$workers" --dist loadgroup)
