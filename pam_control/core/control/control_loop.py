@@ -598,7 +598,7 @@ class ControllerLoop:
                 # lockstep, or a driver without stamps: u answers the last step's command
                 au = abs(u)
                 w.saturated.append(abs(u - last_sig[_V_CMD]) > 1e-9 * (au if au > 1.0
-                                                                            else 1.0))
+                                                                        else 1.0))
             la = self.latch
             # a moving joint cannot be pinned: only a still one (or a stretch to end) is checked
             if la.timeout > 0.0 and (abs(x2) < la.velocity or la.since is not None):

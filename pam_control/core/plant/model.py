@@ -316,7 +316,7 @@ def make_disturbance(terms: tuple[DisturbanceConfig, ...]) -> Disturbance | None
     return eta
 
 
-def _with(disturbance: Disturbance | None) -> tuple[str, dict[str, Any]]:
+def _eta_source(disturbance: Disturbance | None) -> tuple[str, dict[str, Any]]:
     """`` + (eta)`` for a derivative's source and the names it reads ('' and {} without one;
     a disturbance not made by :func:`make_disturbance` is called)."""
     if disturbance is None:
@@ -365,7 +365,7 @@ class LinearPlant:
 
     def _make_deriv(self) -> Callable[[float, float, float, float], tuple[float, float]]:
         # the integrator's hot path: (48) with its coefficients and eta's formula compiled in
-        eta, ns = _with(self.eta)
+        eta, ns = _eta_source(self.eta)
         return compiled('deriv', 't, x1, x2, u',
                         f'    return x2, d1 * x1 + d2 * x2 + b0 * u{eta}',
                         {**ns, 'd1': self.d1, 'd2': self.d2, 'b0': self.b0})
@@ -475,7 +475,7 @@ class PhysicalPlant:
         if self.hyst is not None:
             return self._make_deriv_hysteresis()
         c = self.cfg
-        vartheta, ns = _with(self.vartheta)
+        vartheta, ns = _eta_source(self.vartheta)
         return compiled('deriv', 't, x1, x2, u', _PHYSICAL_DERIV.format(vartheta=vartheta), {
             **ns, 'C1': c.C1, 'C2': c.C2, 'C3': c.C3, 'C4': c.C4, 'eps0': c.eps0,
             'eps_max': c.eps_max, 'a': self.a, 'ku': c.ku, 'P0': self.P0, 'Ps': c.P_supply,
@@ -485,7 +485,7 @@ class PhysicalPlant:
                                                  tuple[float, float]]:
         # (4) through :meth:`forces`, whose factors the hysteresis sets between the steps (the
         # rig's path; the plain deriv above stays free of them)
-        vartheta, ns = _with(self.vartheta)
+        vartheta, ns = _eta_source(self.vartheta)
         return compiled('deriv', 't, x1, x2, u',
                         '    F1, F2 = forces(x1, u)\n'
                         f'    return x2, (r * (F1 - F2) - b_v * x2{vartheta}) * inv_J',

@@ -1,28 +1,9 @@
 """GapWatch: the period learnt from the stamps, input gaps and the hold of u after them."""
 
+from fakes import Clock, Log
+
 from pam_control.core.config.settings import ControllerNodeSettings
 from pam_control.core.control.gaps import LONG_STEPS, GapWatch
-
-
-class Log:
-    def __init__(self):
-        self.lines = []
-
-    def info(self, m):
-        self.lines.append(('info', m))
-
-    def warn(self, m):
-        self.lines.append(('warn', m))
-
-    def error(self, m):
-        self.lines.append(('error', m))
-
-
-class Clock:
-    t = 100.0
-
-    def __call__(self):
-        return self.t
 
 
 def watch(lockstep=False):

@@ -4,17 +4,11 @@ saturation and watchdog, the encoder, step mode's one period a request, and its 
 import math
 
 import pytest
+from fakes import Clock
 
 from pam_control.core.config.scenario import load_scenario
 from pam_control.core.wire import protocol as proto
 from pam_control.core.wire.device import ValveBoard
-
-
-class Clock:
-    t = 50.0
-
-    def __call__(self):
-        return self.t
 
 
 def replies(board, *msgs):
