@@ -64,7 +64,7 @@ def test_composed_lockstep_plant_reports_diagnostics_every_sim_second(tmp_path):
     # seen: with mode:=lockstep composed:=true, plant_sim's status came once in 15 s (its
     # sim-time timer starved on the events executor); now both nodes report per sim second
     col = dds.Collector(tmp_path, topics=['diagnostics', 'joint_states'])
-    proc, log = loop_process(tmp_path, '-p', 'node.mode:=lockstep', '-p', 'node.duration:=8.0',
+    proc, log = loop_process(tmp_path, '-p', 'node.mode:=lockstep', '-p', 'node.duration:=16.0',
                              '-p', 'node.wait_for_subscribers:=2')
     try:
         assert proc.wait(timeout=180) == 0, dds.explain(log)
@@ -73,18 +73,19 @@ def test_composed_lockstep_plant_reports_diagnostics_every_sim_second(tmp_path):
     data = col.stop()
     by_node = {n: sorted(d[1] for d in data['diagnostics'] if d[2].startswith(f'/{n}'))
                for n in ('plant_sim', 'adaptive_controller', 'reference')}
-    # 8 whole sim seconds: one report each, the reference's too (seen: 2 reports in 80 s of sim
-    # time, its wall timer starved). What the collector heard of them, a second of sim time
+    # 16 whole sim seconds: one report each, the reference's too (seen: 2 reports in 80 s of
+    # sim time, its wall timer starved). What the collector heard of them, a second of sim time
     # apart: it may hear the first ones only once its /diagnostics subscription has matched,
-    # after the loop started (seen under three suite workers: the last 3 of 8)
+    # after the loop started (seen under three suite workers: the last 3 of 8 s), so 16 s and
+    # at least 6 heard (a starved timer gives 1 or 2)
     for n, stamps in by_node.items():
-        assert len(stamps) >= 3, (n, stamps, dds.explain(log))
+        assert len(stamps) >= 6, (n, stamps, dds.explain(log))
         gaps = np.diff(stamps)
         assert np.all(np.abs(gaps - 1.0) < 0.05), (n, stamps)
     # every status on the one clock of the run, sim time (seen: plant_sim in wall time,
     # 1797727499.8, beside the controller's 31.0)
     stamps = [d[1] for d in data['diagnostics']]
-    assert all(0.0 < s <= 9.0 for s in stamps), sorted(stamps)
+    assert all(0.0 < s <= 17.0 for s in stamps), sorted(stamps)
 
 
 @pytest.mark.parametrize('action', ['report', 'safe_voltage', 'remedy'])
