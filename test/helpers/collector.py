@@ -40,6 +40,9 @@ def main():
     ap.add_argument('out')
     ap.add_argument('--quiet-exit', type=float, default=0.0)
     ap.add_argument('--topics', nargs='*', help='only these (default: all)')
+    ap.add_argument('--reliable', action='store_true',
+                    help='the streams reliable too: hears every message of a reliable writer '
+                         '(a lockstep loop), and matches no best-effort one')
     args = ap.parse_args()
     stop = install_stop_handlers()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -103,6 +106,8 @@ def main():
             'valve_applied': (Float64, on_f('valve_applied'), STREAM_QOS),
             'diagnostics': (DiagnosticArray, on_diag, 10)}
     for name, (typ, cb, qos) in subs.items():
+        if args.reliable and qos is STREAM_QOS:
+            qos = LOOP_QOS
         if not args.topics or name in args.topics:
             node.create_subscription(typ, '/diagnostics' if name == 'diagnostics' else name,
                                      cb, qos)

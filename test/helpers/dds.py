@@ -113,11 +113,13 @@ class Collector:
     """The collector process (test/collector.py) as a context manager."""
 
     def __init__(self, tmp: Path, quiet_exit: float = 0.0,
-                 topics: list[str] | None = None) -> None:
+                 topics: list[str] | None = None, reliable: bool = False) -> None:
         self.out = tmp / 'collected.json'
         cmd = [sys.executable, str(HERE / 'collector.py'), str(self.out)]
         if topics:
             cmd += ['--topics', *topics]
+        if reliable:            # every message of a lockstep loop's reliable writers
+            cmd += ['--reliable']
         if quiet_exit:
             cmd += ['--quiet-exit', str(quiet_exit)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

@@ -143,8 +143,10 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
     # controller; with the same code and inputs it commands what the recorded one did.
     # The collector hears valve_command only, so that --wait-subscribers 1 waits for the
     # controller on the replayed topics: a collector on them too satisfied the wait alone, and
-    # a controller slow to start on a loaded machine missed the first 0.6 s of the bag (CI)
-    col = dds.Collector(tmp_path, topics=['valve_command'])
+    # a controller slow to start on a loaded machine missed the first 0.6 s of the bag (CI).
+    # It hears reliably (the lockstep controller's writer is reliable): a best-effort reader
+    # lost 142 of 12001 under load, and the count below measured the collector, not the loop
+    col = dds.Collector(tmp_path, topics=['valve_command'], reliable=True)
     ctrl = dds.start_node('adaptive_controller', {'adaptive_controller': {
         'scenario': 'case1_sin', 'use_sim_time': True, 'node.sync': 'lockstep'}}, tmp_path)
     try:
