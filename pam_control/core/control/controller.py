@@ -56,9 +56,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from math import tanh
 from typing import Any, Callable, NamedTuple
 
 from pam_control.core.errors import ConfigError, NumericalError
+from pam_control.core.kernel import bind
 from pam_control.core.params import param
 from pam_control.core.control.recoverable import Region, region_or_plane, safe_limit
 from pam_control.core.control.recoverable import margin as region_margin
@@ -396,6 +398,8 @@ class StepGains(NamedTuple):
     auxiliary: bool          # (14) on
     coulomb: float = 0.0     # Compensation: f_c (0 = off)
     coulomb_velocity: float = 0.05
+    clipped: bool = False    # v_limit finite: v_cmd is v within it (inf: v_cmd is v)
+    delta_fixed: bool = True  # delta_x1 = delta_x2 = 0: (11) is delta_c
 
     @classmethod
     def of(cls, cfg: ControllerConfig, b0: float) -> 'StepGains':
@@ -406,7 +410,8 @@ class StepGains(NamedTuple):
                    rb.boundary_layer, rb.delta0, rb.epsilon, rb.delta_c, rb.delta_x1,
                    rb.delta_x2, 1.0 / b0 if cfg.v_form == 'inverse_b0' else 1.0, cfg.v_limit,
                    cfg.auxiliary == 'enabled', cfg.compensation.coulomb,
-                   cfg.compensation.coulomb_velocity)
+                   cfg.compensation.coulomb_velocity, cfg.v_limit != _INF,
+                   rb.delta_x1 == 0.0 and rb.delta_x2 == 0.0)
 
 
 def limit(v: float, v_limit: float) -> float:
@@ -427,68 +432,70 @@ def box(d1_hat: float, d2_hat: float, D_hat: float,
             min(D_hat, bound))
 
 
+def law_evaluate(k: StepGains, x1: float, x2: float, y_r: float, y_r_dot: float,
+                 y_r_ddot: float, r1: float, r2: float, d1_hat: float, d2_hat: float,
+                 D_hat: float, hysteresis: float = 0.0
+                 ) -> tuple[float, float, float, float, float, float, float, float]:
+    """The law (15), (19), (26), (25) at one instant, for the gains ``k``, in kernel form
+    (:mod:`pam_control.core.kernel`): (v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot,
+    delta); v of (25), v_cmd within v_limit (:func:`limit`); ``hysteresis``: the compensated
+    sum taken from (26)."""
+    (c1, c2, ck1, ck2, _, _, _, _, _, _, _, _, _, _, _, d_term, boundary_layer, delta0,
+     epsilon, delta_c, delta_x1, delta_x2, v_gain, v_limit, _, coulomb, coulomb_velocity,
+     clipped, delta_fixed) = k
+    z1 = x1 - y_r - r1                                   # (15)
+    alpha1 = -c1 * z1 - ck1 * r1                         # (19)
+    z2 = x2 - alpha1 - y_r_dot - r2                      # (15)
+    r1_dot = r2 - ck1 * r1                               # (14)
+    alpha1_dot = -c1 * (x2 - y_r_dot - r1_dot) - ck1 * r1_dot     # d/dt (19), with (16)
+    if d_term == 0:
+        sgn = 1.0 if z2 > 0.0 else (-1.0 if z2 < 0.0 else 0.0)
+    elif d_term == 1:
+        sgn = tanh(z2 / boundary_layer)
+    else:
+        sgn = psi_sgn(z2 / boundary_layer, delta0)
+    delta = (delta_c if delta_fixed
+             else delta_c + delta_x1 * abs(x1) + delta_x2 * abs(x2))     # (11)
+    alpha_bar = (-z1 - c2 * z2 - d1_hat * x1 - d2_hat * x2 + y_r_ddot - sgn * D_hat
+                 - ck2 * r2 + alpha1_dot
+                 - delta * psi_sgn(z2 * delta / epsilon, delta0))         # (26), (27)
+    if coulomb:                                 # Compensation, not in the paper
+        alpha_bar += coulomb * tanh((alpha1 + y_r_dot + r2) / coulomb_velocity)
+    if hysteresis:                              # Compensation, not in the paper
+        alpha_bar -= hysteresis
+    v = alpha_bar * v_gain                      # (25), v_form
+    return (v, limit(v, v_limit) if clipped else v, alpha_bar, z1, z2, alpha1, alpha1_dot,
+            delta)
+
+
+def law_derivatives(k: StepGains, x1: float, x2: float, z2: float, r1: float, r2: float,
+                    d1_hat: float, d2_hat: float, D_hat: float,
+                    delta_u: float) -> tuple[float, float, float, float, float]:
+    """The rates (14) and (28) for the gains ``k``, in kernel form: (r1_dot, r2_dot,
+    d1_hat_dot, d2_hat_dot, D_hat_dot)."""
+    (_, _, ck1, ck2, b0, eta_d1, eta_d2, eta_D, l_d1, l_d2, l_D, d10, d20, D0, _, _, _, _, _,
+     _, _, _, _, _, auxiliary, _, _, _, _) = k
+    if auxiliary:
+        r1_dot = r2 - ck1 * r1                                     # (14)
+        r2_dot = -ck2 * r2 + b0 * delta_u                          # (14)
+    else:
+        r1_dot = r2_dot = 0.0
+    return (r1_dot, r2_dot,
+            eta_d1 * (z2 * x1 - l_d1 * (d1_hat - d10)),            # (28)
+            eta_d2 * (z2 * x2 - l_d2 * (d2_hat - d20)),            # (28)
+            eta_D * (abs(z2) - l_D * (D_hat - D0)))                # (28)
+
+
 def make_law(k: StepGains) -> tuple[Callable[..., tuple[float, ...]],
                                      Callable[..., tuple[float, float, float, float, float]]]:
-    """The law (15), (19), (26), (25) and the rates (14), (28), written once, for the gains ``k``
-    (closed over: the hot path reads them as plain locals).
+    """:func:`law_evaluate` and :func:`law_derivatives` with the gains ``k`` bound
+    (:func:`~pam_control.core.kernel.bind`: the hot path reads them as constants).
 
     Returns:
-        ``evaluate(x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat, hysteresis=0)``
-        giving (v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta) at one instant (v of
-        (25) and v_cmd, :func:`limit`; ``hysteresis``: the compensated sum taken from (26)),
-        and
-        ``derivatives(x1, x2, z2, r1, r2, d1_hat, d2_hat, D_hat, delta_u)`` giving
-        (r1_dot, r2_dot, d1_hat_dot, d2_hat_dot, D_hat_dot).
+        ``evaluate(x1, x2, y_r, y_r_dot, y_r_ddot, r1, r2, d1_hat, d2_hat, D_hat,
+        hysteresis=0)`` and ``derivatives(x1, x2, z2, r1, r2, d1_hat, d2_hat, D_hat, delta_u)``.
     """
-    (c1, c2, ck1, ck2, b0, eta_d1, eta_d2, eta_D, l_d1, l_d2, l_D, d10, d20, D0, _, d_term,
-     boundary_layer, delta0, epsilon, delta_c, delta_x1, delta_x2, v_gain, v_limit,
-     auxiliary, coulomb, coulomb_velocity) = k
-    tanh = math.tanh
-    clipped = v_limit != _INF                   # v_limit = inf: v_cmd is v
-    delta_fixed = delta_x1 == 0.0 and delta_x2 == 0.0      # (11) is then delta_c
-
-    def evaluate(x1: float, x2: float, y_r: float, y_r_dot: float, y_r_ddot: float,
-                 r1: float, r2: float, d1_hat: float, d2_hat: float, D_hat: float,
-                 hysteresis: float = 0.0) -> tuple[float, float, float, float, float, float,
-                                                   float, float]:
-        z1 = x1 - y_r - r1                                   # (15)
-        alpha1 = -c1 * z1 - ck1 * r1                         # (19)
-        z2 = x2 - alpha1 - y_r_dot - r2                      # (15)
-        r1_dot = r2 - ck1 * r1                               # (14)
-        alpha1_dot = -c1 * (x2 - y_r_dot - r1_dot) - ck1 * r1_dot     # d/dt (19), with (16)
-        if d_term == 0:
-            sgn = 1.0 if z2 > 0.0 else (-1.0 if z2 < 0.0 else 0.0)
-        elif d_term == 1:
-            sgn = tanh(z2 / boundary_layer)
-        else:
-            sgn = psi_sgn(z2 / boundary_layer, delta0)
-        delta = (delta_c if delta_fixed
-                 else delta_c + delta_x1 * abs(x1) + delta_x2 * abs(x2))     # (11)
-        alpha_bar = (-z1 - c2 * z2 - d1_hat * x1 - d2_hat * x2 + y_r_ddot - sgn * D_hat
-                     - ck2 * r2 + alpha1_dot
-                     - delta * psi_sgn(z2 * delta / epsilon, delta0))         # (26), (27)
-        if coulomb:                                 # Compensation, not in the paper
-            alpha_bar += coulomb * tanh((alpha1 + y_r_dot + r2) / coulomb_velocity)
-        if hysteresis:                              # Compensation, not in the paper
-            alpha_bar -= hysteresis
-        v = alpha_bar * v_gain                      # (25), v_form
-        return (v, limit(v, v_limit) if clipped else v, alpha_bar, z1, z2, alpha1, alpha1_dot,
-                delta)
-
-    def derivatives(x1: float, x2: float, z2: float, r1: float, r2: float, d1_hat: float,
-                    d2_hat: float, D_hat: float,
-                    delta_u: float) -> tuple[float, float, float, float, float]:
-        if auxiliary:
-            r1_dot = r2 - ck1 * r1                                     # (14)
-            r2_dot = -ck2 * r2 + b0 * delta_u                          # (14)
-        else:
-            r1_dot = r2_dot = 0.0
-        return (r1_dot, r2_dot,
-                eta_d1 * (z2 * x1 - l_d1 * (d1_hat - d10)),            # (28)
-                eta_d2 * (z2 * x2 - l_d2 * (d2_hat - d20)),            # (28)
-                eta_D * (abs(z2) - l_D * (D_hat - D0)))                # (28)
-
-    return evaluate, derivatives
+    return bind(law_evaluate, k), bind(law_derivatives, k)
 
 
 class Law(NamedTuple):

@@ -23,15 +23,19 @@ force map. :class:`LinearPlant` is (48).
 
 from __future__ import annotations
 
+import ast
+import inspect
 import math
-import re
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
+from math import cos, sin
 from typing import Any, NamedTuple, Protocol, Union
 
 import numpy as np
 
 from pam_control.core.errors import ConfigError
+from pam_control.core.kernel import bind
 from pam_control.core.params import param
 from pam_control.core.plant.rig import FrictionConfig, SensorConfig, ValveConfig
 
@@ -254,16 +258,79 @@ def _noise(cfg: NoiseDisturbance) -> Disturbance:
     return w
 
 
-#: each term's formula of t, x1 and x2, written once, and the constants it reads from its
-#: configuration: :func:`make_disturbance` compiles their sum into eta, and the plants compile
-#: it into their derivative (the integrator's four stages a step then make no call for it)
-_TERMS: dict[type, tuple[str, tuple[tuple[str, str], ...]]] = {
-    PaperCase1Disturbance: ('A * sin(x1 + x2) * cos(t)', (('A', 'amplitude'),)),
-    PaperCase2Disturbance: ('A * sin(x2)', (('A', 'amplitude'),)),
-    ConstantDisturbance: ('A', (('A', 'amplitude'),)),
-    SineDisturbance: ('A * sin(w * t + ph)', (('A', 'amplitude'), ('w', 'omega'),
-                                               ('ph', 'phase'))),
-}
+# each term's formula of t, x1 and x2, written once, in kernel form: the pure path compiles
+# the sum of a plant's terms into eta and into the plants' derivatives (from these functions'
+# expressions: the integrator's four stages then make no call for it); the compiled path calls
+# them through :func:`eta` with the terms' constants in a table
+def _paper_case1(A: float, t: float, x1: float, x2: float) -> float:
+    return A * sin(x1 + x2) * cos(t)
+
+
+def _paper_case2(A: float, t: float, x1: float, x2: float) -> float:
+    return A * sin(x2)
+
+
+def _constant(A: float, t: float, x1: float, x2: float) -> float:
+    return A
+
+
+def _sine(A: float, w: float, ph: float, t: float, x1: float, x2: float) -> float:
+    return A * sin(w * t + ph)
+
+
+#: each term's formula and the fields its constants come from, in the formula's order; its
+#: index is its kind in :func:`eta`'s table
+_TERMS: tuple[tuple[type, Callable[..., float], tuple[str, ...]], ...] = (
+    (PaperCase1Disturbance, _paper_case1, ('amplitude',)),
+    (PaperCase2Disturbance, _paper_case2, ('amplitude',)),
+    (ConstantDisturbance, _constant, ('amplitude',)),
+    (SineDisturbance, _sine, ('amplitude', 'omega', 'phase')),
+)
+_TERM_OF = {cls: (kind, fn, fields) for kind, (cls, fn, fields) in enumerate(_TERMS)}
+
+
+def eta(w: np.ndarray, t: float, x1: float, x2: float) -> float:
+    """The disturbance of a table ``w`` of terms (rows: kind, then the formula's constants),
+    in kernel form: the compiled path's (:func:`disturbance_table`)."""
+    s = 0.0
+    for i in range(w.shape[0]):
+        kind = w[i, 0]
+        if kind == 0.0:
+            s += _paper_case1(w[i, 1], t, x1, x2)
+        elif kind == 1.0:
+            s += _paper_case2(w[i, 1], t, x1, x2)
+        elif kind == 2.0:
+            s += _constant(w[i, 1], t, x1, x2)
+        else:
+            s += _sine(w[i, 1], w[i, 2], w[i, 3], t, x1, x2)
+    return s
+
+
+def disturbance_table(terms: tuple[DisturbanceConfig, ...]) -> np.ndarray | None:
+    """The terms as :func:`eta`'s table (an empty one for none); None when a term has no
+    formula there (noise: its generator is Python's)."""
+    w = np.zeros((len(terms), 4))
+    for i, c in enumerate(terms):
+        if type(c) not in _TERM_OF:
+            return None
+        kind, _, fields = _TERM_OF[type(c)]
+        w[i, 0] = kind
+        w[i, 1:1 + len(fields)] = [float(getattr(c, f)) for f in fields]
+    return w
+
+
+def _expression(fn: Callable[..., float], suffix: str) -> str:
+    """The formula a term function returns, its constants' names suffixed (one term's apart
+    from another's)."""
+    fdef = ast.parse(textwrap.dedent(inspect.getsource(fn))).body[0]
+    assert isinstance(fdef, ast.FunctionDef) and isinstance(fdef.body[-1], ast.Return)
+    consts = {a.arg for a in fdef.args.args} - {'t', 'x1', 'x2'}
+    expr = fdef.body[-1].value
+    assert expr is not None
+    for node in ast.walk(expr):
+        if isinstance(node, ast.Name) and node.id in consts:
+            node.id += suffix
+    return ast.unparse(expr)
 
 
 class Compiled(NamedTuple):
@@ -294,11 +361,11 @@ def disturbance_terms(terms: tuple[DisturbanceConfig, ...]) -> Compiled | None:
             ns[f'noise_{i}'] = _noise(c)
             parts.append(f'noise_{i}(t, x1, x2)')
             continue
-        expr, consts = _TERMS[type(c)]
-        for sym, field in consts:
+        _, fn, fields = _TERM_OF[type(c)]
+        names = [a for a in inspect.signature(fn).parameters if a not in ('t', 'x1', 'x2')]
+        for sym, field in zip(names, fields):
             ns[f'{sym}_{i}'] = float(getattr(c, field))
-            expr = re.sub(rf'\b{sym}\b', f'{sym}_{i}', expr)
-        parts.append(expr)
+        parts.append(_expression(fn, f'_{i}'))
     return Compiled(' + '.join(f'({p})' for p in parts), ns)
 
 
@@ -316,15 +383,43 @@ def make_disturbance(terms: tuple[DisturbanceConfig, ...]) -> Disturbance | None
     return eta
 
 
-def _eta_source(disturbance: Disturbance | None) -> tuple[str, dict[str, Any]]:
-    """`` + (eta)`` for a derivative's source and the names it reads ('' and {} without one;
-    a disturbance not made by :func:`make_disturbance` is called)."""
+def _eta_inline(disturbance: Disturbance | None) -> tuple[str | None, dict[str, Any]]:
+    """What :func:`bind` puts for a kernel derivative's ``eta(w, t, x1, x2)``: the formula and
+    the names it reads; None and {} without a disturbance (the term is dropped); a call of a
+    disturbance not made by :func:`make_disturbance`."""
     if disturbance is None:
-        return '', {}
+        return None, {}
     d = getattr(disturbance, 'compiled', None)
     if d is None:
-        return ' + eta(t, x1, x2)', {'eta': disturbance}
-    return f' + ({d.expression})', d.namespace
+        return '_eta_call(t, x1, x2)', {'_eta_call': disturbance}
+    return f'({d.expression})', d.namespace
+
+
+def linear_deriv(p: tuple[float, ...], w: np.ndarray, t: float, x1: float, x2: float,
+                 u: float) -> tuple[float, float]:
+    """(48) in kernel form: p = (d1, d2, b0), w the disturbance's table (:func:`eta`)."""
+    d1, d2, b0 = p
+    return x2, d1 * x1 + d2 * x2 + b0 * u + eta(w, t, x1, x2)
+
+
+def physical_deriv(p: tuple[float, ...], w: np.ndarray, t: float, x1: float, x2: float,
+                   u: float) -> tuple[float, float]:
+    """(4) with :meth:`PhysicalPlant.forces` inline, in kernel form: p =
+    :meth:`PhysicalPlant.kernel_params`, w the disturbance's table (:func:`eta`)."""
+    C1, C2, C3, C4, eps0, eps_max, a, ku, P0, Ps, r, b_v, inv_J = p
+    e1 = eps0 + a * x1
+    e2 = eps0 - a * x1
+    e1 = 0.0 if e1 < 0.0 else (eps_max if e1 > eps_max else e1)
+    e2 = 0.0 if e2 < 0.0 else (eps_max if e2 > eps_max else e2)
+    P1 = P0 + ku * u
+    P2 = P0 - ku * u
+    P1 = 0.0 if P1 < 0.0 else (Ps if P1 > Ps else P1)
+    P2 = 0.0 if P2 < 0.0 else (Ps if P2 > Ps else P2)
+    F1 = P1 * (C1 * e1 * e1 + C2 * e1 + C3) + C4
+    F2 = P2 * (C1 * e2 * e2 + C2 * e2 + C3) + C4
+    T = (r * ((F1 if F1 > 0.0 else 0.0) - (F2 if F2 > 0.0 else 0.0)) - b_v * x2
+         + eta(w, t, x1, x2))
+    return x2, T * inv_J
 
 
 # ---------------------------------------------------------------------------------------------
@@ -363,12 +458,15 @@ class LinearPlant:
         """(48)."""
         return self._deriv(t, x1, x2, u)
 
+    def kernel_params(self) -> tuple[float, ...]:
+        """:func:`linear_deriv`'s p."""
+        return (self.d1, self.d2, self.b0)
+
     def _make_deriv(self) -> Callable[[float, float, float, float], tuple[float, float]]:
         # the integrator's hot path: (48) with its coefficients and eta's formula compiled in
-        eta, ns = _eta_source(self.eta)
-        return compiled('deriv', 't, x1, x2, u',
-                        f'    return x2, d1 * x1 + d2 * x2 + b0 * u{eta}',
-                        {**ns, 'd1': self.d1, 'd2': self.d2, 'b0': self.b0})
+        expr, ns = _eta_inline(self.eta)
+        return bind(linear_deriv, self.kernel_params(), drop=('w',), inline={'eta': expr},
+                    namespace=ns)
 
     def constrain(self, x1: float, x2: float) -> tuple[float, float]:
         """The linear model has no end stops."""
@@ -383,23 +481,6 @@ class LinearPlant:
 #: ``hysteresis_strain``: the loop's branches are then piecewise-linear approximations of a
 #: smooth curve
 HYSTERESIS_ELEMENTS = 8
-
-
-#: (4) with :meth:`PhysicalPlant.forces` inline, every constant a name of the compiled
-#: function's globals, and vartheta's formula where it is added (the integrator's hot path)
-_PHYSICAL_DERIV = """\
-    e1 = eps0 + a * x1
-    e2 = eps0 - a * x1
-    e1 = 0.0 if e1 < 0.0 else (eps_max if e1 > eps_max else e1)
-    e2 = 0.0 if e2 < 0.0 else (eps_max if e2 > eps_max else e2)
-    P1 = P0 + ku * u
-    P2 = P0 - ku * u
-    P1 = 0.0 if P1 < 0.0 else (Ps if P1 > Ps else P1)
-    P2 = 0.0 if P2 < 0.0 else (Ps if P2 > Ps else P2)
-    F1 = P1 * (C1 * e1 * e1 + C2 * e1 + C3) + C4
-    F2 = P2 * (C1 * e2 * e2 + C2 * e2 + C3) + C4
-    T = r * ((F1 if F1 > 0.0 else 0.0) - (F2 if F2 > 0.0 else 0.0)) - b_v * x2{vartheta}
-    return x2, T * inv_J"""
 
 
 class PhysicalPlant:
@@ -474,18 +555,22 @@ class PhysicalPlant:
         # The integrator's hot path: :meth:`forces` and (4) with every constant a local.
         if self.hyst is not None:
             return self._make_deriv_hysteresis()
+        expr, ns = _eta_inline(self.vartheta)
+        return bind(physical_deriv, self.kernel_params(), drop=('w',), inline={'eta': expr},
+                    namespace=ns)
+
+    def kernel_params(self) -> tuple[float, ...]:
+        """:func:`physical_deriv`'s p."""
         c = self.cfg
-        vartheta, ns = _eta_source(self.vartheta)
-        return compiled('deriv', 't, x1, x2, u', _PHYSICAL_DERIV.format(vartheta=vartheta), {
-            **ns, 'C1': c.C1, 'C2': c.C2, 'C3': c.C3, 'C4': c.C4, 'eps0': c.eps0,
-            'eps_max': c.eps_max, 'a': self.a, 'ku': c.ku, 'P0': self.P0, 'Ps': c.P_supply,
-            'r': c.r, 'b_v': c.b_v, 'inv_J': 1.0 / c.J})
+        return (c.C1, c.C2, c.C3, c.C4, c.eps0, c.eps_max, self.a, c.ku, self.P0, c.P_supply,
+                c.r, c.b_v, 1.0 / c.J)
 
     def _make_deriv_hysteresis(self) -> Callable[[float, float, float, float],
                                                  tuple[float, float]]:
         # (4) through :meth:`forces`, whose factors the hysteresis sets between the steps (the
         # rig's path; the plain deriv above stays free of them)
-        vartheta, ns = _eta_source(self.vartheta)
+        expr, ns = _eta_inline(self.vartheta)
+        vartheta = '' if expr is None else f' + {expr}'
         return compiled('deriv', 't, x1, x2, u',
                         '    F1, F2 = forces(x1, u)\n'
                         f'    return x2, (r * (F1 - F2) - b_v * x2{vartheta}) * inv_J',
