@@ -23,10 +23,23 @@ other kernel function called by its global name. Written so, one source serves b
 from __future__ import annotations
 
 import ast
+import functools
 import inspect
 import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
+
+
+class _Drop(ast.NodeTransformer):
+    """Kernel-only arguments removed from the calls that pass them on."""
+
+    def __init__(self, names: set[str]) -> None:
+        self.names = names
+
+    def visit_Call(self, node: ast.Call) -> ast.AST:
+        node.args = [a for a in node.args
+                     if not (isinstance(a, ast.Name) and a.id in self.names)]
+        return self.generic_visit(node)
 
 
 class _Inline(ast.NodeTransformer):
@@ -61,9 +74,68 @@ class _Inline(ast.NodeTransformer):
         return ast.copy_location(expr, node)
 
 
-def bind(fn: Callable[..., Any], values: Sequence[Any], *, drop: Sequence[str] = (),
+@functools.lru_cache(maxsize=None)
+def _copy(fn: Callable[..., Any], n_values: int | None, drop: tuple[str, ...],
+          inline: tuple[tuple[str, str | None], ...]) -> tuple[Any, str, tuple[str, ...]]:
+    """The copy's code (compiled once per kernel function and form: the values are its
+    globals), its function's name and the names of its parameters."""
+    lines, first = inspect.getsourcelines(fn)
+    tree = ast.parse(textwrap.dedent(''.join(lines)))
+    fdef = tree.body[0]
+    if not isinstance(fdef, ast.FunctionDef) or not fdef.args.args:
+        raise TypeError(f'bind: {fn.__qualname__} is not a function with parameters')
+    fdef.decorator_list = []
+    names: list[str] = []
+    params = fdef.args.args[0].arg if n_values is not None else None
+    if params is not None:
+        body = fdef.body
+        i = 1 if (isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                  and isinstance(body[0].value.value, str)) else 0
+        st = body[i] if i < len(body) else None
+        if not (isinstance(st, ast.Assign) and len(st.targets) == 1
+                and isinstance(st.targets[0], ast.Tuple) and isinstance(st.value, ast.Name)
+                and st.value.id == params
+                and all(isinstance(e, ast.Name) for e in st.targets[0].elts)):
+            raise TypeError(f'bind: the first statement of {fn.__qualname__} must unpack '
+                            f'{params}: "a, b, ... = {params}"')
+        names = [e.id for e in st.targets[0].elts]        # type: ignore[attr-defined]
+        if len(names) != n_values:
+            raise TypeError(f'bind: {fn.__qualname__} unpacks {len(names)} parameters, '
+                            f'{n_values} given')
+        del body[i]
+    gone = {params, *drop} - {None}
+    fdef.args.args = [a for a in fdef.args.args if a.arg not in gone]
+    if inline:
+        tr = _Inline({k: None if v is None else ast.parse(v, mode='eval').body
+                      for k, v in inline})
+        tree = tr.visit(tree)
+        missing = {k for k, _ in inline} - tr.done
+        if missing:
+            raise TypeError(f'bind: {fn.__qualname__} calls none of {sorted(missing)}')
+    if drop:
+        tree = _Drop(set(drop)).visit(tree)
+    used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    left = (gone - {params}) & used
+    if left:
+        raise TypeError(f'bind: {fn.__qualname__} still uses {sorted(left)}')
+    stored = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)
+              and isinstance(n.ctx, ast.Store)} & set(names)
+    if stored:          # the copy's constants would become locals, unbound where not assigned
+        raise TypeError(f'bind: {fn.__qualname__} assigns its parameters {sorted(stored)}')
+    clash = {n for n in names if n != '_' and n in fn.__globals__} & used
+    if clash:
+        raise TypeError(f'bind: the parameters {sorted(clash)} of {fn.__qualname__} are also '
+                        'globals of its module')
+    ast.fix_missing_locations(tree)
+    ast.increment_lineno(tree, first - 1)
+    return (compile(tree, inspect.getsourcefile(fn) or '<kernel>', 'exec'), fdef.name,
+            tuple(names))
+
+
+def bind(fn: Callable[..., Any], values: Sequence[Any] | None, *, drop: Sequence[str] = (),
          inline: Mapping[str, str | None] | None = None,
-         namespace: Mapping[str, Any] | None = None) -> Callable[..., Any]:
+         namespace: Mapping[str, Any] | None = None,
+         name: str | None = None) -> Callable[..., Any]:
     """The pure path's copy of the kernel function ``fn(params, *args)``: a function of
     ``args`` in which the names the first statement unpacks from ``params`` are constants
     (``values``, in order), compiled from ``fn``'s own source (its tracebacks name its lines).
@@ -71,64 +143,30 @@ def bind(fn: Callable[..., Any], values: Sequence[Any], *, drop: Sequence[str] =
     Args:
         fn: a kernel function whose first statement (after a docstring) is
             ``name1, name2, ... = params``.
-        values: the parameters, as many as the names.
-        drop: further kernel-only arguments to remove; nothing may use them after ``inline``.
+        values: the parameters, as many as the names; None: ``fn`` has none to bind (its
+            first argument stays).
+        drop: further kernel-only arguments to remove, from the signature and from the calls
+            that pass them on; nothing else may use them after ``inline``.
         inline: calls of these functions replaced by an expression (source text over the
             function's own names; ``namespace`` gives the names it reads), or, for None,
             dropped from the sum they end.
         namespace: more constants of the copy (an inlined expression's).
+        name: the copy's name (default: ``fn``'s).
 
     Raises:
         TypeError: ``fn`` is not of that form, ``values`` has another length, a constant's name
-            is also a global ``fn`` reads, or a dropped argument is still used.
+            is also a global ``fn`` reads or a name it assigns, or a dropped argument is still
+            used.
     """
-    lines, first = inspect.getsourcelines(fn)
-    tree = ast.parse(textwrap.dedent(''.join(lines)))
-    fdef = tree.body[0]
-    if not isinstance(fdef, ast.FunctionDef) or not fdef.args.args:
-        raise TypeError(f'bind: {fn.__qualname__} is not a function with parameters')
-    fdef.decorator_list = []
-    params = fdef.args.args[0].arg
-    body = fdef.body
-    i = 1 if (isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
-              and isinstance(body[0].value.value, str)) else 0
-    st = body[i] if i < len(body) else None
-    if not (isinstance(st, ast.Assign) and len(st.targets) == 1
-            and isinstance(st.targets[0], ast.Tuple) and isinstance(st.value, ast.Name)
-            and st.value.id == params
-            and all(isinstance(e, ast.Name) for e in st.targets[0].elts)):
-        raise TypeError(f'bind: the first statement of {fn.__qualname__} must unpack '
-                        f'{params}: "a, b, ... = {params}"')
-    names = [e.id for e in st.targets[0].elts]        # type: ignore[attr-defined]
-    if len(names) != len(values):
-        raise TypeError(f'bind: {fn.__qualname__} unpacks {len(names)} parameters, '
-                        f'{len(values)} given')
-    del body[i]
-    gone = {params, *drop}
-    fdef.args.args = [a for a in fdef.args.args if a.arg not in gone]
-    if inline:
-        tr = _Inline({k: None if v is None else ast.parse(v, mode='eval').body
-                      for k, v in inline.items()})
-        tree = tr.visit(tree)
-        missing = set(inline) - tr.done
-        if missing:
-            raise TypeError(f'bind: {fn.__qualname__} calls none of {sorted(missing)}')
-    used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
-    left = (gone - {params}) & used
-    if left:
-        raise TypeError(f'bind: {fn.__qualname__} still uses {sorted(left)}')
-    consts = {n: v for n, v in zip(names, values) if n != '_'}
-    clash = {n for n in consts if n in fn.__globals__} & used
-    if clash:
-        raise TypeError(f'bind: the parameters {sorted(clash)} of {fn.__qualname__} are also '
-                        'globals of its module')
-    ast.fix_missing_locations(tree)
-    ast.increment_lineno(tree, first - 1)
+    code, fname, names = _copy(fn, None if values is None else len(values), tuple(drop),
+                               tuple((inline or {}).items()))
     ns = dict(fn.__globals__)
     ns.update(namespace or {})
-    ns.update(consts)
-    exec(compile(tree, inspect.getsourcefile(fn) or '<kernel>', 'exec'), ns)
-    out = ns[fdef.name]
+    ns.update((n, v) for n, v in zip(names, values or ()) if n != '_')
+    exec(code, ns)
+    out = ns[fname]
     out.__doc__ = fn.__doc__
+    if name is not None:
+        out.__name__ = out.__qualname__ = name
     out.kernel = fn                 # type: ignore[attr-defined]
     return out

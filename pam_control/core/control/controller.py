@@ -62,7 +62,7 @@ from typing import Any, Callable, NamedTuple
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.kernel import bind
 from pam_control.core.params import param
-from pam_control.core.control.recoverable import Region, region_or_plane, safe_limit
+from pam_control.core.control.recoverable import Region, region_tuple, safe_limit
 from pam_control.core.control.recoverable import margin as region_margin
 
 _INF = math.inf
@@ -256,6 +256,11 @@ class Saturation:
     gamma: float = param(2.0, description='filter: rate at which |w x| may approach the kept '
                                           "strip's edge, and returns from beyond it",
                          unit='1/s', low=0.0, low_open=True)
+
+    def region_params(self) -> tuple[bool, float, float, bool, float]:
+        """:func:`region_of`'s s: (model estimates, d1, d2, eta estimate, eta_max)."""
+        return (self.model == 'estimates', self.d1, self.d2, self.eta == 'estimate',
+                self.eta_max)
 
     def validate(self, path: str) -> None:
         if self.remedy != 'none' and self.u_M == _INF:
@@ -560,17 +565,21 @@ def margin_of(cfg: ControllerConfig, b0: float, x1: float, x2: float, d1_hat: fl
         return 1.0
     rb = cfg.robust
     delta = rb.delta_c + rb.delta_x1 * abs(x1) + rb.delta_x2 * abs(x2)
-    return _region_of(sc, b0, u_M, d1_hat, d2_hat, D_hat + delta, x1, x2)[2]
+    return region_of(sc.region_params(), b0, u_M, d1_hat, d2_hat, D_hat + delta, x1, x2)[2]
 
 
-def _region_of(sc: Saturation, b0: float, u_M: float, d1_hat: float, d2_hat: float,
-               eta_estimate: float, x1: float, x2: float) -> tuple[Region, float, float]:
-    """The region per ``sc.model`` and ``sc.eta``, the disturbance bound used, and the margin
-    of (x1, x2) in it (:func:`~pam_control.core.control.recoverable.margin`, finite for a
-    topic: clipped at -1000, an empty region too; 0 where it is not known)."""
-    d1, d2 = (d1_hat, d2_hat) if sc.model == 'estimates' else (sc.d1, sc.d2)
-    eta = eta_estimate if sc.eta == 'estimate' else sc.eta_max
-    r = region_or_plane(d1, d2, b0, u_M, eta)
+def region_of(s: tuple[bool, float, float, bool, float], b0: float, u_M: float,
+              d1_hat: float, d2_hat: float, eta_estimate: float, x1: float,
+              x2: float) -> tuple[tuple[str, float, float, float, float], float, float]:
+    """The region (:func:`~pam_control.core.control.recoverable.region_tuple`'s fields) per
+    the saturation's ``s`` (:meth:`Saturation.region_params`), the disturbance bound used,
+    and the margin of (x1, x2) in it (:func:`~pam_control.core.control.recoverable.margin`,
+    finite for a topic: clipped at -1000, an empty region too; 0 where it is not known). In
+    kernel form."""
+    estimates, d1, d2, from_estimate, eta_max = s
+    a1, a2 = (d1_hat, d2_hat) if estimates else (d1, d2)
+    eta = eta_estimate if from_estimate else eta_max
+    r = region_tuple(a1, a2, b0, u_M, eta)
     m = region_margin(r, x1, x2)
     return r, eta, (m if m > -1000.0 else (0.0 if m != m else -1000.0))
 
@@ -602,7 +611,7 @@ class AdaptiveBacksteppingController:
 
     __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev', 'gains',
                  '_evaluate', '_derivatives', '_pbound',
-                 'u_M_known', 'region', 'filter_active', '_v_sent', '_guarded',
+                 'u_M_known', '_region', 'filter_active', '_v_sent', '_guarded', '_region_of',
                  '_lead', '_lp', '_inv', '_pu', '_stops', '_s', '_sx1')
 
     def __init__(self, cfg: ControllerConfig, b0: float) -> None:
@@ -616,6 +625,7 @@ class AdaptiveBacksteppingController:
         self._pbound = self.gains.projection_bound
         #: the saturation group's region, margin and remedy run only with a known u_M
         self._guarded = cfg.saturation.u_M != _INF
+        self._region_of = bind(region_of, cfg.saturation.region_params())
         cp = cfg.compensation
         #: the valve lead (Compensation.valve_tau): (tau, tau / valve_lead, valve_lead)
         self._lead = ((cp.valve_tau, cp.valve_tau / cp.valve_lead, cp.valve_lead)
@@ -636,8 +646,13 @@ class AdaptiveBacksteppingController:
         self._s = [0.0] * len(self._stops)         # the stop operators, from 0 at the start
         self._sx1: float | None = None             # the x1 they last saw
         self.u_M_known = self.cfg.saturation.u_M
-        self.region = region_or_plane(0.0, 0.0, self.b0, _INF, 0.0)
+        self._region = region_tuple(0.0, 0.0, self.b0, _INF, 0.0)
         self.filter_active = False
+
+    @property
+    def region(self) -> Region:
+        """The recoverable region of the last step (the plane before a known u_M's first)."""
+        return Region(*self._region)
 
     def resume(self) -> None:
         """After a gap in the input: the next step neither integrates (14) and (28) over the gap
@@ -790,11 +805,11 @@ class AdaptiveBacksteppingController:
         if sc.u_M_observed and u is not None and self._v_sent is not None \
                 and abs(u) < abs(self._v_sent) - 1e-9 * max(1.0, abs(u)) and abs(u) > 0.0:
             self.u_M_known = abs(u)           # the valve saturated at |u|
-        self.region, eta, margin = _region_of(sc, self.b0, self.u_M_known, self.d1_hat,
-                                              self.d2_hat, eta_estimate, x1, x2)
-        r = self.region
+        self._region, eta, margin = self._region_of(self.b0, self.u_M_known, self.d1_hat,
+                                                    self.d2_hat, eta_estimate, x1, x2)
         self.filter_active = False
         if sc.remedy == 'filter':
+            r = self.region
             lim = safe_limit(r, x1, x2, self.b0, eta, sc.keep_margin, sc.gamma)
             sg = 1.0 if r.w1 * x1 + r.w2 * x2 >= 0.0 else -1.0
             if sg * v_cmd > lim:

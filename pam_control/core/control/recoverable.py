@@ -40,9 +40,10 @@ class Region(NamedTuple):
 
 
 _INF = math.inf
-_PLANE = Region('plane')
-_UNSUPPORTED = Region('unsupported')
-_new_region = tuple.__new__     # the controller's per-step call: no Python-level __new__
+#: the fields of the two regions that need no numbers (:func:`region_tuple`)
+_PLANE = ('plane', 0.0, 0.0, _INF, 0.0)
+_UNSUPPORTED = ('unsupported', 0.0, 0.0, _INF, 0.0)
+_new_region = tuple.__new__     # a Region of a tuple without the Python-level __new__
 
 
 def region(d1: float, d2: float, b0: float, u_M: float, eta_max: float = 0.0) -> Region:
@@ -66,8 +67,14 @@ def region(d1: float, d2: float, b0: float, u_M: float, eta_max: float = 0.0) ->
 
 def region_or_plane(d1: float, d2: float, b0: float, u_M: float, eta_max: float) -> Region:
     """:func:`region`, with an unbounded input (u_M = inf) giving the whole plane and a
-    non-finite estimate giving 'unsupported' instead of an error (the controller's per-step
-    call)."""
+    non-finite estimate giving 'unsupported' instead of an error."""
+    return _new_region(Region, region_tuple(d1, d2, b0, u_M, eta_max))
+
+
+def region_tuple(d1: float, d2: float, b0: float, u_M: float,
+                 eta_max: float) -> tuple[str, float, float, float, float]:
+    """:func:`region_or_plane`'s fields as a plain tuple, in kernel form
+    (:mod:`pam_control.core.kernel`): the controller's per-step call."""
     if u_M == _INF:
         return _PLANE
     s = d1 + d2 + eta_max
@@ -82,17 +89,18 @@ def region_or_plane(d1: float, d2: float, b0: float, u_M: float, eta_max: float)
     if lam_u <= 0.0:
         return _PLANE
     if lam_s > 0.0:
-        return Region('unsupported', lambda_u=lam_u)
+        return ('unsupported', 0.0, 0.0, _INF, lam_u)
     bound = (b0 * u_M - eta_max) / lam_u
     if bound <= 0.0:
-        return _new_region(Region, ('empty', d1 / lam_u, 1.0, 0.0, lam_u))
-    return _new_region(Region, ('strip', d1 / lam_u, 1.0, bound, lam_u))
+        return ('empty', d1 / lam_u, 1.0, 0.0, lam_u)
+    return ('strip', d1 / lam_u, 1.0, bound, lam_u)
 
 
-def margin(r: Region, x1: float, x2: float) -> float:
+def margin(r: tuple[str, float, float, float, float], x1: float, x2: float) -> float:
     """How far inside the region a state is: 1 on the strip's centre line, 0 on its boundary,
     negative outside (-1: as far outside as the centre is inside); 1 everywhere for 'plane';
-    -inf for 'empty'; nan for 'unsupported' (not known).
+    -inf for 'empty'; nan for 'unsupported' (not known). Kernel form: r a :class:`Region` or
+    its plain tuple.
     """
     kind, w1, w2, bound, _ = r
     if kind == 'strip':                  # the common case first: the controller's every step

@@ -483,6 +483,16 @@ class LinearPlant:
 HYSTERESIS_ELEMENTS = 8
 
 
+def end_stops(p: tuple[float], x1: float, x2: float) -> tuple[float, float]:
+    """Inelastic end stops at +-theta_max (p = (theta_max,)), in kernel form."""
+    m, = p
+    if x1 > m:
+        return m, min(x2, 0.0)
+    if x1 < -m:
+        return -m, max(x2, 0.0)
+    return x1, x2
+
+
 class PhysicalPlant:
     """The antagonistic PAM joint (1)-(4), integrated as written (theta^2 gain kept).
 
@@ -507,6 +517,8 @@ class PhysicalPlant:
             self.hyst = [[0.0] * n, [0.0] * n]
             self._yield = [cfg.hysteresis_strain * (i + 1) / n for i in range(n)]
         self._deriv = self._make_deriv()
+        #: ``constrain(x1, x2)``: :func:`end_stops` at +-theta_max
+        self.constrain = bind(end_stops, (self.theta_max,), name='constrain')
 
     #: end stops at +-theta_max (:meth:`constrain`)
     has_end_stops = True
@@ -577,14 +589,6 @@ class PhysicalPlant:
                         {**ns, 'forces': self.forces, 'r': self.cfg.r, 'b_v': self.cfg.b_v,
                          'inv_J': 1.0 / self.cfg.J})
 
-    def constrain(self, x1: float, x2: float) -> tuple[float, float]:
-        """Inelastic end stops at +-theta_max."""
-        m = self.theta_max
-        if x1 > m:
-            return m, min(x2, 0.0)
-        if x1 < -m:
-            return -m, max(x2, 0.0)
-        return x1, x2
 
     def effort(self, t: float, x1: float, x2: float, u: float) -> float:
         """Muscle torque r (F1 - F2) [N m]."""
