@@ -25,6 +25,9 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <!-- optional at run time: the offline simulator's compiled path (pam_control[fast]); without
+       it the pure path runs, and says so -->
+  <exec_depend>python3-numba</exec_depend>
   <!-- rosbags is on PyPI only: rosdep installs it with pip -->
   <exec_depend>python3-rosbags-pip</exec_depend>
 

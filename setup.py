@@ -25,6 +25,8 @@ setup(
                  'scipy', 'colcon-common-extensions', 'dask', 'distributed', 'rosdep'],
         'bench': ['scipy', 'dask', 'distributed'],
         'dask': ['dask', 'distributed'],
+        # the compiled path of the offline simulator (pam_control.core.sim.compiled)
+        'fast': ['numba'],
     },
     zip_safe=False,
     maintainer='pam_control developers',

@@ -11,5 +11,5 @@ fi
 PIP=(.venv/bin/python -m pip install -q -c constraints.txt)
 "${PIP[@]}" --upgrade pip
 "${PIP[@]}" -r requirements-ros.txt
-"${PIP[@]}" -e '.[test]'
+"${PIP[@]}" -e '.[test,fast]'
 echo "setup: .venv ready ($(.venv/bin/python --version))"

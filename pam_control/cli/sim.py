@@ -24,7 +24,7 @@ from pam_control.core.bringup.excitation import Excitation
 from pam_control.core.config.scenario import (VARIANTS, limit_warning, load_scenario,
                                               params_file_overrides, scenario_names,
                                               variant_overrides)
-from pam_control.core.sim.simulator import simulate
+from pam_control.core.sim.simulator import ENGINES, simulate
 
 
 def write_outputs(data: dict[str, np.ndarray], metrics: dict[str, Any], out: Path,
@@ -35,7 +35,8 @@ def write_outputs(data: dict[str, np.ndarray], metrics: dict[str, Any], out: Pat
     files = []
     if fmt == 'npz':
         path = out / 'timeseries.npz'
-        np.savez_compressed(path, **data)
+        # uncompressed: zlib took 2 of a 202 s run's 2.6 s and saved 17 % (40.4 -> 33.6 MB)
+        np.savez(path, **data)
     else:
         path = out / 'timeseries.csv'
         arr = np.column_stack([data[n] for n in names]) if names else np.empty((0, 0))
@@ -70,6 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--excite', action='store_true',
                     help='run the excitation experiment (excitation.*) instead of the '
                          'controller, for sim.duration = excitation.duration unless --set')
+    ap.add_argument('--engine', choices=ENGINES, default='auto',
+                    help='auto (default): the compiled loop (numba, pam_control[fast]) where it '
+                         'runs the scenario, else the full simulator; pure: the full '
+                         'simulator; compiled: the compiled loop or an error. The output and '
+                         "metrics.json's engine say which ran")
     args = ap.parse_args(argv)
     if args.list:
         for name in scenario_names():
@@ -92,7 +98,12 @@ def main(argv: list[str] | None = None) -> int:
     if warn is not None:
         print(f'pam-sim: warning: {sc.name}: {warn}', file=sys.stderr)
     exc_run = Excitation(sc.excitation) if args.excite else None
-    res = simulate(sc, exc_run)
+    try:
+        res = simulate(sc, exc_run, engine=args.engine)
+    except ConfigError as exc:
+        print(f'pam-sim: configuration error: {exc}', file=sys.stderr)
+        return 2
+    print(f'{sc.name}: engine {res.metrics["engine"]["path"]}: {res.metrics["engine"]["why"]}')
     write_outputs(res.data, res.metrics, args.out, args.format, not args.no_plots, title=sc.name)
     m = res.metrics
     if exc_run is not None:

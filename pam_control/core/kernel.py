@@ -76,7 +76,8 @@ class _Inline(ast.NodeTransformer):
 
 @functools.lru_cache(maxsize=None)
 def _copy(fn: Callable[..., Any], n_values: int | None, drop: tuple[str, ...],
-          inline: tuple[tuple[str, str | None], ...]) -> tuple[Any, str, tuple[str, ...]]:
+          inline: tuple[tuple[str, str | None], ...],
+          constants: frozenset[str]) -> tuple[Any, str, tuple[str, ...]]:
     """The copy's code (compiled once per kernel function and form: the values are its
     globals), its function's name and the names of its parameters."""
     lines, first = inspect.getsourcelines(fn)
@@ -112,10 +113,10 @@ def _copy(fn: Callable[..., Any], n_values: int | None, drop: tuple[str, ...],
         missing = {k for k, _ in inline} - tr.done
         if missing:
             raise TypeError(f'bind: {fn.__qualname__} calls none of {sorted(missing)}')
-    if drop:
-        tree = _Drop(set(drop)).visit(tree)
+    if set(drop) - constants:
+        tree = _Drop(set(drop) - constants).visit(tree)
     used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
-    left = (gone - {params}) & used
+    left = (gone - {params} - set(constants)) & used
     if left:
         raise TypeError(f'bind: {fn.__qualname__} still uses {sorted(left)}')
     stored = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)
@@ -146,7 +147,8 @@ def bind(fn: Callable[..., Any], values: Sequence[Any] | None, *, drop: Sequence
         values: the parameters, as many as the names; None: ``fn`` has none to bind (its
             first argument stays).
         drop: further kernel-only arguments to remove, from the signature and from the calls
-            that pass them on; nothing else may use them after ``inline``.
+            that pass them on; nothing else may use them after ``inline``, unless
+            ``namespace`` gives them (they are then constants of the copy).
         inline: calls of these functions replaced by an expression (source text over the
             function's own names; ``namespace`` gives the names it reads), or, for None,
             dropped from the sum they end.
@@ -159,7 +161,7 @@ def bind(fn: Callable[..., Any], values: Sequence[Any] | None, *, drop: Sequence
             used.
     """
     code, fname, names = _copy(fn, None if values is None else len(values), tuple(drop),
-                               tuple((inline or {}).items()))
+                               tuple((inline or {}).items()), frozenset(namespace or ()))
     ns = dict(fn.__globals__)
     ns.update(namespace or {})
     ns.update((n, v) for n, v in zip(names, values or ()) if n != '_')

@@ -79,6 +79,17 @@ def joint_limits(sc: Any) -> tuple[tuple[float, float], float]:
     return (lo, hi), lim.velocity
 
 
+def clamp(lo: float, hi: float, vl: float, y: float, yd: float,
+          ydd: float) -> tuple[float, float, float]:
+    """A reference sample within the position limits [lo, hi] and the velocity limit vl: held
+    at the limit it passed (at rest), or at the velocity limit; in kernel form."""
+    if lo <= y <= hi and -vl <= yd <= vl:
+        return y, yd, ydd
+    if y > hi or y < lo:
+        return (hi if y > hi else lo), 0.0, 0.0
+    return y, math.copysign(vl, yd), 0.0
+
+
 class ReferenceLimiter:
     """Clamps reference samples (y_r, y_r_dot, y_r_ddot) to the limits and counts excursions.
 
@@ -119,15 +130,12 @@ class ReferenceLimiter:
                 self.inside = True
                 self.new_excursion = False
             return y, yd, ydd
-        if y > hi or y < lo:
-            lim = hi if y > hi else lo
-            why = f'y_r = {y:.4g} rad beyond the position limit {lim:.4g} rad'
-            y, yd, ydd = lim, 0.0, 0.0
-        else:
-            why = f'|y_r_dot| = {abs(yd):.4g} rad/s beyond the velocity limit {vl:.4g} rad/s'
-            yd, ydd = math.copysign(vl, yd), 0.0
         if not count:
-            return y, yd, ydd
+            return clamp(lo, hi, vl, y, yd, ydd)
+        why = (f'y_r = {y:.4g} rad beyond the position limit {hi if y > hi else lo:.4g} rad'
+               if y > hi or y < lo else
+               f'|y_r_dot| = {abs(yd):.4g} rad/s beyond the velocity limit {vl:.4g} rad/s')
+        y, yd, ydd = clamp(lo, hi, vl, y, yd, ydd)
         self.clamped += 1
         self.new_excursion = self.inside
         if self.inside:

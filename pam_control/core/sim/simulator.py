@@ -74,6 +74,20 @@ class _Quiet:
     warn = error = info
 
 
+def controller_loop(sc: Scenario, ctrl: Any = None) -> ControllerLoop:
+    """The controller node's loop as the simulator runs it: lockstep, the run's bounds; no
+    clamp of dt, no gaps, no latch (the metrics measure the pinned time afterwards)."""
+    sim = sc.sim
+    cfg = dataclasses.replace(sc.controller, b0=resolve_b0(sc))
+    position, velocity = joint_limits(sc)
+    settings = ControllerNodeSettings(sync='lockstep', dt_min=1e-12, dt_max=math.inf,
+                                      state_bound=sim.state_bound,
+                                      signal_bound=sim.signal_bound, latch_timeout=0.0,
+                                      position_limits=position, velocity_limit=velocity,
+                                      applied_input=sim.applied_input)
+    return ControllerLoop(cfg, settings, lockstep=True, log=_Quiet(), controller=ctrl)
+
+
 def _run_sampled(sc: Scenario, ctrl: Any = None
                  ) -> tuple[list[tuple[float, ...]], str | None, float | None]:
     """The node's loop objects, sample by sample: ControllerLoop.step_sample (the law, dt from
@@ -87,16 +101,7 @@ def _run_sampled(sc: Scenario, ctrl: Any = None
     plant = PlantLoop(sc.plant, PlantSimSettings(mode='lockstep', control_rate=sim.control_rate,
                                                  substeps=m), log=_Quiet())
     ref = make_reference(sc.reference)
-    cfg = dataclasses.replace(sc.controller, b0=resolve_b0(sc))
-    # the node's policy with the run's bounds; no clamp of dt, no gaps, no latch (the metrics
-    # measure the pinned time afterwards)
-    position, velocity = joint_limits(sc)
-    settings = ControllerNodeSettings(sync='lockstep', dt_min=1e-12, dt_max=math.inf,
-                                      state_bound=sim.state_bound,
-                                      signal_bound=sim.signal_bound, latch_timeout=0.0,
-                                      position_limits=position, velocity_limit=velocity,
-                                      applied_input=sim.applied_input)
-    loop = ControllerLoop(cfg, settings, lockstep=True, log=_Quiet(), controller=ctrl)
+    loop = controller_loop(sc, ctrl)
     step = loop.step_sample
     apply, advance = plant.apply, plant.advance
     encoder = plant.encoder.q != 0.0           # x1, x2 as a driver reports them from counts
@@ -190,7 +195,43 @@ def _run_continuous(sc: Scenario) -> tuple[list[tuple[float, ...]], str | None, 
     return rows, None, None
 
 
-def simulate(sc: Scenario, controller: Any = None) -> SimResult:
+#: simulate()'s engines: the compiled loop where it runs and pays (else the full simulator),
+#: the full simulator, the compiled loop or an error
+ENGINES = ('auto', 'pure', 'compiled')
+#: 'auto' loads the compiled loop for a run of at least this many steps, or in a process that
+#: has loaded it (a sweep: compiled.runners()): loading numba and the cached code takes about
+#: 1 s (benchmarks/bench_core.py), what the pure path takes for some 80 000 steps
+AUTO_MIN_STEPS = 100_000
+
+
+def engine_for(sc: Scenario, controller: Any = None, engine: str = 'auto'
+               ) -> tuple[Any, dict[str, str]]:
+    """The compiled loop's entry points for ``sc`` (None: the full simulator runs) and what
+    metrics.json says of it: ``{'path': 'compiled' | 'pure', 'why': ...}``.
+
+    Raises:
+        ConfigError: ``engine`` 'compiled' where it cannot run, or an unknown engine.
+    """
+    from pam_control.core.sim import compiled, sweep
+    if engine not in ENGINES:
+        raise ConfigError('engine', f'must be one of {", ".join(ENGINES)}, got {engine!r}')
+    if engine == 'pure':
+        return None, {'path': 'pure', 'why': 'asked for'}
+    why = sweep.unsupported(sc, controller)
+    steps = sc.sim.duration * sc.sim.control_rate
+    if why is None and engine == 'auto' and not compiled.loaded() and steps < AUTO_MIN_STEPS:
+        why = (f'the pure path: {steps:.0f} steps, fewer than the {AUTO_MIN_STEPS} that pay '
+               'for loading the compiled loop (engine compiled runs it)')
+    runners, how = (None, '') if why else compiled.runners()
+    if runners is None:
+        why = why or how
+        if engine == 'compiled':
+            raise ConfigError('engine', f'the compiled path cannot run this: {why}')
+        return None, {'path': 'pure', 'why': why}
+    return runners, {'path': 'compiled', 'why': how}
+
+
+def simulate(sc: Scenario, controller: Any = None, engine: str = 'auto') -> SimResult:
     """Run one scenario and compute its metrics.
 
     Args:
@@ -198,6 +239,10 @@ def simulate(sc: Scenario, controller: Any = None) -> SimResult:
         controller: a controller object to use instead of the scenario's (anything with the
             ``step`` of :class:`AdaptiveBacksteppingController`, e.g. a baseline); sampled mode
             only.
+        engine: 'auto' (the compiled loop, :mod:`pam_control.core.sim.compiled`, where it
+            runs this scenario and pays: :data:`AUTO_MIN_STEPS`; else the full simulator),
+            'pure' (the full simulator, what lockstep is compared with) or 'compiled'.
+            ``metrics['engine']`` says which ran.
 
     Returns:
         The series (one array per name in :data:`COLUMNS`) and the metrics, which also hold
@@ -218,11 +263,18 @@ def simulate(sc: Scenario, controller: Any = None) -> SimResult:
             raise ConfigError('sim.mode', "the rig's effects (plant.valve, plant.sensor, "
                                           'plant.friction, plant.physical.hysteresis) need the '
                                           'sampled mode')
-        rows, reason, t_fail = _run_continuous(sc)
+    runners, path = engine_for(sc, controller, engine)
+    if runners is not None:
+        from pam_control.core.sim.sweep import simulate_series
+        cols, reason, t_fail = simulate_series(sc, runners)
     else:
-        rows, reason, t_fail = _run_sampled(sc, controller)
-    arr = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
-    data = {name: arr[:, j].copy() for j, name in enumerate(COLUMNS)}
+        if sc.sim.mode == 'continuous':
+            rows, reason, t_fail = _run_continuous(sc)
+        else:
+            rows, reason, t_fail = _run_sampled(sc, controller)
+        # one contiguous series a column (views of one transposed copy)
+        cols = np.ascontiguousarray(np.array(rows, dtype=float).reshape(-1, len(COLUMNS)).T)
+    data = {name: cols[j] for j, name in enumerate(COLUMNS)}
     # the true tracking error (the controller's e is what it measured; equal without noise or
     # delay)
     metrics = compute_metrics(data['t'], data['x1'] - data['y_r'], data['u_applied'],
@@ -234,6 +286,7 @@ def simulate(sc: Scenario, controller: Any = None) -> SimResult:
                                                  data['v_cmd'], data['u_applied'],
                                                  sc.controller.v_limit)
     metrics['parameters'] = resolved_parameters(sc)
+    metrics['engine'] = path
     return SimResult(sc, data, metrics)
 
 

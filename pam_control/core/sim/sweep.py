@@ -1,0 +1,256 @@
+"""The sweeps' loop: :func:`~pam_control.core.sim.simulator.simulate`'s sampled mode as one kernel
+function (:mod:`pam_control.core.kernel`), which numba compiles as it is
+(:mod:`pam_control.core.sim.compiled`).
+
+Offline there are no messages, stale stamps or gaps, so the loop is leaner than
+``ControllerLoop.step_sample``; everything it computes comes from the kernel functions the full
+simulator runs too: the law (:func:`~pam_control.core.control.controller.law_evaluate`, the
+rates, :func:`~pam_control.core.control.controller.box`), the region and margin, the valve's
+saturation, the plant's derivative and RK4, the end stops. What it leaves out falls back to the
+full simulator (:func:`unsupported` says why): the rig's effects, a noise disturbance, the
+valve lead and the hysteresis compensation, the remedy, an observed u_M, u from the command, a
+change of model, a controller object. test_sweep.py shows it equal to the full simulator on
+every shipped scenario it runs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from pam_control.core.control.controller import box, law_derivatives, law_evaluate, region_of
+from pam_control.core.control.limits import clamp
+from pam_control.core.plant.reference import reference_at
+from pam_control.core.plant.integrators import rk4_plant
+from pam_control.core.plant.model import end_stops, linear_deriv, physical_deriv, sat
+
+_INF = math.inf
+
+#: what :func:`run` returns as its code
+OK, CONTROLLER_NON_FINITE, LEFT_BOUNDS, PLANT_NON_FINITE = 0, 1, 2, 3
+
+
+def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
+        p2: tuple[float, ...], w2: np.ndarray, m_stop2: float, u_M2: float, k_change: int,
+        x10: float, x20: float, n: int, Tc: float, substeps: int, h: float,
+        kind: int, q: tuple[float, ...], comps: np.ndarray,
+        limits: tuple[float, float, float], noise: np.ndarray, n1: float, n2: float,
+        delay: int, k: Any, guarded: bool, s: tuple[bool, float, float, bool, float],
+        b0: float, u_M_known: float, d1_0: float, d2_0: float, D_0: float, pbound: float,
+        B: float, S: float, out: np.ndarray) -> tuple[int, int]:
+    """The closed loop of n + 1 samples, in kernel form, written into ``out`` (a row a series,
+    :data:`~pam_control.core.sim.simulator.COLUMNS`, a column a sample).
+
+    ``f``, ``p``, ``w``: the plant's kernel derivative, its parameters and its disturbance's
+    table; ``m_stop``: its end stops (inf: none); ``u_M``: the valve's bound (12); the same
+    with 2 from sample ``k_change`` on (-1: never). ``kind``, ``q``, ``comps``: the reference
+    (:func:`~pam_control.core.plant.reference.reference_params`), ``limits`` the joint's
+    (lower, upper, velocity) the controller gets it within; ``noise``: the
+    measurement's standard normals a sample (n1, n2 their scales; empty: none), ``delay``
+    samples of measurement delay. ``k``: the law's gains (StepGains); the region's ``s`` with
+    a known u_M (``guarded``); the initial estimates, the projection's bound; the state and
+    signal bounds.
+
+    Returns:
+        (samples written, code): :data:`OK`, or the step that failed: its column holds what
+        the message needs (:func:`reason`); for :data:`PLANT_NON_FINITE` the samples include
+        that step's.
+    """
+    x1, x2 = x10, x20
+    r1 = r2 = 0.0
+    d1h, d2h, Dh = d1_0, d2_0, D_0
+    px1 = px2 = pz2 = pv = 0.0
+    u = 0.0
+    last_ns = 0
+    noisy = noise.shape[0] > 0
+    lo, hi, vl = limits
+    for i in range(n + 1):
+        t = i * Tc
+        if i == k_change:
+            p, w, m_stop, u_M = p2, w2, m_stop2, u_M2
+        y1, y2 = x1, x2                        # measured: the true state, delayed, noisy
+        if delay:
+            j = i - delay if i >= delay else 0
+            if j < i:
+                y1, y2 = out[1, j], out[2, j]
+        if noisy:
+            y1, y2 = y1 + n1 * noise[i, 0], y2 + n2 * noise[i, 1]
+        ns = int(round(t * 1e9))
+        yr0, yr1, yr2 = reference_at(kind, q, comps, t)
+        y, yd, ydd = clamp(lo, hi, vl, yr0, yr1, yr2)
+        if i == 0:
+            u_used = 0.0
+            delta_u = 0.0
+        else:
+            dt = (ns - last_ns) * 1e-9
+            u_used = u
+            delta_u = u_used - pv
+            # forward Euler of (14) and (28) over the last period, then the projection
+            r1_dot, r2_dot, d1_dot, d2_dot, D_dot = law_derivatives(
+                k, px1, px2, pz2, r1, r2, d1h, d2h, Dh, delta_u)
+            r1 += dt * r1_dot
+            r2 += dt * r2_dot
+            d1h += dt * d1_dot
+            d2h += dt * d2_dot
+            Dh += dt * D_dot
+            if Dh < 0.0 or pbound != _INF:
+                d1h, d2h, Dh = box(d1h, d2h, Dh, pbound)
+        last_ns = ns
+        v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta = law_evaluate(
+            k, y1, y2, y, yd, ydd, r1, r2, d1h, d2h, Dh, 0.0)
+        st = r1 + r2 + d1h + d2h + Dh + v + u_used
+        if st - st != 0.0:
+            out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = y1, y2, y, yd, ydd
+            out[5, i], out[6, i], out[7, i], out[8, i], out[9, i] = u, r1, r2, d1h, d2h
+            out[10, i] = Dh
+            return i, CONTROLLER_NON_FINITE
+        px1, px2, pz2, pv = y1, y2, z2, v
+        margin = 1.0
+        if guarded:
+            margin = region_of(s, b0, u_M_known, d1h, d2h, delta + Dh, y1, y2)[2]
+        out[7, i], out[8, i] = y1, y2
+        out[9, i], out[10, i], out[11, i], out[12, i], out[13, i] = (v, v_cmd, alpha_bar, u_used,
+                                                                     delta_u)
+        out[14, i], out[15, i], out[16, i], out[17, i], out[18, i] = z1, z2, r1, r2, alpha1
+        out[19, i], out[20, i], out[21, i], out[22, i] = alpha1_dot, d1h, d2h, Dh
+        out[23, i], out[24, i] = y1 - y, margin
+        if not (-B < y1 < B and -B < y2 < B and -S < v < S and -S < r1 < S and -S < r2 < S
+                and abs(d1h) + abs(d2h) + Dh < S):
+            return i, LEFT_BOUNDS
+        u = sat(v_cmd, u_M)                    # the valve's u, held over the period
+        out[0, i], out[1, i], out[2, i] = t, x1, x2
+        out[3, i], out[4, i], out[5, i], out[6, i] = yr0, yr1, yr2, u
+        if i == n:
+            break
+        for j in range(substeps):
+            x1, x2 = rk4_plant(f, p, w, t + j * h, x1, x2, u, h)
+            if m_stop != _INF:
+                x1, x2 = end_stops((m_stop,), x1, x2)
+        if x1 - x1 != 0.0 or x2 - x2 != 0.0:
+            return i + 1, PLANT_NON_FINITE
+    return n + 1, OK
+
+
+def run_linear(*args: Any) -> tuple[int, int]:
+    """:func:`run` on the linear model (48)."""
+    return run(linear_deriv, *args)
+
+
+def run_physical(*args: Any) -> tuple[int, int]:
+    """:func:`run` on the physical joint (1)-(4)."""
+    return run(physical_deriv, *args)
+
+
+# ---------------------------------------------------------------------------------------------
+# The Python side: what the loop takes, from a scenario, and what it gives back
+
+
+def unsupported(sc: Any, controller: Any = None) -> str | None:
+    """Why :func:`run` cannot run scenario ``sc`` (None: it can): what it leaves out."""
+    from pam_control.core.config.scenario import changed_plant
+    from pam_control.core.plant.model import disturbance_table
+    pl, c, sim = sc.plant, sc.controller, sc.sim
+    if controller is not None:
+        return 'a controller object (a baseline) runs in the full simulator'
+    if sim.mode != 'sampled':
+        return 'the continuous mode runs in the full simulator'
+    v, e, fr = pl.valve, pl.sensor, pl.friction
+    if v.tau or v.delay or v.deadband or e.counts_per_rev or fr.coulomb or fr.static or (
+            pl.physical is not None and pl.physical.hysteresis):
+        return "the rig's effects (plant.valve, plant.sensor, plant.friction, hysteresis)"
+    if disturbance_table(pl.disturbance) is None:
+        return 'a noise disturbance (its generator is Python)'
+    cp = c.compensation
+    if (cp.valve_tau > 0.0 and cp.valve_lead > 1.0) or cp.hysteresis:
+        return 'the valve lead or the hysteresis compensation (controller.compensation)'
+    if c.saturation.remedy != 'none' or c.saturation.u_M_observed:
+        return 'the remedy or an observed u_M (controller.saturation)'
+    if sim.applied_input != 'valve_applied':
+        return 'sim.applied_input command'
+    after = changed_plant(sc)
+    if after is not None and (after.model != pl.model
+                              or disturbance_table(after.disturbance) is None):
+        return 'a change to another model or to a noise disturbance (sim.change)'
+    return None
+
+
+def _plant_args(cfg: Any) -> tuple[tuple[float, ...], np.ndarray, float, float]:
+    from pam_control.core.plant.model import disturbance_table, make_plant
+    plant = make_plant(cfg)
+    m = getattr(plant, 'theta_max', _INF) if getattr(plant, 'has_end_stops', False) else _INF
+    return plant.kernel_params(), disturbance_table(cfg.disturbance), m, plant.u_M
+
+
+def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
+    """The controller loop the full simulator would build (its gains, limits and bounds, read
+    from it) and :func:`run`'s arguments after ``f`` for scenario ``sc``
+    (:func:`unsupported` is None)."""
+    from pam_control.core.config.scenario import changed_plant
+    from pam_control.core.plant.reference import reference_params
+    from pam_control.core.sim.simulator import COLUMNS, controller_loop
+    sim = sc.sim
+    Tc = 1.0 / sim.control_rate
+    n = int(round(sim.duration * sim.control_rate))
+    m = sim.substeps
+    loop = controller_loop(sc)
+    ctrl = loop.ctrl
+    p, w, m_stop, u_M = _plant_args(sc.plant)
+    after = changed_plant(sc)
+    k_change = (int(math.ceil(sim.change_at * sim.control_rate - 1e-9))
+                if after is not None and sim.change_at != _INF else -1)
+    p2, w2, m2, u_M2 = _plant_args(after) if k_change >= 0 else (p, w, m_stop, u_M)
+    kind, q, comps = reference_params(sc.reference)
+    lim = loop.limiter
+    noisy = sim.noise_x1 > 0.0 or sim.noise_x2 > 0.0
+    noise = (np.random.default_rng(sim.noise_seed).standard_normal((n + 1, 2)) if noisy
+             else np.zeros((0, 2)))
+    delay = int(round(sim.measurement_delay * sim.control_rate))
+    g = ctrl.gains
+    i = ctrl.cfg.initial
+    s = loop.settings
+    out = np.zeros((len(COLUMNS), n + 1))
+    return loop, (p, w, m_stop, u_M, p2, w2, m2, u_M2, k_change,
+                  float(sc.plant.x0[0]), float(sc.plant.x0[1]), n, Tc, m, Tc / m,
+                  kind, q, np.array(comps, dtype=float).reshape(-1, 3),
+                  (lim.lower, lim.upper, lim.velocity), noise, float(sim.noise_x1),
+                  float(sim.noise_x2), delay, g,
+                  ctrl.cfg.saturation.u_M != _INF, ctrl.cfg.saturation.region_params(),
+                  ctrl.b0, ctrl.cfg.saturation.u_M, i.d1_hat, i.d2_hat, i.D_hat,
+                  g.projection_bound, s.state_bound, s.signal_bound, out)
+
+
+def reason(code: int, row: np.ndarray, i: int, Tc: float, B: float, S: float,
+           ) -> tuple[str | None, float | None]:
+    """The full simulator's reason and time for :func:`run`'s code at sample i (``row``: what
+    :func:`run` wrote for it)."""
+    from pam_control.core.control.control_loop import left_bounds
+    from pam_control.core.control.controller import Signals, _non_finite
+    t = i * Tc
+    if code == OK:
+        return None, None
+    if code == PLANT_NON_FINITE:
+        t = (i - 1) * Tc
+        return f'plant state became non-finite after t={t:.6g}', t + Tc
+    if code == CONTROLLER_NON_FINITE:
+        a = row[:11].tolist()
+        return ('numerical error: ' + _non_finite(*a[:5], None if i == 0 else a[5], *a[6:]),
+                t)
+    sig = Signals(*row[9:].tolist())
+    return left_bounds(row[7], row[8], sig, B, S), t
+
+
+def simulate_series(sc: Any, runners: tuple[Any, Any] | None = None
+                    ) -> tuple[np.ndarray, str | None, float | None]:
+    """The series of :func:`run` for ``sc``, one row each (with ``runners``: the compiled
+    (linear, physical) entry points; None: this module's, pure Python), the reason it
+    stopped and when."""
+    loop, args = arguments(sc)
+    linear, physical = runners or (run_linear, run_physical)
+    entry = linear if sc.plant.model == 'linear' else physical
+    count, code = entry(*args)
+    out = args[-1]
+    why, t_fail = reason(code, out[:, min(count, out.shape[1] - 1)], count, args[12],
+                         args[-3], args[-2])
+    return out[:, :count], why, t_fail

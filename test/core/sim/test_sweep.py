@@ -1,0 +1,147 @@
+"""The sweeps' loop (core.sim.sweep) against the full simulator, pure and compiled, on every
+shipped scenario; what it leaves to the full simulator, and the fallback without numba."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pam_control.core.config.scenario import load_scenario, scenario_names
+from pam_control.core.errors import ConfigError
+from pam_control.core.sim import sweep
+from pam_control.core.sim.simulator import COLUMNS, _run_sampled, simulate
+
+SHIPPED = scenario_names()
+#: what a real loop adds, all at once: noise, delay, a plant that changes mid-run
+REAL = ['sim.noise_x1=0.002', 'sim.noise_x2=0.01', 'sim.noise_seed=7',
+        'sim.measurement_delay=0.003', 'sim.change_at=4.0', 'sim.change=plant.linear.b0=1.5']
+
+
+def _full(sc):
+    rows, why, t = _run_sampled(sc)
+    return np.array(rows, dtype=float).reshape(-1, len(COLUMNS)).T, why, t
+
+
+def _covered(name, overrides=()):
+    sc = load_scenario(name, list(overrides))
+    return sc, sweep.unsupported(sc)
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_the_loop_in_python_is_the_full_simulator_to_the_bit(name):
+    sc, why = _covered(name, ['sim.duration=8.0'])
+    if why is not None:
+        assert name.startswith('rig_') and 'rig' in why, why     # the rig's effects only
+        return
+    full, why_full, t_full = _full(sc)
+    rows, why_lean, t_lean = sweep.simulate_series(sc)
+    assert (why_lean, t_lean) == (why_full, t_full)
+    assert rows.shape == full.shape and np.array_equal(rows, full)
+
+
+@pytest.mark.parametrize('base,overrides', [
+    ('case1_sin', REAL),
+    ('case1_exp', ['sim.duration=13.0', 'sim.state_bound=1e308', 'sim.signal_bound=1e308']),
+    ('case1_sin', ['limits.position=[-0.8, 0.8]', 'limits.velocity=0.9'])],
+    ids=['noise-delay-change', 'diverges-to-overflow', 'limits'])
+def test_the_loop_in_python_follows_the_full_simulator_where_it_stops_and_clamps(base,
+                                                                                 overrides):
+    sc, why = _covered(base, ['sim.duration=8.0', *overrides])
+    assert why is None
+    with np.errstate(all='ignore'):          # the overflow, of the eta table's numpy floats
+        full, why_full, t_full = _full(sc)
+        rows, why_lean, t_lean = sweep.simulate_series(sc)
+    assert (why_lean, t_lean) == (why_full, t_full)
+    assert rows.shape == full.shape and np.array_equal(rows, full)
+    if 'diverges' in ''.join(overrides) or base == 'case1_exp':
+        assert why_full.startswith('numerical error: controller state overflowed'), why_full
+
+
+def test_what_the_loop_leaves_to_the_full_simulator_is_said():
+    cases = {'rig_sin': "rig's effects",
+             'case1_sin --controller.saturation.remedy=filter': 'remedy',
+             'case1_sin --sim.applied_input=command': 'applied_input',
+             'case1_sin --plant.disturbance=[{kind: noise, amplitude: 0.1}]': 'noise',
+             'case1_sin --sim.mode=continuous': 'continuous'}
+    for spec, words in cases.items():
+        name, *over = spec.split(' --')
+        sc = load_scenario(name, over)
+        why = sweep.unsupported(sc)
+        assert why is not None and words in why, (spec, why)
+        assert simulate(sc).metrics['engine'] == {'path': 'pure', 'why': why}
+        if sc.sim.mode == 'sampled':
+            with pytest.raises(ConfigError, match='the compiled path cannot run this'):
+                simulate(sc, engine='compiled')
+
+
+def _compiled():
+    pytest.importorskip('numba', reason='the compiled path needs pam_control[fast] (numba)')
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_compiled_equals_pure_on_every_shipped_scenario(name):
+    _compiled()
+    sc = load_scenario(name)
+    if sweep.unsupported(sc) is not None:
+        assert simulate(sc, engine='auto').metrics['engine']['path'] == 'pure'
+        return
+    a, b = simulate(sc, engine='pure'), simulate(sc, engine='compiled')
+    assert b.metrics['engine']['path'] == 'compiled' and 'numba' in b.metrics['engine']['why']
+    for col in COLUMNS:
+        np.testing.assert_allclose(b[col], a[col], rtol=1e-12, atol=1e-12, err_msg=col)
+    ma, mb = dict(a.metrics), dict(b.metrics)
+    ma.pop('engine'), mb.pop('engine')
+    assert _close(ma, mb)
+
+
+def _close(a, b):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, float) and isinstance(b, float):
+        return a == pytest.approx(b, rel=1e-12, abs=1e-12) or (a != a and b != b)
+    return a == b
+
+
+def test_compiled_equals_pure_with_noise_delay_change_and_a_divergence():
+    _compiled()
+    for base, over in (('case1_sin', REAL), ('case1_exp', [])):
+        sc = load_scenario(base, ['sim.duration=10.0', *over])
+        a, b = simulate(sc, engine='pure'), simulate(sc, engine='compiled')
+        assert (b.metrics['reason'], b.metrics['t_unbounded']) == \
+            (a.metrics['reason'], a.metrics['t_unbounded'])
+        for col in COLUMNS:
+            np.testing.assert_allclose(b[col], a[col], rtol=1e-12, atol=1e-12, err_msg=col)
+    assert a.metrics['bounded'] is False          # case1_exp leaves its bound (x1 > 50)
+
+
+BLOCK_NUMBA = """
+import sys
+class _Block:
+    def find_spec(self, name, path=None, target=None):
+        if name == 'numba' or name.startswith('numba.'):
+            raise ImportError('numba blocked by the test')
+sys.meta_path.insert(0, _Block())
+"""
+
+
+def test_without_numba_everything_runs_the_pure_path_and_says_why(tmp_path):
+    code = BLOCK_NUMBA + """
+from pam_control.cli.sim import main
+sys.exit(main(sys.argv[1:]))
+"""
+    env = dict(os.environ)
+    env.pop('PAM_CONTROL_ENGINE', None)
+    r = subprocess.run([sys.executable, '-c', code, 'case1_sin', '--no-plots', '--format', 'npz',
+                        '--out', str(tmp_path / 'a'), '--set', 'sim.duration=120.0'],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr
+    assert 'engine pure: the pure path: numba is not importable' in r.stdout, r.stdout
+    m = json.loads((tmp_path / 'a' / 'metrics.json').read_text())
+    assert m['engine']['path'] == 'pure' and 'numba blocked by the test' in m['engine']['why']
+    r = subprocess.run([sys.executable, '-c', code, 'case1_sin', '--no-plots', '--out',
+                        str(tmp_path / 'b'), '--engine', 'compiled'],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 2 and 'numba is not importable' in r.stderr, r.stderr
