@@ -30,6 +30,7 @@ a Dask or Ray executor can be passed in unchanged): tasks are plain tuples, resu
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -49,6 +50,7 @@ from pam_control.core.params import build
 from pam_control.core.control.recoverable import margin, region
 from pam_control.core.plant.reference import make_reference
 from pam_control.core.config.scenario import Scenario, load_scenario, resolve_b0
+from pam_control.core.sim import compiled
 from pam_control.core.sim.simulator import simulate
 
 CONTROLLERS: tuple[str, ...] = ('paper_sign', 'paper_remedy', 'paper_tanh', 'no_aux', 'pid')
@@ -122,12 +124,15 @@ Task = tuple[str, tuple[str, ...], 'dict[str, Any] | None']
 
 
 def run_task(task: Task) -> dict[str, Any]:
-    """Run one simulation; picklable in and out, so any executor can run it."""
+    """Run one simulation; picklable in and out, so any executor can run it. A sweep's: the
+    compiled loop is loaded once a worker (where numba is; the pure path where it is not),
+    and ``engine`` says which path ran."""
     scenario, overrides, pid = task
     sc = load_scenario(scenario, list(overrides))
     ctrl = PIDController(build(PIDConfig, pid, 'pid')) if pid is not None else None
+    compiled.runners()
     m = simulate(sc, ctrl).metrics
-    return {k: m[k] for k in METRIC_KEYS}
+    return {**{k: m[k] for k in METRIC_KEYS}, 'engine': m['engine']['path']}
 
 
 def task_for(case: Case, kind: str, pid: PIDConfig | None,
@@ -278,6 +283,14 @@ def draws(sc: Scenario, n: int, seed: int) -> list[tuple[str, ...]]:
     return out
 
 
+@functools.lru_cache(maxsize=16)
+def _reference_samples(cfg: Any, n: int, rate: float) -> np.ndarray:
+    """y_r, y_r_dot, y_r_ddot at the n + 1 control samples (the same for every draw of a
+    sweep: computed once)."""
+    ref = make_reference(cfg)
+    return np.array([ref(k / rate) for k in range(n + 1)], dtype=float).reshape(-1, 3).T
+
+
 def feasibility(sc: Scenario) -> dict[str, Any]:
     """What any controller could do on this scenario's true plant, (48) with |u| <= u_M.
 
@@ -295,13 +308,9 @@ def feasibility(sc: Scenario) -> dict[str, Any]:
     lin, u_M = sc.plant.linear, sc.plant.u_M
     eta = disturbance_bound(sc.plant.disturbance)
     authority = lin.b0 * u_M
-    ref = make_reference(sc.reference)
     n = int(round(sc.sim.duration * sc.sim.control_rate))
-    need = 0.0
-    for k in range(n + 1):
-        y, yd, ydd = ref(k / sc.sim.control_rate)
-        need = max(need, abs(ydd - lin.d1 * y - lin.d2 * yd))
-    need += eta
+    y, yd, ydd = _reference_samples(sc.reference, n, sc.sim.control_rate)
+    need = max(0.0, float(np.max(np.abs(ydd - lin.d1 * y - lin.d2 * yd)))) + eta
     out: dict[str, Any] = {'reference_need': need, 'authority': authority, 'eta_max': eta}
     if not math.isfinite(eta):
         return {**out, 'region': 'unknown', 'x0_margin': None, 'verdict': 'unknown',

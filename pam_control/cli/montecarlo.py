@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections import Counter
 from dataclasses import asdict
 from typing import Any
 
@@ -93,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
             monte_carlo_figure(label, r['feasibility'], r['runs'],
                                args.out / f'fig_montecarlo_{label}.png')
     print(text, end='')
+    paths = Counter(m.get('engine', 'pure') for r in res.values() for runs in r['runs'].values()
+                    for m in runs)
+    print('engine: ' + ', '.join(f'{n} runs {p}' for p, n in sorted(paths.items()))
+          + ('' if 'pure' not in paths else ' (the pure path: a baseline controller object, or '
+             'where numba is absent; metrics.json of pam-sim says why)'))
     return 0
 
 

@@ -17,6 +17,7 @@ Rules of :func:`build` (each violation is a :class:`ConfigError` naming the dott
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -134,7 +135,9 @@ def _is_union(typ: Any) -> bool:
     return typing.get_origin(typ) in (typing.Union, types.UnionType)
 
 
+@functools.lru_cache(maxsize=None)
 def _hints(cls: type) -> dict[str, Any]:
+    """A record's field types, resolved once a class (read only)."""
     return typing.get_type_hints(cls)
 
 

@@ -58,3 +58,29 @@ def test_cli_writes_table_json_and_figure_and_is_quiet_in_ci(tmp_path):
 def test_cli_refuses_bad_arguments(tmp_path, args, message):
     r = run_cli(*args, '--out', str(tmp_path))
     assert r.returncode == 2 and message in r.stderr and 'Traceback' not in r.stderr, r.stderr
+
+
+def test_a_seeded_subset_on_the_compiled_path_equals_the_pure_path(monkeypatch):
+    # the sweep's own tasks, run here: compiled where numba is, then the pure path asked for
+    case = compare.Case('case1_sin, 8 s', 'case1_sin', ('sim.duration=8.0', 'metrics.t_start=2.0'),
+                        paper=True)
+    from pam_control.core.config.scenario import load_scenario
+    ds = compare.draws(load_scenario(case.scenario, list(case.overrides)), 8, 5)
+    tasks = [compare.task_for(case, k, None, d) for k in ('paper_sign', 'no_aux') for d in ds]
+    fast = [compare.run_task(t) for t in tasks]
+    monkeypatch.setenv('PAM_CONTROL_ENGINE', 'pure')
+    pure = [compare.run_task(t) for t in tasks]
+    assert {r['engine'] for r in pure} == {'pure'}
+    try:
+        import numba  # noqa: F401
+        assert {r['engine'] for r in fast} == {'compiled'}
+    except ImportError:
+        pass
+    for a, b in zip(fast, pure):
+        assert a.keys() == b.keys()
+        for k in compare.METRIC_KEYS:
+            if isinstance(a[k], float) and isinstance(b[k], float):
+                assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-12), (k, a[k], b[k])
+            else:
+                assert a[k] == b[k], k
+    assert len({r['rms_error'] for r in pure}) > 4      # the draws differ

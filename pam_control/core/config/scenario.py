@@ -8,7 +8,9 @@ joint's ``dmsp10_*`` and, on a realistic rig, ``rig_sin``, ``rig_step``); a file
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 import re
 from dataclasses import dataclass
@@ -136,13 +138,21 @@ def scenario_names() -> list[str]:
 
 
 def _parse_file(path: Path) -> Any:
-    """A YAML file's content; a file that cannot be read or parsed is a ConfigError."""
+    """A YAML file's content; a file that cannot be read or parsed is a ConfigError. Parsed
+    once while the file is unchanged (a sweep loads its scenario a thousand times): a copy of
+    the parse, which the caller may change."""
     try:
-        return yaml_load(path.read_text())
+        st = path.stat()
+        return copy.deepcopy(_parsed(path, st.st_mtime_ns, st.st_size))
     except OSError as exc:
         raise ConfigError(str(path), f'cannot read: {exc.strerror}') from exc
     except yaml.YAMLError as exc:
         raise ConfigError(str(path), f'invalid YAML: {exc}') from exc
+
+
+@functools.lru_cache(maxsize=256)
+def _parsed(path: Path, mtime_ns: int, size: int) -> Any:
+    return yaml_load(path.read_text())
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
@@ -189,10 +199,15 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ConfigError(text, 'an override must read key=value')
     key, raw = text.split('=', 1)
     try:
-        value = yaml_load(raw)
+        value = copy.deepcopy(_value(raw))        # parsed once (a sweep's draws repeat them)
     except yaml.YAMLError as exc:
         raise ConfigError(key, f'cannot parse value {raw!r}: {exc}') from exc
     return key.strip(), value
+
+
+@functools.lru_cache(maxsize=4096)
+def _value(raw: str) -> Any:
+    return yaml_load(raw)
 
 
 #: Named readings of what Section V leaves open, as overrides on top of any scenario.

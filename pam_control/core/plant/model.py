@@ -24,6 +24,7 @@ force map. :class:`LinearPlant` is (48).
 from __future__ import annotations
 
 import ast
+import functools
 import inspect
 import math
 import textwrap
@@ -319,6 +320,7 @@ def disturbance_table(terms: tuple[DisturbanceConfig, ...]) -> np.ndarray | None
     return w
 
 
+@functools.lru_cache(maxsize=None)
 def _expression(fn: Callable[..., float], suffix: str) -> str:
     """The formula a term function returns, its constants' names suffixed (one term's apart
     from another's)."""

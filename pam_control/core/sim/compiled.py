@@ -73,10 +73,10 @@ def runners() -> tuple[tuple[Callable[..., Any], Callable[..., Any]] | None, str
     """The compiled (linear, physical) entry points of the loop, and what path runs: (None,
     why) when numba is absent, unusable, or the pure path is asked for. Compiled once a
     process, on the first call."""
-    if 'result' in _state:
-        return _state['result']
     if os.environ.get('PAM_CONTROL_ENGINE', '').lower() == 'pure':
         return None, 'the pure path (PAM_CONTROL_ENGINE=pure)'
+    if 'result' in _state:
+        return _state['result']
     try:
         import numba
         from numba.extending import register_jitable
