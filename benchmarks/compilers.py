@@ -27,7 +27,7 @@ from pam_control.core.config.scenario import load_scenario
 from pam_control.core.sim import compiled, sweep
 from pam_control.core.sim.simulator import _run_sampled
 
-HEADER = '''
+HEADER = """
 from __future__ import annotations
 import math
 from math import cos, exp, sin, tanh
@@ -38,7 +38,7 @@ _PLANE = ('plane', 0.0, 0.0, _INF, 0.0)
 _UNSUPPORTED = ('unsupported', 0.0, 0.0, _INF, 0.0)
 OK, CONTROLLER_NON_FINITE, LEFT_BOUNDS, PLANT_NON_FINITE = 0, 1, 2, 3
 Triple = tuple
-'''
+"""
 
 
 def module_source() -> str:
