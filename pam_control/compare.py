@@ -130,7 +130,8 @@ def run_task(task: Task) -> dict[str, Any]:
     scenario, overrides, pid = task
     sc = load_scenario(scenario, list(overrides))
     ctrl = PIDController(build(PIDConfig, pid, 'pid')) if pid is not None else None
-    compiled.runners()
+    if ctrl is None:        # a baseline object runs the pure path: no numba to load for it
+        compiled.runners()
     m = simulate(sc, ctrl).metrics
     return {**{k: m[k] for k in METRIC_KEYS}, 'engine': m['engine']['path']}
 

@@ -32,15 +32,3 @@ def _dds_domain(request):
         dds.new_domain()
     yield
 
-
-def pytest_collection_modifyitems(session, config, items):
-    """The longest first, for the parallel run: the install tests (one worker builds them in
-    turn, about 4 min), then the DDS tests, then the rest, each in its collection order. In
-    collection order the install tests came last and ran alone while the other worker idled;
-    the short tests at the end fill in instead. A stable sort: the same order on every worker,
-    as pytest-xdist requires."""
-    def rank(item):
-        if item.get_closest_marker('install') is not None:
-            return 0
-        return 1 if item.get_closest_marker('dds') is not None else 2
-    items.sort(key=rank)

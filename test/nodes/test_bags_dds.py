@@ -85,11 +85,12 @@ def test_lockstep_bag_gives_the_offline_metrics(lockstep_bag, tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, dds.explain(r, tmp_path)
     m = json.loads((tmp_path / 'rep' / 'metrics.json').read_text())
-    off = simulate(load_scenario('case1_sin', ['sim.duration=12.0'])).metrics
+    # the full simulator, what lockstep is compared with
+    off = simulate(load_scenario('case1_sin', ['sim.duration=12.0']), engine='pure').metrics
     for key in ('rms_error', 'max_abs_error', 'saturation_fraction', 'total_variation_u',
                 'settling_time', 'samples'):
         assert m[key] == pytest.approx(off[key], rel=1e-9, abs=1e-12), key
-    assert set(off) <= set(m)
+    assert set(off) - {'engine'} <= set(m)      # which path ran: the simulator's, not a bag's
     assert {'fig_tracking.png', 'fig_u_v.png', 'fig_r1_r2.png'} <= {
         p.name for p in (tmp_path / 'rep').iterdir()}
 
@@ -324,7 +325,7 @@ def test_composed_recording_holds_every_step(tmp_path):
     assert info.counts['/joint_states'] == info.counts['/valve_command'] == 6001
     series = loop_series(msgs)
     assert len(series['t']) == 6001
-    off = simulate(load_scenario('case1_sin', ['sim.duration=6.0']))
+    off = simulate(load_scenario('case1_sin', ['sim.duration=6.0']), engine='pure')
     np.testing.assert_allclose(series['x1'], off['x1'], rtol=0, atol=1e-9)
     np.testing.assert_allclose(series['v'], off['v'], rtol=0, atol=1e-9)
 

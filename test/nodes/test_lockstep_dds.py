@@ -48,7 +48,7 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenar
     assert info.recovered is None
     assert info.counts['/joint_states'] == 12001, info.counts
     rec = loop_series(msgs)
-    off = simulate(load_scenario(scenario, ['sim.duration=12.0']))
+    off = simulate(load_scenario(scenario, ['sim.duration=12.0']), engine='pure')  # the full one
     t = rec['t']
     assert len(t) == 12001
     k = np.rint(t * 1000).astype(int)

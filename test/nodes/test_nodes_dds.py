@@ -189,7 +189,8 @@ def test_nodes_started_in_any_order_seconds_apart_close_the_loop(tmp_path, scena
     t, e = series(data, 'controller_state', 'e')
     assert len(t) > 1000 and np.all(np.abs(e) < 4.0), float(np.max(np.abs(e)))
     # the offline run's error over the same seconds, with a margin for wall-clock timing
-    off = simulate(load_scenario(scenario, ['sim.duration=8.0', 'sim.control_rate=200.0']))
+    off = simulate(load_scenario(scenario, ['sim.duration=8.0', 'sim.control_rate=200.0']),
+                   engine='pure')
     last = t >= t[-1] - 3.0
     rms = float(np.sqrt(np.mean(e[last] ** 2)))
     rms_off = float(np.sqrt(np.mean(off['e'][off['t'] >= 5.0] ** 2)))

@@ -180,6 +180,14 @@ class PlantConfig:
     friction: FrictionConfig = param(FrictionConfig(), description='dry friction of the joint '
                                                                    '(off by default)')
 
+    @property
+    def rig_effects(self) -> bool:
+        """Whether any of the rig's effects is on (valve, encoder, friction, the muscles'
+        hysteresis): what only the sampled mode's plant loop models."""
+        v, e, fr, ph = self.valve, self.sensor, self.friction, self.physical
+        return bool(v.tau or v.delay or v.deadband or e.counts_per_rev or fr.coulomb
+                    or fr.static or (ph is not None and ph.hysteresis))
+
     def validate(self, path: str) -> None:
         """The section of the chosen model must be there, and only that one."""
         chosen, other = (('linear', 'physical') if self.model == 'linear'

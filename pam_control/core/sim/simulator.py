@@ -257,9 +257,7 @@ def simulate(sc: Scenario, controller: Any = None, engine: str = 'auto') -> SimR
         if (sc.sim.noise_x1 or sc.sim.noise_x2 or sc.sim.measurement_delay
                 or sc.sim.change.strip()):
             raise ConfigError('sim.mode', 'noise, delay and change need the sampled mode')
-        v, e, fr, ph = sc.plant.valve, sc.plant.sensor, sc.plant.friction, sc.plant.physical
-        if (v.tau or v.delay or v.deadband or e.counts_per_rev or fr.coulomb or fr.static
-                or (ph is not None and ph.hysteresis)):
+        if sc.plant.rig_effects:
             raise ConfigError('sim.mode', "the rig's effects (plant.valve, plant.sensor, "
                                           'plant.friction, plant.physical.hysteresis) need the '
                                           'sampled mode')

@@ -156,9 +156,7 @@ def unsupported(sc: Any, controller: Any = None) -> str | None:
         return 'a controller object (a baseline) runs in the full simulator'
     if sim.mode != 'sampled':
         return 'the continuous mode runs in the full simulator'
-    v, e, fr = pl.valve, pl.sensor, pl.friction
-    if v.tau or v.delay or v.deadband or e.counts_per_rev or fr.coulomb or fr.static or (
-            pl.physical is not None and pl.physical.hysteresis):
+    if pl.rig_effects:
         return "the rig's effects (plant.valve, plant.sensor, plant.friction, hysteresis)"
     if disturbance_table(pl.disturbance) is None:
         return 'a noise disturbance (its generator is Python)'
