@@ -242,11 +242,10 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
     in lockstep), and is stopped last, so the bag holds the whole run. With ``composed`` the
     nodes (recorder included) are one process, ``loop`` (log: ``out/loop.log``), on one
     executor; otherwise each is its own process. With ``excite`` the excitation node takes
-    the controller's place (no controller, no reference). ``params_files`` (ROS params files,
-    e.g. pam-identify's) are given to every node after the run's own params.yaml.
+    the controller's place (no controller, no reference), composed too. ``params_files``
+    (ROS params files, e.g. pam-identify's) are given to every node after the run's own
+    params.yaml.
     """
-    if excite and composed:
-        raise ConfigError('--excite', 'the excitation runs as separate processes only')
     params_files = tuple(Path(p).resolve() for p in params_files)
     from_files = [o for f in params_files for o in params_file_overrides(f)]
     sc = load_scenario(scenario, [o for o in [*overrides, *from_files]
@@ -284,8 +283,8 @@ def run(scenario: str, out: Path, duration: float, mode: str, overrides: list[st
         if composed:        # one process; it ends itself with the plant's duration
             procs['plant_sim'] = start_node(
                 'loop', params_file, out / 'loop.log', env, more_params=params_files,
-                args=(['--record'] if record else []) + (['--dds-delivery'] if dds_delivery
-                                                          else []))
+                args=(['--record'] if record else []) + (['--excite'] if excite else [])
+                + (['--dds-delivery'] if dds_delivery else []))
             record = False
         else:
             # controller and reference first, so the plant's first sample finds them listening

@@ -1,10 +1,12 @@
 """loop: plant_sim, adaptive_controller and reference (and optionally the recorder) composed in
-one process, on one events executor, in one thread.
+one process, on one events executor, in one thread; with ``--excite``, plant_sim and the
+excitation node (a bring-up experiment).
 
     ros2 run pam_control loop --ros-args --params-file config/case1_sin.yaml
     ros2 run pam_control loop --ros-args --params-file config/case1_sin.yaml \\
         -p node.mode:=lockstep -p node.duration:=20.0
     ros2 run pam_control loop --record bags/run1 --ros-args --params-file ...
+    ros2 run pam_control loop --excite --record bags/excite --ros-args --params-file ...
 
 The same node classes as the separate executables, so the same node names, topics, types, QoS,
 parameters and /diagnostics: an outside ``ros2 topic echo``, recorder or second controller sees
@@ -43,6 +45,7 @@ from pam_control.core.config.registry import mode_parameters
 from pam_control.nodes.common import intra
 from pam_control.nodes.adaptive_controller import AdaptiveController
 from pam_control.nodes.common.lifecycle import spin_nodes, split_ros_args
+from pam_control.nodes.excitation import ExcitationNode
 from pam_control.nodes.plant_sim import PlantSim
 from pam_control.nodes.recorder import Recorder
 from pam_control.nodes.reference import Reference
@@ -56,6 +59,9 @@ def main(args: list[str] | None = None) -> int:
     ap.add_argument('--record', nargs='?', const='', default=None, metavar='DIR',
                     help='a recorder node joins the loop (DIR: its output parameter; without '
                          'DIR, the params file must give recorder: output)')
+    ap.add_argument('--excite', action='store_true',
+                    help="the excitation node takes the controller's and the reference's "
+                         'place (a bring-up experiment, pam-run --excite --composed)')
     ap.add_argument('--dds-delivery', action='store_true',
                     help='deliver between the nodes of the process through DDS, not '
                          'intra-process (slower; for comparison)')
@@ -77,8 +83,9 @@ def main(args: list[str] | None = None) -> int:
                                             *extra])
         return make
 
-    factories = [plant, follow(AdaptiveController, 'adaptive_controller'),
-                 follow(Reference, 'reference')]
+    factories = ([plant, follow(ExcitationNode, 'excitation')] if opts.excite else
+                 [plant, follow(AdaptiveController, 'adaptive_controller'),
+                  follow(Reference, 'reference')])
     if opts.record is not None:
         factories.append(follow(Recorder, 'recorder', *([Parameter('output', value=opts.record)]
                                                         if opts.record else [])))

@@ -133,6 +133,7 @@ def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str]
             p.get_subscription_count() < args.wait_subscribers for p in waited):
         time.sleep(0.05)
     n = 0
+    late: list[float] = []          # how long after its due time each message went out [s]
     try:
         while not stop.is_set():
             t0_bag = msgs[0][2]
@@ -147,6 +148,7 @@ def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str]
                     time.sleep(min(delay, 0.1))
                 if stop.is_set():
                     break
+                late.append(time.monotonic() - due)
                 if clock_pub is not None:
                     set_stamp(clock.clock, t_ns)
                     clock_pub.publish(clock)
@@ -155,10 +157,20 @@ def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str]
             if not args.loop:
                 break
     finally:
-        node.get_logger().info(f'replayed {n} messages')
+        node.get_logger().info(f'replayed {n} messages' + _lateness(late))
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _lateness(late: list[float]) -> str:
+    """'; late by p50 ... ms, p95 ..., max ...' of the publications (empty without any)."""
+    if not late:
+        return ''
+    q = sorted(late)
+    def at(p: float) -> float:
+        return 1e3 * q[min(len(q) - 1, int(p * len(q)))]
+    return f'; late by p50 {at(0.5):.3f} ms, p95 {at(0.95):.3f} ms, max {1e3 * q[-1]:.3f} ms'
 
 
 if __name__ == '__main__':

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -96,11 +97,12 @@ def test_lockstep_bag_gives_the_offline_metrics(lockstep_bag, tmp_path):
 
 
 def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
-    # the bag's time is sim time at 1 ms per step; replayed at rate 0.5 the messages must come
-    # 2 ms apart: each interval within 1 ms (median) and 5 ms (95 %) of the schedule on a
-    # loaded machine (the collector's receive times jitter too: a median of 0.69 ms was seen),
-    # and no drift: the intervals heard span their schedule to within 0.1 s (3000 of them span
-    # 6 s; at the wrong rate they would span 3 s or 12 s)
+    # the bag's time is sim time at 1 ms per step; replayed at rate 0.5 the messages must go out
+    # 2 ms apart: each within 1 ms (median) and 5 ms (95 %) of its due time, by the replay's own
+    # clock (it says so at the end), and no drift as heard: the intervals the collector heard
+    # span their schedule to within 0.1 s (3000 of them span 6 s; at the wrong rate they would
+    # span 3 s or 12 s). The intervals heard, one by one, measure the collector's scheduling as
+    # much as the replay's: their median was 1.76 ms off under a two-worker suite, 0.69 ms once
     col = dds.Collector(tmp_path)
     try:
         r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
@@ -134,8 +136,8 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
     assert i0 < len(want) - 1000, f'the first {i0} samples from --start were not heard'
     t = np.array([c[0] for c in data['valve_command']])
     assert len(t) >= 0.99 * (len(want) - i0)
-    err = np.abs(np.diff(t) - 0.002)
-    assert np.median(err) < 1e-3 and np.quantile(err, 0.95) < 5e-3
+    late = re.search(r'late by p50 ([0-9.]+) ms, p95 ([0-9.]+) ms', r.stderr)
+    assert late and float(late.group(1)) < 1.0 and float(late.group(2)) < 5.0, r.stderr
     assert abs((t[-1] - t[0]) - 0.002 * (len(want) - 1 - i0)) < 0.1
 
 

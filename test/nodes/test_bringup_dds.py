@@ -3,9 +3,11 @@ configured from the identified file, on both muscles; the excitation's limits; t
 latch of the controller node.
 
 Lockstep runs are deterministic, so the targets hold on a loaded machine; the timeouts are wide.
-The excitation runs as separate processes over DDS, as a lab records it; the closed loops from
-the identified file run composed (one process, a third of the CPU time of three): lockstep, the
-two are the same floats (test_lockstep_dds compares both with the offline run).
+The physical muscle's excitation runs as separate processes over DDS, as a lab records it; the
+DMSP-10's and the rig's run composed (`pam-run --excite --composed`: one process, a third of the
+CPU time), and so do the closed loops from the identified file: lockstep, the two are the same
+floats (test_lockstep_dds compares both with the offline run; here the composed excitation's bag
+is checked against the separate one's).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import sys
 import pytest
 import yaml
 
+from pam_control.bag_io import read_bag
+from pam_control.core.base import stamp_ns
 from pam_control.core.plant.model import derived_coefficients
 from pam_control.core.config.scenario import load_scenario
 
@@ -38,13 +42,15 @@ def identify(bag, out, report):
                           timeout=300)
 
 
-@pytest.mark.parametrize('muscle', ['physical', 'dmsp10'])
-def test_bring_up_from_data_over_dds_on_both_muscles(tmp_path, muscle):
+@pytest.mark.parametrize('muscle,composed', [('physical', False), ('dmsp10', True)])
+def test_bring_up_from_data_over_dds_on_both_muscles(tmp_path, muscle, composed):
     sin, step = f'{muscle}_sin', f'{muscle}_step'
     r = pam_run(tmp_path / 'excite', sin, '--excite', '--record', '--set',
-                'excitation.duration=20.0', '--set', 'node.lockstep_timeout=10.0')
+                'excitation.duration=20.0', '--set', 'node.lockstep_timeout=10.0',
+                *(['--composed'] if composed else []))
     assert r.returncode == 0, dds.explain(r, tmp_path / 'excite')
-    assert 'experiment complete' in (tmp_path / 'excite' / 'excitation.log').read_text()
+    log = 'loop.log' if composed else 'excitation.log'
+    assert 'experiment complete' in (tmp_path / 'excite' / log).read_text()
     ident = tmp_path / 'identified.yaml'
     r = identify(tmp_path / 'excite' / 'bag', ident, tmp_path / 'fit')
     assert r.returncode == 0, r.stdout + r.stderr
@@ -126,7 +132,7 @@ def test_bring_up_from_data_over_dds_on_the_rig(tmp_path):
     # the real-rig issue's chain over DDS, in lockstep: rig_sin's excitation (valve lag and
     # delay, deadband, hysteresis, dry friction, a 4096-count encoder) -> bag -> pam-identify
     # --valve --friction --hysteresis -> rig_sin and rig_step from the identified file
-    r = pam_run(tmp_path / 'excite', 'rig_sin', '--excite', '--record', '--set',
+    r = pam_run(tmp_path / 'excite', 'rig_sin', '--excite', '--record', '--composed', '--set',
                 'node.lockstep_timeout=10.0', timeout=900)
     assert r.returncode == 0, dds.explain(r, tmp_path / 'excite')
     ident = tmp_path / 'identified.yaml'
@@ -151,3 +157,24 @@ def test_bring_up_from_data_over_dds_on_the_rig(tmp_path):
         assert m['bounded'] and m['rms_error'] <= rms_max, m
         assert m['saturation_fraction'] < 0.05 and m['limit_cycle'] is False, m
         assert 'end-stop latch' not in (out / 'loop.log').read_text()
+
+
+def test_the_composed_excitation_records_what_separate_processes_record(tmp_path):
+    # the same experiment in lockstep, as separate processes and composed: the same bag, step
+    # for step (what lets the bring-up tests above record composed)
+    got = {}
+    for name, extra in (('separate', []), ('composed', ['--composed'])):
+        r = pam_run(tmp_path / name, 'physical_sin', '--excite', '--record', '--duration', '4',
+                    '--set', 'excitation.duration=3.0', '--set', 'node.lockstep_timeout=10.0',
+                    *extra)
+        assert r.returncode == 0, dds.explain(r, tmp_path / name)
+        info, msgs = read_bag(tmp_path / name / 'bag', ['joint_states', 'valve_command'])
+        assert info.recovered is None
+        js = [(stamp_ns(m.msg.header.stamp), m.msg.position[0], m.msg.velocity[0])
+              for m in msgs if m.topic.lstrip('/') == 'joint_states']
+        cmd = [m.msg.data for m in msgs if m.topic.lstrip('/') == 'valve_command']
+        got[name] = (js, cmd)
+    (js_s, cmd_s), (js_c, cmd_c) = got['separate'], got['composed']
+    assert len(js_s) == len(js_c) == 4001 and len(cmd_s) == len(cmd_c) >= 3000
+    assert js_s == js_c and cmd_s == cmd_c          # the same floats
+    assert max(abs(c) for c in cmd_c) > 0.5         # it excited the joint
