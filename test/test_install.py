@@ -177,8 +177,12 @@ def drive_a_board(bindir: Path, env: dict[str, str], out: Path) -> None:
                                        'node.publish_rate:=200.0'], env, out,
                                       out / 'valve_driver.log')
         time.sleep(2.0)
+        # the installed tools run the whole contract; its timing limits are a lab machine's,
+        # tested in test_valve_driver_dds. Here, beside the other worker's suite, the driver's
+        # stamps once jittered 6.4 periods at p99 (2 of 205 samples, one stall): 20 periods
+        # (100 ms) still fails a driver that stalls, not one the suite's load holds off
         r = sh([str(bindir / 'pam-check-driver'), '--max-voltage', '0.5', '--timeout', '60',
-                '--settle', '10'], env=env, cwd=out, timeout=300)
+                '--settle', '10', '--max-jitter-periods', '20'], env=env, cwd=out, timeout=300)
         assert '8 of 8 checks passed' in r.stdout, r.stdout
         for p in procs.values():
             assert p.poll() is None, dds.explain(out)
