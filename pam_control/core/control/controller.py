@@ -652,7 +652,7 @@ class AdaptiveBacksteppingController:
     @property
     def region(self) -> Region:
         """The recoverable region of the last step (the plane before a known u_M's first)."""
-        return Region(*self._region)
+        return tuple.__new__(Region, self._region)   # no Python-level __new__ (the remedy: a step)
 
     def resume(self) -> None:
         """After a gap in the input: the next step neither integrates (14) and (28) over the gap
