@@ -74,10 +74,27 @@ class _Inline(ast.NodeTransformer):
         return ast.copy_location(expr, node)
 
 
+class _Unit(ast.NodeTransformer):
+    """Products with a parameter bound to 1.0 replaced by the other factor (exact in IEEE
+    arithmetic: x * 1.0 is x for every x, infinities, NaN and -0.0 included)."""
+
+    def __init__(self, names: frozenset[str]) -> None:
+        self.names = names
+
+    def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
+        self.generic_visit(node)
+        if isinstance(node.op, ast.Mult):
+            for one, other in ((node.left, node.right), (node.right, node.left)):
+                if isinstance(one, ast.Name) and one.id in self.names:
+                    return other
+        return node
+
+
 @functools.lru_cache(maxsize=None)
 def _copy(fn: Callable[..., Any], n_values: int | None, drop: tuple[str, ...],
           inline: tuple[tuple[str, str | None], ...],
-          constants: frozenset[str]) -> tuple[Any, str, tuple[str, ...]]:
+          constants: frozenset[str], unit: frozenset[str] = frozenset()
+          ) -> tuple[Any, str, tuple[str, ...]]:
     """The copy's code (compiled once per kernel function and form: the values are its
     globals), its function's name and the names of its parameters."""
     lines, first = inspect.getsourcelines(fn)
@@ -115,6 +132,8 @@ def _copy(fn: Callable[..., Any], n_values: int | None, drop: tuple[str, ...],
             raise TypeError(f'bind: {fn.__qualname__} calls none of {sorted(missing)}')
     if set(drop) - constants:
         tree = _Drop(set(drop) - constants).visit(tree)
+    if unit:
+        tree = _Unit(unit).visit(tree)
     used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
     left = (gone - {params} - set(constants)) & used
     if left:
@@ -136,7 +155,7 @@ def _copy(fn: Callable[..., Any], n_values: int | None, drop: tuple[str, ...],
 def bind(fn: Callable[..., Any], values: Sequence[Any] | None, *, drop: Sequence[str] = (),
          inline: Mapping[str, str | None] | None = None,
          namespace: Mapping[str, Any] | None = None,
-         name: str | None = None) -> Callable[..., Any]:
+         name: str | None = None, unit: Sequence[str] = ()) -> Callable[..., Any]:
     """The pure path's copy of the kernel function ``fn(params, *args)``: a function of
     ``args`` in which the names the first statement unpacks from ``params`` are constants
     (``values``, in order), compiled from ``fn``'s own source (its tracebacks name its lines).
@@ -154,14 +173,22 @@ def bind(fn: Callable[..., Any], values: Sequence[Any] | None, *, drop: Sequence
             dropped from the sum they end.
         namespace: more constants of the copy (an inlined expression's).
         name: the copy's name (default: ``fn``'s).
+        unit: parameters that are 1.0 and whose products drop out of the copy (a factor that
+            is off: a plant's hysteresis); each must be 1.0.
 
     Raises:
         TypeError: ``fn`` is not of that form, ``values`` has another length, a constant's name
             is also a global ``fn`` reads or a name it assigns, or a dropped argument is still
-            used.
+            used, or a ``unit`` parameter is not 1.0.
     """
     code, fname, names = _copy(fn, None if values is None else len(values), tuple(drop),
-                               tuple((inline or {}).items()), frozenset(namespace or ()))
+                               tuple((inline or {}).items()), frozenset(namespace or ()),
+                               frozenset(unit))
+    bound = dict(zip(names, values or ()))
+    for n in unit:
+        if bound.get(n) != 1.0:
+            raise TypeError(f'bind: {fn.__qualname__}: unit parameter {n} is '
+                            f'{bound.get(n, "not a parameter")!r}, not 1.0')
     ns = dict(fn.__globals__)
     ns.update(namespace or {})
     ns.update((n, v) for n, v in zip(names, values or ()) if n != '_')
@@ -171,4 +198,15 @@ def bind(fn: Callable[..., Any], values: Sequence[Any] | None, *, drop: Sequence
     if name is not None:
         out.__name__ = out.__qualname__ = name
     out.kernel = fn                 # type: ignore[attr-defined]
+    out.parameters = tuple(n for n in names if n not in unit)  # type: ignore[attr-defined]
     return out
+
+
+def rebind(copy: Callable[..., Any], **values: Any) -> None:
+    """New values of some of a :func:`bind` copy's parameters, from its next call on (a
+    state the copy reads as a constant between steps: a muscle's hysteresis factors). A
+    ``unit`` parameter is gone from the copy: it cannot be rebound."""
+    unknown = set(values) - set(getattr(copy, 'parameters', ()))
+    if unknown:
+        raise TypeError(f'rebind: {sorted(unknown)} are not parameters of {copy.__name__}')
+    copy.__globals__.update(values)

@@ -9,7 +9,7 @@ import pytest
 from pam_control.core.control.controller import (StepGains, law_derivatives, law_evaluate,
                                                  make_law)
 from pam_control.core.config.scenario import load_scenario
-from pam_control.core.kernel import bind
+from pam_control.core.kernel import bind, rebind
 from pam_control.core.plant.model import (disturbance_table, linear_deriv, make_plant,
                                           physical_deriv)
 
@@ -67,6 +67,27 @@ def test_bind_refuses_what_is_not_of_the_form():
         bind(k_plain, (1.0, 2.0), inline={'term': None})
 
 
+def k_factor(p, x1):
+    a, m = p
+    return m * (a * x1) if x1 > 0.0 else x1 * m
+
+
+def test_a_unit_parameter_drops_out_and_a_rebound_one_is_read_from_the_next_call():
+    f = bind(k_factor, (2.0, 1.0), unit=('m',))
+    assert 'm' not in f.__code__.co_names and f(3.0) == 6.0 and f(-2.0) == -2.0
+    assert f.parameters == ('a',)
+    with pytest.raises(TypeError, match='unit parameter m is 2.0, not 1.0'):
+        bind(k_factor, (2.0, 2.0), unit=('m',))
+    g = bind(k_factor, (2.0, 1.0))
+    assert g(3.0) == 6.0
+    rebind(g, m=0.5)
+    assert g(3.0) == 3.0 and g(-2.0) == -1.0 and f(3.0) == 6.0    # the other copy unchanged
+    with pytest.raises(TypeError, match="\\['b'\\] are not parameters"):
+        rebind(g, b=1.0)
+    with pytest.raises(TypeError, match='are not parameters'):
+        rebind(f, m=2.0)                   # gone from the copy
+
+
 def test_a_bound_copy_fails_on_its_own_source_line():
     f = bind(k_fails, (1.0,))
     with pytest.raises(ZeroDivisionError) as exc:
@@ -102,3 +123,15 @@ def test_the_plants_bound_derivative_is_the_kernels_with_its_table(name):
         want = kern(plant.kernel_params(), w, t, x1, x2, u)
         assert got == want
     assert math.isfinite(plant.deriv(0.0, 0.0, 0.0, 0.0)[1])
+
+
+def test_the_hysteresis_rebinds_the_factors_of_the_plants_derivative():
+    sc = load_scenario('physical_sin', ['plant.physical.hysteresis=0.07'])
+    plant = make_plant(sc.plant)
+    w = disturbance_table(sc.plant.disturbance)
+    for k in range(50):
+        plant.hysteresis_step(0.002 * k, 0.002 * (k + 1))
+        assert plant.kernel_params()[-2:] == plant._factors != (1.0, 1.0)
+        for x1, u in ((0.01 * k, 0.5), (-0.2, -1.0)):
+            assert plant.deriv(0.1, x1, 0.3, u) == physical_deriv(plant.kernel_params(), w, 0.1,
+                                                                  x1, 0.3, u)
