@@ -597,6 +597,46 @@ def _non_finite(x1: float, x2: float, y_r: float, y_r_dot: float, y_r_ddot: floa
             f'estimates=({d1_hat}, {d2_hat}, {D_hat})')
 
 
+def lead_inverse(ld: tuple[float, float, float], st: Any, u_used: float, dt: float) -> float:
+    """delta_u with the valve lead on (Compensation.valve_tau), in kernel form (ld = (tau,
+    tau_f, N); st = [the lead's low-pass, the inverse's state, the lead's last output]): what
+    the valve took from the lead's output, seen through the lead's inverse (tau_f s + 1) / (tau
+    s + 1) = 1/N + (1 - 1/N) / (tau s + 1); zero when nothing clips."""
+    tau, tau_f, n = ld
+    pu = st[2]
+    st[1] += dt / (tau + dt) * (u_used - pu - st[1])
+    return (u_used - pu) / n + (1.0 - 1.0 / n) * st[1]
+
+
+def lead_output(ld: tuple[float, float, float], st: Any, v: float, dt: float, first: bool,
+                v_limit: float) -> float:
+    """v_cmd with the valve lead on, in kernel form (:func:`lead_inverse`'s ld and st): (tau s
+    + 1) / (tau_f s + 1) = N - (N - 1) / (tau_f s + 1) of v, backward Euler, within v_limit;
+    it starts (and restarts after a gap: ``first``) at u = v."""
+    tau, tau_f, n = ld
+    if first:
+        st[0] = v
+        st[1] = 0.0
+    else:
+        st[0] += dt / (tau_f + dt) * (v - st[0])
+    u_lead = n * v - (n - 1.0) * st[0]
+    st[2] = u_lead
+    return limit(u_lead, v_limit)
+
+
+def stop_operators(r: Any, h: Any, s: Any, dx: float) -> float:
+    """The fitted hysteresis sum_j h_j s_j that (26) less it compensates (Compensation, not in
+    the paper), in kernel form: each stop operator s_j (threshold r_j) follows x1's change dx
+    since the last step."""
+    total = 0.0
+    for j in range(len(r)):
+        e = s[j] + dx
+        e = r[j] if e > r[j] else (-r[j] if e < -r[j] else e)
+        s[j] = e
+        total += h[j] * e
+    return total
+
+
 class AdaptiveBacksteppingController:
     """Discrete-time implementation of (14), (15), (19), (25)-(28).
 
@@ -612,7 +652,7 @@ class AdaptiveBacksteppingController:
     __slots__ = ('cfg', 'b0', 'r1', 'r2', 'd1_hat', 'd2_hat', 'D_hat', '_prev', 'gains',
                  '_evaluate', '_derivatives', '_pbound',
                  'u_M_known', '_region', 'filter_active', '_v_sent', '_guarded', '_region_of',
-                 '_lead', '_lp', '_inv', '_pu', '_stops', '_s', '_sx1')
+                 '_lead', '_ls', '_stops', '_sr', '_sh', '_s', '_sx1')
 
     def __init__(self, cfg: ControllerConfig, b0: float) -> None:
         if not (b0 > 0.0 and math.isfinite(b0)):
@@ -632,6 +672,8 @@ class AdaptiveBacksteppingController:
                       if cp.valve_tau > 0.0 and cp.valve_lead > 1.0 else None)
         #: the hysteresis cancelled (Compensation.hysteresis): (r_j, h_j), () = off
         self._stops = cp.hysteresis
+        self._sr = tuple(r for r, _ in self._stops)       # their thresholds and weights
+        self._sh = tuple(h for _, h in self._stops)
         self.reset()
 
     def reset(self) -> None:
@@ -642,7 +684,7 @@ class AdaptiveBacksteppingController:
         self.d1_hat, self.d2_hat, self.D_hat = i.d1_hat, i.d2_hat, i.D_hat
         self._prev: tuple[float, float, float, float] | None = None   # x1, x2, z2, v
         self._v_sent: float | None = None
-        self._lp = self._inv = self._pu = 0.0     # the valve lead's states (off: unused)
+        self._ls = [0.0, 0.0, 0.0]                 # the valve lead's states (off: unused)
         self._s = [0.0] * len(self._stops)         # the stop operators, from 0 at the start
         self._sx1: float | None = None             # the x1 they last saw
         self.u_M_known = self.cfg.saturation.u_M
@@ -669,10 +711,10 @@ class AdaptiveBacksteppingController:
         new.d1_hat, new.d2_hat, new.D_hat = self.d1_hat, self.d2_hat, self.D_hat
         new._prev, new._v_sent = self._prev, self._v_sent
         if self._lead is not None:
-            new._lp, new._inv, new._pu = self._lp, self._inv, self._pu
+            new._ls = list(self._ls)
         elif self._prev is not None:
             # a lead switched on goes on from the v last sent, as after a gap: no bump
-            new._lp = new._pu = self._prev[3]
+            new._ls[0] = new._ls[2] = self._prev[3]
         if new._stops == self._stops:
             new._s, new._sx1 = list(self._s), self._sx1
         if cfg.saturation.u_M == self.cfg.saturation.u_M:
@@ -757,41 +799,22 @@ class AdaptiveBacksteppingController:
                                       margin))
 
     def _through_lead_inverse(self, u: float | None, dt: float) -> tuple[float, float]:
-        """(u used, delta_u) with the valve lead on: what the valve took from the lead's
-        output, seen through the lead's inverse (tau_f s + 1) / (tau s + 1) = 1/N + (1 - 1/N)
-        / (tau s + 1): zero when nothing clips."""
-        tau, _, n = self._lead
-        pu = self._pu
-        u_used = pu if u is None else u
-        self._inv += dt / (tau + dt) * (u_used - pu - self._inv)
-        return u_used, (u_used - pu) / n + (1.0 - 1.0 / n) * self._inv
+        """(u used, delta_u) with the valve lead on (:func:`lead_inverse`; no measurement: the
+        lead's last output)."""
+        u_used = self._ls[2] if u is None else u
+        return u_used, lead_inverse(self._lead, self._ls, u_used, dt)
 
     def _lead_output(self, v: float, dt: float, first: bool) -> float:
-        """v_cmd with the valve lead on: (tau s + 1) / (tau_f s + 1) = N - (N - 1) / (tau_f s
-        + 1) of v, backward Euler, within v_limit; it starts (and restarts after a gap) at
-        u = v."""
-        _, tau_f, n = self._lead
-        if first:
-            self._lp, self._inv = v, 0.0
-        else:
-            self._lp += dt / (tau_f + dt) * (v - self._lp)
-        self._pu = u_lead = n * v - (n - 1.0) * self._lp
-        return limit(u_lead, self.gains.v_limit)
+        """v_cmd with the valve lead on (:func:`lead_output`)."""
+        return lead_output(self._lead, self._ls, v, dt, first, self.gains.v_limit)
 
     def _hysteresis(self, x1: float) -> float:
-        """The fitted hysteresis sum_j h_j s_j(x1) that (26) less it compensates (Compensation,
-        not in the paper): the stop operators follow x1's change since the last step (across a
-        gap too: the muscle's hysteresis does not forget)."""
+        """The fitted hysteresis that (26) less it compensates (:func:`stop_operators`): the
+        stop operators follow x1's change since the last step (across a gap too: the muscle's
+        hysteresis does not forget)."""
         dx = 0.0 if self._sx1 is None or x1 - x1 != 0.0 else x1 - self._sx1
         self._sx1 = x1
-        s = self._s
-        total = 0.0
-        for j, (r, h) in enumerate(self._stops):
-            e = s[j] + dx
-            e = r if e > r else (-r if e < -r else e)
-            s[j] = e
-            total += h * e
-        return total
+        return stop_operators(self._sr, self._sh, self._s, dx)
 
     def _guard(self, x1: float, x2: float, u: float | None, eta_estimate: float,
                v_cmd: float) -> tuple[float, float]:

@@ -36,7 +36,7 @@ from typing import Any, NamedTuple, Protocol, Union
 import numpy as np
 
 from pam_control.core.errors import ConfigError
-from pam_control.core.kernel import bind
+from pam_control.core.kernel import bind, rebind
 from pam_control.core.params import param
 from pam_control.core.plant.rig import FrictionConfig, SensorConfig, ValveConfig
 
@@ -184,9 +184,16 @@ class PlantConfig:
     def rig_effects(self) -> bool:
         """Whether any of the rig's effects is on (valve, encoder, friction, the muscles'
         hysteresis): what only the sampled mode's plant loop models."""
-        v, e, fr, ph = self.valve, self.sensor, self.friction, self.physical
-        return bool(v.tau or v.delay or v.deadband or e.counts_per_rev or fr.coulomb
-                    or fr.static or (ph is not None and ph.hysteresis))
+        return self.valve_line or bool(self.sensor.counts_per_rev)
+
+    @property
+    def valve_line(self) -> bool:
+        """Whether the joint is integrated through the rig's valve line
+        (:func:`pam_control.core.plant.rig.valve_integrate`): a valve effect, dry friction or
+        the muscles' hysteresis; every rig effect but the encoder."""
+        v, fr, ph = self.valve, self.friction, self.physical
+        return bool(v.tau or v.delay or v.deadband or fr.coulomb or fr.static
+                    or (ph is not None and ph.hysteresis))
 
     def validate(self, path: str) -> None:
         """The section of the chosen model must be there, and only that one."""
@@ -415,8 +422,9 @@ def linear_deriv(p: tuple[float, ...], w: np.ndarray, t: float, x1: float, x2: f
 def physical_deriv(p: tuple[float, ...], w: np.ndarray, t: float, x1: float, x2: float,
                    u: float) -> tuple[float, float]:
     """(4) with :meth:`PhysicalPlant.forces` inline, in kernel form: p =
-    :meth:`PhysicalPlant.kernel_params`, w the disturbance's table (:func:`eta`)."""
-    C1, C2, C3, C4, eps0, eps_max, a, ku, P0, Ps, r, b_v, inv_J = p
+    :meth:`PhysicalPlant.kernel_params` (m1, m2 the hysteresis's factors on the muscles'
+    forces, 1.0 without it), w the disturbance's table (:func:`eta`)."""
+    C1, C2, C3, C4, eps0, eps_max, a, ku, P0, Ps, r, b_v, inv_J, m1, m2 = p
     e1 = eps0 + a * x1
     e2 = eps0 - a * x1
     e1 = 0.0 if e1 < 0.0 else (eps_max if e1 > eps_max else e1)
@@ -427,9 +435,46 @@ def physical_deriv(p: tuple[float, ...], w: np.ndarray, t: float, x1: float, x2:
     P2 = 0.0 if P2 < 0.0 else (Ps if P2 > Ps else P2)
     F1 = P1 * (C1 * e1 * e1 + C2 * e1 + C3) + C4
     F2 = P2 * (C1 * e2 * e2 + C2 * e2 + C3) + C4
-    T = (r * ((F1 if F1 > 0.0 else 0.0) - (F2 if F2 > 0.0 else 0.0)) - b_v * x2
+    T = (r * ((m1 * F1 if F1 > 0.0 else 0.0) - (m2 * F2 if F2 > 0.0 else 0.0)) - b_v * x2
          + eta(w, t, x1, x2))
     return x2, T * inv_J
+
+
+def physical_factors(p: tuple[float, ...], m1: float, m2: float) -> tuple[float, ...]:
+    """:func:`physical_deriv`'s p with the hysteresis's factors m1, m2, in kernel form."""
+    return p[:13] + (m1, m2)
+
+
+def linear_factors(p: tuple[float, ...], m1: float, m2: float) -> tuple[float, ...]:
+    """(48) has no muscles: its p as it is (the sweeps' loop calls a plant's factors alike)."""
+    return p
+
+
+def hysteresis_update(hp: tuple[float, float, float], z: Any, x1_before: float,
+                      x1_after: float) -> tuple[float, float]:
+    """The Maxwell-slip elements of the two muscles (``z``: muscle 1's
+    :data:`HYSTERESIS_ELEMENTS`, then muscle 2's) after a step that moved the joint from
+    x1_before to x1_after, and the factors (m1, m2) on the muscles' forces, in kernel form
+    (hp = (h, hysteresis_strain, a = r / l0)): each element takes the change of its muscle's
+    contraction over its yield strain (evenly spaced up to hysteresis_strain), within [-1, 1];
+    a factor is 1 - h S (S its muscle's elements' mean), so a contracting muscle pulls up to h
+    less and an extending one up to h more than (1) (rate-independent; docs/rig.md)."""
+    h, strain, a = hp
+    d = a * (x1_after - x1_before)          # muscle 1 contracts by d, muscle 2 by -d
+    n = len(z) // 2
+    s1 = 0.0
+    s2 = 0.0
+    for j in range(n):
+        y = strain * (j + 1) / n
+        v = z[j] + d / y
+        v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
+        z[j] = v
+        s1 += v
+        v = z[n + j] - d / y
+        v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
+        z[n + j] = v
+        s2 += v
+    return 1.0 - h * s1 / n, 1.0 - h * s2 / n
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,14 +563,14 @@ class PhysicalPlant:
         self.a = cfg.r / cfg.l0
         self.P0 = cfg.k0 * cfg.u0
         self.theta_max = min(cfg.eps_max - cfg.eps0, cfg.eps0) / self.a
-        #: the hysteresis: per muscle the states of its Maxwell-slip elements, and the factor
-        #: 1 - h S on its force (S their mean); None without hysteresis
-        self.hyst: list[list[float]] | None = None
-        self._factors = [1.0, 1.0]
+        #: the hysteresis (:func:`hysteresis_update`): its parameters and its elements'
+        #: states, muscle 1's then muscle 2's; None without hysteresis
+        self.hysteresis: tuple[float, float, float] | None = None
+        self.hyst: list[float] | None = None
+        self._factors = (1.0, 1.0)
         if cfg.hysteresis > 0.0:
-            n = HYSTERESIS_ELEMENTS
-            self.hyst = [[0.0] * n, [0.0] * n]
-            self._yield = [cfg.hysteresis_strain * (i + 1) / n for i in range(n)]
+            self.hysteresis = (cfg.hysteresis, cfg.hysteresis_strain, self.a)
+            self.hyst = [0.0] * (2 * HYSTERESIS_ELEMENTS)
         self._deriv = self._make_deriv()
         #: ``constrain(x1, x2)``: :func:`end_stops` at +-theta_max
         self.constrain = bind(end_stops, (self.theta_max,), name='constrain')
@@ -552,53 +597,28 @@ class PhysicalPlant:
         return (min(max(self.P0 + dP, 0.0), c.P_supply), min(max(self.P0 - dP, 0.0), c.P_supply))
 
     def hysteresis_step(self, x1_before: float, x1_after: float) -> None:
-        """The Maxwell-slip elements after an integration step that moved the joint from
-        x1_before to x1_after: each element of muscle i takes the change of its contraction
-        over its yield strain, within [-1, 1]; the force factor is 1 - h S (S the elements'
-        mean), so a contracting muscle pulls up to h less and an extending one up to h more
-        than (1) (rate-independent; docs/rig.md)."""
-        hyst = self.hyst
-        if hyst is None:
-            return
-        d = self.a * (x1_after - x1_before)          # muscle 1 contracts by d, muscle 2 by -d
-        h = self.cfg.hysteresis
-        for i, de in ((0, d), (1, -d)):
-            z = hyst[i]
-            for j, y in enumerate(self._yield):
-                v = z[j] + de / y
-                z[j] = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
-            self._factors[i] = 1.0 - h * sum(z) / len(z)
+        """The hysteresis after an integration step that moved the joint from x1_before to
+        x1_after (:func:`hysteresis_update`): its elements and the factors the derivative and
+        :meth:`forces` use from now on."""
+        m = self._factors = hysteresis_update(self.hysteresis, self.hyst, x1_before, x1_after)
+        rebind(self._deriv, m1=m[0], m2=m[1])
 
     def deriv(self, t: float, x1: float, x2: float, u: float) -> tuple[float, float]:
         """(4): J theta_ddot = r (F1 - F2) - b_v theta_dot + vartheta."""
         return self._deriv(t, x1, x2, u)
 
     def _make_deriv(self) -> Callable[[float, float, float, float], tuple[float, float]]:
-        # The integrator's hot path: :meth:`forces` and (4) with every constant a local.
-        if self.hyst is not None:
-            return self._make_deriv_hysteresis()
+        # The integrator's hot path: :meth:`forces` and (4) with every constant a local; the
+        # hysteresis's factors are rebound after each step (without it they drop out)
         expr, ns = _eta_inline(self.vartheta)
         return bind(physical_deriv, self.kernel_params(), drop=('w',), inline={'eta': expr},
-                    namespace=ns)
+                    namespace=ns, unit=() if self.hyst is not None else ('m1', 'm2'))
 
     def kernel_params(self) -> tuple[float, ...]:
-        """:func:`physical_deriv`'s p."""
+        """:func:`physical_deriv`'s p, with the hysteresis's present factors."""
         c = self.cfg
         return (c.C1, c.C2, c.C3, c.C4, c.eps0, c.eps_max, self.a, c.ku, self.P0, c.P_supply,
-                c.r, c.b_v, 1.0 / c.J)
-
-    def _make_deriv_hysteresis(self) -> Callable[[float, float, float, float],
-                                                 tuple[float, float]]:
-        # (4) through :meth:`forces`, whose factors the hysteresis sets between the steps (the
-        # rig's path; the plain deriv above stays free of them)
-        expr, ns = _eta_inline(self.vartheta)
-        vartheta = '' if expr is None else f' + {expr}'
-        return compiled('deriv', 't, x1, x2, u',
-                        '    F1, F2 = forces(x1, u)\n'
-                        f'    return x2, (r * (F1 - F2) - b_v * x2{vartheta}) * inv_J',
-                        {**ns, 'forces': self.forces, 'r': self.cfg.r, 'b_v': self.cfg.b_v,
-                         'inv_J': 1.0 / self.cfg.J})
-
+                c.r, c.b_v, 1.0 / c.J, *self._factors)
 
     def effort(self, t: float, x1: float, x2: float, u: float) -> float:
         """Muscle torque r (F1 - F2) [N m]."""

@@ -23,7 +23,7 @@ from typing import Any
 from pam_control.core.base import SAME_STEP_NS, Log, PythonLog, s_to_ns
 from pam_control.core.plant.integrators import rk4_step2
 from pam_control.core.plant.model import PlantConfig, make_plant, sat
-from pam_control.core.plant.rig import Encoder, Friction, ValveLine
+from pam_control.core.plant.rig import Encoder, ValveLine
 from pam_control.core.config.settings import PlantSimSettings
 from pam_control.core.plant.health import PlantWindow, plant_health
 
@@ -60,7 +60,7 @@ class PlantLoop:
         self.log: Log = log or PythonLog('pam_control.plant')
         self._clock = clock
         self.u = 0.0                       # applied (after saturation / watchdog)
-        self.valve: ValveLine | None = None       # the rig's valve line (None: ideal valve)
+        self.valve: ValveLine | None = None       # the rig's valve line and dry friction
         self.encoder: Encoder
         self._rig: tuple[Any, ...] | None = None
         self.set_plant(plant_cfg)
@@ -123,23 +123,21 @@ class PlantLoop:
         # the muscle's hysteresis: its elements move after each step (the rig's path)
         self._hysteresis = (self.plant.hysteresis_step
                             if getattr(self.plant, 'hyst', None) is not None else None)
-        fr = plant_cfg.friction
-        self.friction = (Friction(fr, 1.0 / plant_cfg.physical.J if plant_cfg.physical
-                                  else 1.0) if fr.coulomb or fr.static else None)
-        if rig != self._rig:        # a change of the plant alone keeps the rig's state
+        v, fr, c = plant_cfg.valve, plant_cfg.friction, plant_cfg.physical
+        old = self.valve
+        self.valve = ValveLine(v, self.u, fr, 1.0 / c.J if c is not None else 1.0)
+        if rig == self._rig and old is not None:
+            self.valve.s = old.s    # a change of the plant alone keeps the rig's state
+        else:
             self._rig = rig
-            v = plant_cfg.valve
-            # friction, too, goes the rig's way: a valve line without effects then
-            self.valve = (ValveLine(v, self.u) if v.tau or v.delay or v.deadband
-                          or self.friction is not None or self._hysteresis is not None
-                          else None)
-            c = plant_cfg.physical
             if v.tau and c is not None and \
                     c.ku * plant_cfg.u_M > min(c.k0 * c.u0, c.P_supply - c.k0 * c.u0) + 1e-12:
                 self.log.warn(f'plant.valve.tau: ku u_M = {c.ku * plant_cfg.u_M:.4g} MPa takes '
                               'a set pressure outside [0, P_supply]; the lag is modelled before '
                               'the clip there (exact only within the range)')
             self.encoder = Encoder(plant_cfg.sensor)
+        #: the rig's path: a valve effect, dry friction or the muscle's hysteresis
+        self._rig_on = plant_cfg.valve_line
 
     def measure(self, t: float) -> tuple[float, float]:
         """(x1, x2) as the rig's driver reports them at time t: the encoder's counts and the
@@ -150,7 +148,7 @@ class PlantLoop:
     def u_valve(self) -> float:
         """What the valve applies to the muscles now: u, or with a rig's valve line u through
         its deadband, delay and lag."""
-        return self.u if self.valve is None else self.valve.u_out
+        return self.valve.u_out if self._rig_on else self.u
 
     # -- the joint ---------------------------------------------------------------------------
     def advance(self, t: float, h: float, n: int) -> bool:
@@ -158,14 +156,15 @@ class PlantLoop:
         by the plant's constraint (end stops). False, and the state held, when it became
         non-finite."""
         deriv, constrain, u = self._deriv, self._constrain, self.u
-        valve = self.valve
-        if valve is not None:           # a rig's valve: its input piecewise constant
+        if self._rig_on:                # the rig's valve line: its input piecewise constant
+            valve = self.valve
             valve.command(t, u)
+            integrate, state = valve.integrate, valve.s
             x1, x2 = self.x1, self.x2
             hyst = self._hysteresis
             for j in range(n):
                 x1_before = x1
-                x1, x2 = valve.integrate(deriv, t + j * h, x1, x2, h, self.friction)
+                x1, x2 = integrate(deriv, state, t + j * h, x1, x2, h)
                 if constrain is not None:
                     x1, x2 = constrain(x1, x2)
                 if hyst is not None and x1 == x1:
@@ -485,7 +484,7 @@ class PlantLoop:
             ('loop_delay_p50_ms', f'{1e3 * window.delay_p50:.3f}'),
             ('loop_delay_max_ms', f'{1e3 * (delays[-1] if delays else 0.0):.3f}'),
             ('max_command_age_ms', f'{1e-6 * self.max_age_ns:.3f}'))
-        if self.valve is not None:       # a rig's valve: what it applies, and the pressures
+        if self._rig_on:                 # a rig's valve: what it applies, and the pressures
             values += (('valve_output_voltage', f'{self.valve.u_out:.4f}'),)
             p = self.pressures()
             if p is not None:

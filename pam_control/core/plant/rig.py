@@ -11,12 +11,12 @@ models, their sizes and where they come from.
 from __future__ import annotations
 
 import math
-from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from pam_control.core.errors import ConfigError
-from pam_control.core.plant.integrators import rk4_step, rk4_step2
+from pam_control.core.kernel import bind
+from pam_control.core.plant.integrators import rk4_plant, rk4_step2
 from pam_control.core.params import param
 
 _TWO_PI = 2.0 * math.pi
@@ -68,57 +68,189 @@ class FrictionConfig:
             raise ConfigError(f'{path}.static', f'must be 0 or at least coulomb ({self.coulomb})')
 
 
-class Friction:
-    """Coulomb friction with a Stribeck term and a true stick phase, for a fixed-step
-    integrator: over each step the friction's sign is fixed (the velocity's, or at rest the
-    sign of the torque that breaks the joint loose), so RK4 integrates a smooth right-hand side;
-    a joint at rest whose applied torque stays within the static level does not move, and one
-    whose velocity would cross zero within a step stops there. No chattering at zero velocity.
+# ---------------------------------------------------------------------------------------------
+# The rig's effects in kernel form (pam_control.core.kernel): the plant loop runs their bound
+# copies (ValveLine, Encoder), the sweeps' loop compiles them as they are
 
-    Args:
-        cfg: the friction levels.
-        scale: 1 / J for the physical plant (torques to accelerations), 1 for (48).
-    """
+#: the valve line's state (a list; an array in the compiled path): the set point now, what the
+#: muscles' pressures are at, the ring of pending changes (its head and length), the steps the
+#: joint stayed stuck, then the ring: (time it takes effect, u) a change
+U_SET, U_OUT, HEAD, COUNT, STUCK, RING = 0, 1, 2, 3, 4, 5
 
-    def __init__(self, cfg: FrictionConfig, scale: float) -> None:
-        self.a_c = cfg.coulomb * scale
-        self.a_s = max(cfg.static, cfg.coulomb) * scale
-        self.v_s = cfg.stribeck_velocity
-        self.stuck_steps = 0           # steps the joint stayed stuck
 
-    def level(self, x2: float) -> float:
-        """The friction's magnitude at velocity x2 (an acceleration)."""
-        if self.a_s == self.a_c:
-            return self.a_c
-        z = x2 / self.v_s
-        return self.a_c + (self.a_s - self.a_c) * math.exp(-z * z)
+def valve_state(rp: tuple[float, ...], u: float, capacity: int) -> list[float]:
+    """A valve line at rest at voltage u, with room for ``capacity`` pending changes."""
+    w = dead_zone(u, rp[2])
+    return [w, w, 0.0, 0.0, 0.0] + [0.0] * (2 * capacity)
 
-    def step(self, deriv: Callable[..., tuple[float, ...]], t: float, y: tuple[float, ...],
-             h: float, rk4: Callable[..., tuple[float, ...]],
-             applied: Callable[[float, tuple[float, ...]], float]) -> tuple[float, ...] | None:
-        """One step of y = (x1, x2, ...) by ``rk4(f, t, y, h)`` with the friction added to
-        x2'; None when the joint stays stuck (the caller integrates the rest of the state).
-        ``applied(t, y)`` is x2' without friction (the torque that would move the joint)."""
-        x2 = y[1]
+
+def valve_params(valve: ValveConfig, friction: FrictionConfig, scale: float
+                 ) -> tuple[float, float, float, float, float, float]:
+    """The valve line's kernel parameters rp: its lag, delay and deadband, and the joint's dry
+    friction (Coulomb, breakaway, Stribeck velocity) as accelerations (``scale``: 1 / J for the
+    physical plant, 1 for (48)); a breakaway of 0 is no friction."""
+    return (valve.tau, valve.delay, valve.deadband, friction.coulomb * scale,
+            max(friction.static, friction.coulomb) * scale, friction.stribeck_velocity)
+
+
+def valve_command(rp: tuple[float, ...], s: Any, t: float, u: float) -> bool:
+    """The driver sets u at time t; the valve follows ``delay`` later (a change joins the ring
+    of s). False, and nothing kept, when the ring is full (the caller makes room)."""
+    tau, delay, deadband, a_c, a_s, v_s = rp
+    w = dead_zone(u, deadband)
+    k = (len(s) - RING) // 2
+    head = int(s[HEAD])
+    c = int(s[COUNT])
+    last = s[U_SET] if c == 0 else s[RING + 2 * ((head + c - 1) % k) + 1]
+    if w != last:
+        if c == k:
+            return False
+        j = RING + 2 * ((head + c) % k)
+        s[j] = t + delay
+        s[j + 1] = w
+        s[COUNT] = c + 1
+    return True
+
+
+def friction_level(a_c: float, a_s: float, v_s: float, x2: float) -> float:
+    """The dry friction's magnitude at velocity x2 (an acceleration): Coulomb with a Stribeck
+    term from the breakaway level."""
+    if a_s == a_c:
+        return a_c
+    z = x2 / v_s
+    return a_c + (a_s - a_c) * math.exp(-z * z)
+
+
+def rig_deriv(rp: tuple[float, ...], f: Any, p: tuple[float, ...], w: Any, sgn: float,
+              ws: float, t: float, x1: float, x2: float, uo: float
+              ) -> tuple[float, float, float]:
+    """(x1, x2, u_out)' of the joint ``f(p, w, t, x1, x2, u)`` behind the valve at set point
+    ws: with a lag the muscles get u_out, which follows ws (else ws itself, u_out' = 0); with
+    friction of sign ``sgn`` (0: none) its level is taken off x2'."""
+    tau, delay, deadband, a_c, a_s, v_s = rp
+    if tau > 0.0:
+        a, b = f(p, w, t, x1, x2, uo)
+        c = (ws - uo) / tau
+    else:
+        a, b = f(p, w, t, x1, x2, ws)
+        c = 0.0
+    if sgn != 0.0:
+        b = b - sgn * friction_level(a_c, a_s, v_s, x2)
+    return a, b, c
+
+
+def rk4_rig(rp: tuple[float, ...], f: Any, p: tuple[float, ...], w: Any, sgn: float,
+            ws: float, t: float, x1: float, x2: float, uo: float, h: float
+            ) -> tuple[float, float, float]:
+    """One classical RK4 step of :func:`rig_deriv` (the friction's sign fixed over it)."""
+    h2 = 0.5 * h
+    th = t + h2
+    a1, b1, c1 = rig_deriv(rp, f, p, w, sgn, ws, t, x1, x2, uo)
+    a2, b2, c2 = rig_deriv(rp, f, p, w, sgn, ws, th, x1 + h2 * a1, x2 + h2 * b1, uo + h2 * c1)
+    a3, b3, c3 = rig_deriv(rp, f, p, w, sgn, ws, th, x1 + h2 * a2, x2 + h2 * b2, uo + h2 * c2)
+    a4, b4, c4 = rig_deriv(rp, f, p, w, sgn, ws, t + h, x1 + h * a3, x2 + h * b3, uo + h * c3)
+    h6 = h / 6.0
+    return (x1 + h6 * (a1 + 2.0 * (a2 + a3) + a4), x2 + h6 * (b1 + 2.0 * (b2 + b3) + b4),
+            uo + h6 * (c1 + 2.0 * (c2 + c3) + c4))
+
+
+def valve_piece(rp: tuple[float, ...], f: Any, p: tuple[float, ...], w: Any, s: Any, t: float,
+                x1: float, x2: float, ws: float, h: float) -> tuple[float, float]:
+    """The joint over [t, t + h] at the valve's set point ws, with the lag's state u_out (in s)
+    and the dry friction's stick phase.
+
+    Coulomb friction with a Stribeck term and a true stick phase, for a fixed-step integrator:
+    over each step the friction's sign is fixed (the velocity's, or at rest the sign of the
+    torque that breaks the joint loose), so RK4 integrates a smooth right-hand side; a joint at
+    rest whose applied torque stays within the breakaway level does not move (only the lag
+    does, in closed form), and one whose velocity would cross zero within a step stops there.
+    No chattering at zero velocity."""
+    tau, delay, deadband, a_c, a_s, v_s = rp
+    if a_s == 0.0 and tau == 0.0:
+        s[U_OUT] = ws
+        return rk4_plant(f, p, w, t, x1, x2, ws, h)
+    uo = s[U_OUT]
+    sgn = 0.0
+    if a_s > 0.0:
         if x2 > 0.0:
             sgn = 1.0
         elif x2 < 0.0:
             sgn = -1.0
         else:
-            a0 = applied(t, y)
-            if abs(a0) <= self.a_s:
-                self.stuck_steps += 1
-                return None
+            a0 = rig_deriv(rp, f, p, w, 0.0, ws, t, x1, 0.0, uo)[1]   # x2' if it moved
+            if abs(a0) <= a_s:
+                s[STUCK] += 1
+                s[U_OUT] = ws + (uo - ws) * math.exp(-h / tau) if tau > 0.0 else ws
+                return x1, 0.0
             sgn = 1.0 if a0 > 0.0 else -1.0
-        level = self.level
+    x1, x2, uo = rk4_rig(rp, f, p, w, sgn, ws, t, x1, x2, uo, h)
+    if sgn * x2 < 0.0:                 # the velocity crossed zero: the joint stops there
+        x2 = 0.0
+    s[U_OUT] = uo if tau > 0.0 else ws
+    return x1, x2
 
-        def f(ti: float, yi: tuple[float, ...]) -> tuple[float, ...]:
-            d = deriv(ti, yi)
-            return (d[0], d[1] - sgn * level(yi[1])) + tuple(d[2:])
-        out = rk4(f, t, y, h)
-        if sgn * out[1] < 0.0:           # the velocity crossed zero: the joint stops there
-            out = (out[0], 0.0) + tuple(out[2:])
-        return out
+
+def valve_integrate(rp: tuple[float, ...], f: Any, p: tuple[float, ...], w: Any, s: Any,
+                    t: float, x1: float, x2: float, h: float) -> tuple[float, float]:
+    """One RK4 step of the joint over [t, t + h] behind the valve line: split where its set
+    point changes (the ring's changes that fall within), a :func:`valve_piece` each."""
+    tau, delay, deadband, a_c, a_s, v_s = rp
+    k = (len(s) - RING) // 2
+    head = int(s[HEAD])
+    c = int(s[COUNT])
+    while c > 0 and s[RING + 2 * head] <= t:      # changes already due
+        s[U_SET] = s[RING + 2 * head + 1]
+        head = (head + 1) % k
+        c -= 1
+    end = t + h
+    ti = t
+    split = False
+    while c > 0 and s[RING + 2 * head] < end:     # changes within the step
+        tc = s[RING + 2 * head]
+        wc = s[RING + 2 * head + 1]
+        head = (head + 1) % k
+        c -= 1
+        if tc > ti:
+            dur = tc - ti
+            x1, x2 = valve_piece(rp, f, p, w, s, t, x1, x2, s[U_SET], dur)
+            t += dur
+            ti = tc
+            split = True
+        s[U_SET] = wc
+    s[HEAD] = head
+    s[COUNT] = c
+    return valve_piece(rp, f, p, w, s, t, x1, x2, s[U_SET], end - ti if split else h)
+
+
+def encoder_reading(ep: tuple[float, float], e: Any, t: float, n: float
+                    ) -> tuple[float, float]:
+    """(x1, x2) from the count n sampled at time t, in kernel form (ep = (rad per count, the
+    velocity filter's corner in rad/s); e = [samples seen (0, or 1 after the first), t and n
+    of the last, x2]): x1 = n q, and x2 the backward difference of the counts over their
+    interval through a first-order low-pass (discretised exactly for the interval: alpha = 1 -
+    exp(-wc dt)); no difference yet at the first sample: x2 = 0, at rest, as a driver
+    assumes."""
+    q, wc = ep
+    if e[0] == 0.0:
+        e[0] = 1.0
+        e[1] = t
+        e[2] = n
+    elif t > e[1]:
+        dt = t - e[1]
+        raw = (n - e[2]) * q / dt
+        e[3] += (1.0 - math.exp(-wc * dt)) * (raw - e[3])
+        e[1] = t
+        e[2] = n
+    return n * q, e[3]
+
+
+def encoder_count(q: float, x1: float) -> float:
+    """The encoder's count at angle x1 (the nearest count: a zeroed incremental encoder)."""
+    return float(round(x1 / q))
+
+
+# ---------------------------------------------------------------------------------------------
+# The plant loop's side: the state kept between calls, and the pure path's copies
 
 
 def dead_zone(u: float, width: float) -> float:
@@ -132,96 +264,68 @@ def dead_zone(u: float, width: float) -> float:
 
 class ValveLine:
     """The driver's voltage u into what the valve applies to the muscles: the deadband, then
-    the transport delay, then the pressure lag.
+    the transport delay, then the pressure lag; and the joint's dry friction, which the same
+    integration step holds (:func:`valve_piece`).
 
-    The valve's set point is piecewise constant (:meth:`pieces` gives it over an integration
-    step, split where it changes). With a lag, each muscle's pressure P0 +- ku u_out follows its
-    set pressure P0 +- ku u_set with time constant tau: one state u_out, exact while the set
-    pressures are within [0, P_supply] (the plant clips them after; see docs/rig.md).
+    The valve's set point is piecewise constant. With a lag, each muscle's pressure P0 +- ku
+    u_out follows its set pressure P0 +- ku u_set with time constant tau: one state u_out, exact
+    while the set pressures are within [0, P_supply] (the plant clips them after; see
+    docs/rig.md).
 
     Args:
         cfg: the valve's lag, delay and deadband.
         u: the voltage at rest before the first command [V].
+        friction: the joint's dry friction (None: none).
+        scale: 1 / J for the physical plant (torques to accelerations), 1 for (48).
+        period: the shortest interval between commands expected (the ring's first size).
     """
 
-    def __init__(self, cfg: ValveConfig, u: float = 0.0) -> None:
-        self.tau = cfg.tau
-        self.delay = cfg.delay
-        self.deadband = cfg.deadband
-        self.u_set = dead_zone(u, self.deadband)    # the valve's set point now
-        self.u_out = self.u_set                      # what the muscles' pressures are at
-        self._changes: deque[tuple[float, float]] = deque()   # (time it takes effect, u)
+    def __init__(self, cfg: ValveConfig, u: float = 0.0, friction: FrictionConfig | None = None,
+                 scale: float = 1.0, period: float = 1e-3) -> None:
+        self.params = valve_params(cfg, friction or FrictionConfig(), scale)
+        self.tau, self.delay, self.deadband = cfg.tau, cfg.delay, cfg.deadband
+        self.s = valve_state(self.params, u, int(cfg.delay / period) + 3)
+        rp = self.params
+        piece = bind(valve_piece, rp, drop=('p', 'w', 'rp'), namespace={
+            'rk4_plant': rk4_step2,
+            'rk4_rig': bind(rk4_rig, None, drop=('p', 'w', 'rp'), namespace={
+                'rig_deriv': bind(rig_deriv, rp, drop=('p', 'w', 'rp'))}),
+            'rig_deriv': bind(rig_deriv, rp, drop=('p', 'w', 'rp'))})
+        self._command = bind(valve_command, rp)
+        #: ``integrate(deriv, s, t, x1, x2, h)``: :func:`valve_integrate` of ``deriv(t, x1,
+        #: x2, u)`` over [t, t + h] from the line's state s (:attr:`s`)
+        self.integrate = bind(valve_integrate, rp, drop=('p', 'w', 'rp'),
+                              namespace={'valve_piece': piece})
+
+    @property
+    def u_set(self) -> float:
+        """The valve's set point now."""
+        return self.s[U_SET]
+
+    @property
+    def u_out(self) -> float:
+        """What the muscles' pressures are at."""
+        return self.s[U_OUT]
+
+    @property
+    def stuck_steps(self) -> int:
+        """The integration steps the joint stayed stuck."""
+        return int(self.s[STUCK])
 
     def command(self, t: float, u: float) -> None:
         """The driver sets u at time t; the valve follows ``delay`` later."""
-        w = dead_zone(u, self.deadband)
-        last = self._changes[-1][1] if self._changes else self.u_set
-        if w != last:
-            self._changes.append((t + self.delay, w))
-
-    def integrate(self, deriv: Callable[[float, float, float, float], tuple[float, float]],
-                  t: float, x1: float, x2: float, h: float,
-                  friction: Friction | None = None) -> tuple[float, float]:
-        """One RK4 step of the joint over [t, t + h] with the valve's input: split where the
-        set point changes, with the lag's state integrated alongside and the joint's dry
-        friction (its stick phase) where there is one."""
-        for dur, w in self.pieces(t, h):
-            if friction is None and not self.tau:
-                x1, x2 = rk4_step2(deriv, t, x1, x2, w, dur)
-                self.u_out = w
-            else:
-                x1, x2 = self._piece(friction, deriv, t, x1, x2, w, dur)
-            t += dur
-        return x1, x2
-
-    def _piece(self, friction: Friction | None,
-               deriv: Callable[[float, float, float, float], tuple[float, float]],
-               t: float, x1: float, x2: float, w: float, h: float) -> tuple[float, float]:
-        """One piece of constant set point w with the lag's state and/or the friction."""
-        tau = self.tau
-        if tau:
-            def f(ti: float, y: tuple[float, ...]) -> tuple[float, ...]:
-                return (*deriv(ti, y[0], y[1], y[2]), (w - y[2]) / tau)
-            y0: tuple[float, ...] = (x1, x2, self.u_out)
-        else:
-            def f(ti: float, y: tuple[float, ...]) -> tuple[float, ...]:
-                return deriv(ti, y[0], y[1], w)
-            y0 = (x1, x2)
-        if friction is None:
-            out: tuple[float, ...] | None = rk4_step(f, t, y0, h)
-        else:
-            out = friction.step(f, t, y0, h, rk4_step,
-                                lambda ti, y: f(ti, (y[0], 0.0) + y[2:])[1])
-        if out is None:                  # stuck: only the lag moves (closed form)
-            self.u_out = w + (self.u_out - w) * math.exp(-h / tau) if tau else w
-            return x1, 0.0
-        self.u_out = out[2] if tau else w
-        return out[0], out[1]
-
-    def pieces(self, t: float, h: float) -> list[tuple[float, float]]:
-        """The valve's input over [t, t + h] as (duration, u) pieces in time order."""
-        q = self._changes
-        while q and q[0][0] <= t:
-            self.u_set = q.popleft()[1]
-        end = t + h
-        if not q or q[0][0] >= end:
-            return [(h, self.u_set)]
-        out = []
-        s = t
-        while q and q[0][0] < end:
-            tc, w = q.popleft()
-            if tc > s:
-                out.append((tc - s, self.u_set))
-                s = tc
-            self.u_set = w
-        out.append((end - s, self.u_set))
-        return out
+        while not self._command(self.s, t, u):      # the ring is full: twice the room
+            s = self.s
+            k = (len(s) - RING) // 2
+            head, c = int(s[HEAD]), int(s[COUNT])
+            ring = [s[RING + 2 * ((head + i) % k) + j] for i in range(c) for j in (0, 1)]
+            self.s = s[:RING] + ring + [0.0] * (2 * k)
+            self.s[HEAD] = 0.0
 
 
 class Encoder:
-    """x1 counted by an encoder, and x2 as a driver computes it from the counts: the backward
-    difference of successive counts over their sample interval, through a first-order low-pass
-    (discretised exactly for the interval: alpha = 1 - exp(-2 pi f_c dt)).
+    """x1 counted by an encoder, and x2 as a driver computes it from the counts
+    (:func:`encoder_reading`).
 
     Args:
         cfg: counts per revolution and the velocity filter's corner.
@@ -230,8 +334,13 @@ class Encoder:
     def __init__(self, cfg: SensorConfig) -> None:
         self.q = _TWO_PI / cfg.counts_per_rev if cfg.counts_per_rev else 0.0   # rad per count
         self.wc = _TWO_PI * cfg.velocity_cutoff
-        self._last: tuple[float, int] | None = None   # (t, count) of the last sample
-        self.x2 = 0.0
+        self.e = [0.0, 0.0, 0.0, 0.0]           # encoder_reading's state
+        self._reading = bind(encoder_reading, (self.q, self.wc))
+
+    @property
+    def x2(self) -> float:
+        """The filtered velocity last reported."""
+        return self.e[3]
 
     def count(self, x1: float) -> int:
         """The encoder's count at angle x1 (the nearest count: a zeroed incremental encoder)."""
@@ -241,17 +350,9 @@ class Encoder:
         """(x1, x2) as the driver reports them at time t; exact when the encoder is off."""
         if not self.q:
             return x1, x2
-        return self.reading(t, self.count(x1))
+        return self._reading(self.e, t, self.count(x1))
 
     def reading(self, t: float, n: int) -> tuple[float, float]:
         """(x1, x2) from the count n sampled at time t: what a driver computes from a board's
         counts (valve_driver), and :meth:`sample` from the exact angle."""
-        last = self._last
-        if last is None:                   # no difference yet: x2 = 0, at rest, as a driver
-            self._last = (t, n)            # assumes
-        elif t > last[0]:
-            dt = t - last[0]
-            raw = (n - last[1]) * self.q / dt
-            self.x2 += (1.0 - math.exp(-self.wc * dt)) * (raw - self.x2)
-            self._last = (t, n)
-        return n * self.q, self.x2
+        return self._reading(self.e, t, n)

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from pam_control.core.plant.model import LinearPlantConfig, PlantConfig
+from pam_control.core.plant.model import HYSTERESIS_ELEMENTS, LinearPlantConfig, PlantConfig
 from pam_control.core.plant.plant_loop import PlantLoop
 from pam_control.core.plant.rig import (Encoder, FrictionConfig, SensorConfig, ValveConfig,
                                         ValveLine, dead_zone)
@@ -52,16 +52,38 @@ def test_a_transport_delay_starts_the_response_late_by_exactly_the_delay(delay):
         assert lp.x1 == pytest.approx(0.5 * B0 * u * te * te, abs=1e-14)
 
 
+def _double_integrator_deriv(t, x1, x2, u):
+    return x2, B0 * u
+
+
 def test_commands_through_the_delay_keep_their_order_and_spacing():
+    # u = 1 from 0.0015 and 2 from 0.0025 (0 before): x2 = b0 (0.0005) at 0.002, b0 (0.001 + 2
+    # 0.0005) at 0.003, split within the steps where the changes fall
     v = ValveLine(ValveConfig(delay=0.0015))
     v.command(0.0, 1.0)
     v.command(0.001, 2.0)
-    assert v.pieces(0.0, 0.001) == [(0.001, 0.0)]
-    got = v.pieces(0.001, 0.001)
-    assert [w for _, w in got] == [0.0, 1.0] and got[0][0] == pytest.approx(0.0005)
-    got = v.pieces(0.002, 0.001)
-    assert [w for _, w in got] == [1.0, 2.0] and got[0][0] == pytest.approx(0.0005)
-    assert v.pieces(0.003, 0.001) == [(0.001, 2.0)]
+    x1 = x2 = 0.0
+    seen = []
+    for k in range(4):
+        x1, x2 = v.integrate(_double_integrator_deriv, v.s, k * 1e-3, x1, x2, 1e-3)
+        seen.append((v.u_set, x2))
+    assert [u for u, _ in seen] == [0.0, 1.0, 2.0, 2.0]
+    assert [x for _, x in seen] == pytest.approx([0.0, B0 * 0.0005, B0 * 0.002, B0 * 0.004],
+                                                 rel=1e-12, abs=1e-15)
+
+
+def test_a_ring_of_pending_changes_grows_and_keeps_their_order():
+    # 400 changes within a 50 ms delay, commanded ten times as often as the ring was sized for
+    v = ValveLine(ValveConfig(delay=0.05), period=1e-3)
+    first = len(v.s)
+    for k in range(400):
+        v.command((k + 0.5) * 1e-4, float(k + 1))         # mid-step: no ties
+    assert len(v.s) > first and v.s[4] == 0.0
+    x1 = x2 = 0.0
+    for k in range(900):
+        x1, x2 = v.integrate(_double_integrator_deriv, v.s, k * 1e-4, x1, x2, 1e-4)
+        # after step k the changes commanded up to step k - 500 have taken effect
+        assert v.u_set == float(min(max(k - 499, 0), 400)), k
 
 
 def test_the_encoder_quantizes_x1_to_its_counts():
@@ -121,9 +143,9 @@ def test_a_measurement_delay_delays_what_the_encoder_counts():
 def test_a_change_of_the_plant_keeps_the_valve_line():
     sc = load_scenario('case1_sin', ['plant.valve.delay=0.01'])
     lp = PlantLoop(sc.plant, PlantSimSettings(mode='lockstep'))
-    line = lp.valve
+    line = lp.valve.s
     lp.set_plant(dataclasses.replace(sc.plant, u_M=1.0))
-    assert lp.valve is line
+    assert lp.valve.s is line
 
 
 def test_the_pressure_lag_has_the_first_order_step_response():
@@ -210,7 +232,7 @@ def test_stick_slip_under_a_slow_ramp_through_a_spring():
         phases += stuck and not stuck_prev
         stuck_prev = stuck
     assert phases >= 3                                   # stick, slip, stick, ...
-    assert lp.friction.stuck_steps > 1000
+    assert lp.valve.stuck_steps > 1000
 
 
 def physical(h, **kw):
@@ -240,8 +262,9 @@ def test_the_hysteresis_loop_has_the_width_asked_for_and_no_rate():
     q1.hysteresis_step(0.0, 0.2 * amp)             # 0.6 of the strain: some elements slip
     for k in range(50):
         q2.hysteresis_step(0.004 * k * amp, 0.004 * (k + 1) * amp)
-    assert q1.hyst[0] == pytest.approx(q2.hyst[0]) and q1.hyst[1] == pytest.approx(q2.hyst[1])
-    assert q1._factors == pytest.approx(q2._factors) and -1.0 < q1.hyst[0][-1] < 1.0
+    assert q1.hyst == pytest.approx(q2.hyst)                 # both muscles' elements
+    assert q1._factors == pytest.approx(q2._factors)
+    assert -1.0 < q1.hyst[HYSTERESIS_ELEMENTS - 1] < 1.0    # muscle 1's last has not slipped
 
 
 def test_without_hysteresis_the_plant_keeps_its_own_fast_deriv():
