@@ -25,19 +25,23 @@ from pathlib import Path
 from typing import Any, Callable
 
 from pam_control.core.control import controller, limits, recoverable
-from pam_control.core.plant import integrators, model, reference
+from pam_control.core.plant import integrators, model, reference, rig
 from pam_control.core.sim import sweep
 
 #: the kernel functions the loop calls, by module: numba compiles each where the loop calls it
 KERNELS: tuple[Callable[..., Any], ...] = (
     controller.psi_sgn, controller.limit, controller.box, controller.law_evaluate,
+    controller.lead_inverse, controller.lead_output, controller.stop_operators,
     controller.law_derivatives, controller.region_of, recoverable.region_tuple,
     recoverable.margin, integrators.rk4_plant, model.sat, model.eta, model.linear_deriv,
-    model.physical_deriv, model.end_stops, limits.clamp, reference.reference_at,
+    model.physical_deriv, model.physical_factors, model.linear_factors,
+    model.hysteresis_update, model.end_stops, rig.dead_zone, rig.valve_command,
+    rig.friction_level, rig.rig_deriv, rig.rk4_rig, rig.valve_piece, rig.valve_integrate,
+    rig.encoder_reading, rig.encoder_count, limits.clamp, reference.reference_at,
     reference.ref_sin, reference.ref_exp, reference.ref_step, reference.ref_chirp,
     reference.ref_sum, reference.ref_constant, sweep.run,
     *(fn for _, fn, _ in model._TERMS))
-_MODULES = (controller, limits, recoverable, integrators, model, reference, sweep)
+_MODULES = (controller, limits, recoverable, integrators, model, reference, rig, sweep)
 
 _state: dict[str, Any] = {}
 

@@ -6,11 +6,13 @@ Offline there are no messages, stale stamps or gaps, so the loop is leaner than
 ``ControllerLoop.step_sample``; everything it computes comes from the kernel functions the full
 simulator runs too: the law (:func:`~pam_control.core.control.controller.law_evaluate`, the
 rates, :func:`~pam_control.core.control.controller.box`), the region and margin, the valve's
-saturation, the plant's derivative and RK4, the end stops. What it leaves out falls back to the
-full simulator (:func:`unsupported` says why): the rig's effects, a noise disturbance, the
-valve lead and the hysteresis compensation, the remedy, an observed u_M, u from the command, a
-change of model, a controller object. test_sweep.py shows it equal to the full simulator on
-every shipped scenario it runs.
+saturation, the plant's derivative and RK4, the end stops, and the rig's effects
+(:mod:`pam_control.core.plant.rig`: the valve line's deadband, delay and lag, dry friction, the
+muscles' hysteresis, the encoder). What it leaves out falls back to the full simulator
+(:func:`unsupported` says why): a noise disturbance, the valve lead and the hysteresis
+compensation, the remedy, an observed u_M, u from the command, a change of model or of the
+rig, a controller object. test_sweep.py shows it equal to the full simulator, to the bit, on
+every shipped scenario and on each rig effect.
 """
 
 from __future__ import annotations
@@ -20,38 +22,53 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.core.control.controller import box, law_derivatives, law_evaluate, region_of
+from pam_control.core.control.controller import (box, law_derivatives, law_evaluate,
+                                                 lead_inverse, lead_output, region_of,
+                                                 stop_operators)
 from pam_control.core.control.limits import clamp
 from pam_control.core.plant.reference import reference_at
 from pam_control.core.plant.integrators import rk4_plant
-from pam_control.core.plant.model import end_stops, linear_deriv, physical_deriv, sat
+from pam_control.core.plant.model import (end_stops, hysteresis_update, linear_deriv,
+                                          linear_factors, physical_deriv, physical_factors, sat)
+from pam_control.core.plant.rig import (encoder_count, encoder_reading, valve_command,
+                                        valve_integrate)
 
 _INF = math.inf
 
-#: what :func:`run` returns as its code
-OK, CONTROLLER_NON_FINITE, LEFT_BOUNDS, PLANT_NON_FINITE = 0, 1, 2, 3
+#: what :func:`run` returns as its code (RING_FULL: the valve's ring was sized too small, a bug)
+OK, CONTROLLER_NON_FINITE, LEFT_BOUNDS, PLANT_NON_FINITE, RING_FULL = 0, 1, 2, 3, 4
 
 
-def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
+def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
         p2: tuple[float, ...], w2: np.ndarray, m_stop2: float, u_M2: float, k_change: int,
         x10: float, x20: float, n: int, Tc: float, substeps: int, h: float,
         kind: int, q: tuple[float, ...], comps: np.ndarray,
         limits: tuple[float, float, float], noise: np.ndarray, n1: float, n2: float,
         delay: int, k: Any, guarded: bool, s: tuple[bool, float, float, bool, float],
         b0: float, u_M_known: float, d1_0: float, d2_0: float, D_0: float, pbound: float,
-        B: float, S: float, out: np.ndarray) -> tuple[int, int]:
+        B: float, S: float, rig: bool, rig2: bool, rp: tuple[float, ...],
+        rp2: tuple[float, ...], vs: np.ndarray, hp: tuple[float, float, float],
+        hp2: tuple[float, float, float], z: np.ndarray, ep: tuple[float, float],
+        es: np.ndarray, meas: np.ndarray, ld: tuple[float, float, float], v_limit: float,
+        hr: np.ndarray, hh: np.ndarray, out: np.ndarray) -> tuple[int, int]:
     """The closed loop of n + 1 samples, in kernel form, written into ``out`` (a row a series,
     :data:`~pam_control.core.sim.simulator.COLUMNS`, a column a sample).
 
-    ``f``, ``p``, ``w``: the plant's kernel derivative, its parameters and its disturbance's
-    table; ``m_stop``: its end stops (inf: none); ``u_M``: the valve's bound (12); the same
-    with 2 from sample ``k_change`` on (-1: never). ``kind``, ``q``, ``comps``: the reference
-    (:func:`~pam_control.core.plant.reference.reference_params`), ``limits`` the joint's
-    (lower, upper, velocity) the controller gets it within; ``noise``: the
+    ``f``, ``g``, ``p``, ``w``: the plant's kernel derivative, its hysteresis factors' setter
+    (:func:`~pam_control.core.plant.model.physical_factors`), its parameters and its
+    disturbance's table; ``m_stop``: its end stops (inf: none); ``u_M``: the valve's bound
+    (12); the same with 2 from sample ``k_change`` on (-1: never). ``kind``, ``q``,
+    ``comps``: the reference (:func:`~pam_control.core.plant.reference.reference_params`),
+    ``limits`` the joint's (lower, upper, velocity) the controller gets it within; ``noise``: the
     measurement's standard normals a sample (n1, n2 their scales; empty: none), ``delay``
     samples of measurement delay. ``k``: the law's gains (StepGains); the region's ``s`` with
     a known u_M (``guarded``); the initial estimates, the projection's bound; the state and
-    signal bounds.
+    signal bounds. The rig (:mod:`pam_control.core.plant.rig`): ``rig`` (2: after the
+    change) whether the valve line runs, its parameters ``rp`` and state ``vs``, the
+    hysteresis's ``hp`` (h = 0: none) and elements ``z``, the encoder's ``ep`` (q = 0: none)
+    and state ``es``; ``meas``: the measurements, a row a sample (the delay reads them). The
+    controller's compensation (Compensation): the valve lead's ``ld`` (N = 1: off) within
+    ``v_limit``, the hysteresis's stop operators' thresholds ``hr`` and weights ``hh``.
 
     Returns:
         (samples written, code): :data:`OK`, or the step that failed: its column holds what
@@ -66,15 +83,28 @@ def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
     last_ns = 0
     noisy = noise.shape[0] > 0
     lo, hi, vl = limits
+    hyst = hp[0] > 0.0
+    lead = ld[2] > 1.0
+    lst = np.zeros(3)                          # the lead's states
+    hs = np.zeros(hr.shape[0])                 # the stop operators'
+    sx1 = 0.0
     for i in range(n + 1):
         t = i * Tc
-        if i == k_change:
+        if i == k_change:                      # a new plant: its hysteresis starts afresh
             p, w, m_stop, u_M = p2, w2, m_stop2, u_M2
-        y1, y2 = x1, x2                        # measured: the true state, delayed, noisy
+            rig, rp, hp = rig2, rp2, hp2
+            hyst = hp[0] > 0.0
+            for j in range(z.shape[0]):
+                z[j] = 0.0
+        if ep[0] != 0.0:                       # measured: through the encoder, delayed, noisy
+            y1, y2 = encoder_reading(ep, es, t, encoder_count(ep[0], x1))
+        else:
+            y1, y2 = x1, x2
         if delay:
+            meas[i, 0], meas[i, 1] = y1, y2
             j = i - delay if i >= delay else 0
             if j < i:
-                y1, y2 = out[1, j], out[2, j]
+                y1, y2 = meas[j, 0], meas[j, 1]
         if noisy:
             y1, y2 = y1 + n1 * noise[i, 0], y2 + n2 * noise[i, 1]
         ns = int(round(t * 1e9))
@@ -83,10 +113,11 @@ def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
         if i == 0:
             u_used = 0.0
             delta_u = 0.0
+            dt = 0.0
         else:
             dt = (ns - last_ns) * 1e-9
             u_used = u
-            delta_u = u_used - pv
+            delta_u = lead_inverse(ld, lst, u_used, dt) if lead else u_used - pv
             # forward Euler of (14) and (28) over the last period, then the projection
             r1_dot, r2_dot, d1_dot, d2_dot, D_dot = law_derivatives(
                 k, px1, px2, pz2, r1, r2, d1h, d2h, Dh, delta_u)
@@ -98,8 +129,12 @@ def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
             if Dh < 0.0 or pbound != _INF:
                 d1h, d2h, Dh = box(d1h, d2h, Dh, pbound)
         last_ns = ns
+        hc = 0.0
+        if hr.shape[0]:
+            hc = stop_operators(hr, hh, hs, 0.0 if i == 0 or y1 - y1 != 0.0 else y1 - sx1)
+            sx1 = y1
         v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta = law_evaluate(
-            k, y1, y2, y, yd, ydd, r1, r2, d1h, d2h, Dh, 0.0)
+            k, y1, y2, y, yd, ydd, r1, r2, d1h, d2h, Dh, hc)
         st = r1 + r2 + d1h + d2h + Dh + v + u_used
         if st - st != 0.0:
             out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = y1, y2, y, yd, ydd
@@ -107,6 +142,8 @@ def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
             out[10, i] = Dh
             return i, CONTROLLER_NON_FINITE
         px1, px2, pz2, pv = y1, y2, z2, v
+        if lead:
+            v_cmd = lead_output(ld, lst, v, dt, i == 0, v_limit)
         margin = 1.0
         if guarded:
             margin = region_of(s, b0, u_M_known, d1h, d2h, delta + Dh, y1, y2)[2]
@@ -124,10 +161,22 @@ def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
         out[3, i], out[4, i], out[5, i], out[6, i] = yr0, yr1, yr2, u
         if i == n:
             break
-        for j in range(substeps):
-            x1, x2 = rk4_plant(f, p, w, t + j * h, x1, x2, u, h)
-            if m_stop != _INF:
-                x1, x2 = end_stops((m_stop,), x1, x2)
+        if rig:                                # the valve line, the friction, the hysteresis
+            if not valve_command(rp, vs, t, u):
+                return i, RING_FULL
+            for j in range(substeps):
+                x1_before = x1
+                x1, x2 = valve_integrate(rp, f, p, w, vs, t + j * h, x1, x2, h)
+                if m_stop != _INF:
+                    x1, x2 = end_stops((m_stop,), x1, x2)
+                if hyst and x1 == x1:
+                    m1, m2 = hysteresis_update(hp, z, x1_before, x1)
+                    p = g(p, m1, m2)
+        else:
+            for j in range(substeps):
+                x1, x2 = rk4_plant(f, p, w, t + j * h, x1, x2, u, h)
+                if m_stop != _INF:
+                    x1, x2 = end_stops((m_stop,), x1, x2)
         if x1 - x1 != 0.0 or x2 - x2 != 0.0:
             return i + 1, PLANT_NON_FINITE
     return n + 1, OK
@@ -135,12 +184,12 @@ def run(f: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
 
 def run_linear(*args: Any) -> tuple[int, int]:
     """:func:`run` on the linear model (48)."""
-    return run(linear_deriv, *args)
+    return run(linear_deriv, linear_factors, *args)
 
 
 def run_physical(*args: Any) -> tuple[int, int]:
     """:func:`run` on the physical joint (1)-(4)."""
-    return run(physical_deriv, *args)
+    return run(physical_deriv, physical_factors, *args)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -156,13 +205,8 @@ def unsupported(sc: Any, controller: Any = None) -> str | None:
         return 'a controller object (a baseline) runs in the full simulator'
     if sim.mode != 'sampled':
         return 'the continuous mode runs in the full simulator'
-    if pl.rig_effects:
-        return "the rig's effects (plant.valve, plant.sensor, plant.friction, hysteresis)"
     if disturbance_table(pl.disturbance) is None:
         return 'a noise disturbance (its generator is Python)'
-    cp = c.compensation
-    if (cp.valve_tau > 0.0 and cp.valve_lead > 1.0) or cp.hysteresis:
-        return 'the valve lead or the hysteresis compensation (controller.compensation)'
     if c.saturation.remedy != 'none' or c.saturation.u_M_observed:
         return 'the remedy or an observed u_M (controller.saturation)'
     if sim.applied_input != 'valve_applied':
@@ -171,14 +215,24 @@ def unsupported(sc: Any, controller: Any = None) -> str | None:
     if after is not None and (after.model != pl.model
                               or disturbance_table(after.disturbance) is None):
         return 'a change to another model or to a noise disturbance (sim.change)'
+    if after is not None and ((after.valve, after.sensor, after.friction)
+                              != (pl.valve, pl.sensor, pl.friction)):
+        return "a change of the rig's valve, encoder or friction (sim.change)"
     return None
 
 
-def _plant_args(cfg: Any) -> tuple[tuple[float, ...], np.ndarray, float, float]:
+def _plant_args(cfg: Any) -> tuple[Any, ...]:
+    """The plant's arguments of :func:`run`: p, w, m_stop, u_M; and its rig's: whether the
+    valve line runs, its rp, the hysteresis's hp (h = 0: none)."""
     from pam_control.core.plant.model import disturbance_table, make_plant
+    from pam_control.core.plant.rig import valve_params
     plant = make_plant(cfg)
     m = getattr(plant, 'theta_max', _INF) if getattr(plant, 'has_end_stops', False) else _INF
-    return plant.kernel_params(), disturbance_table(cfg.disturbance), m, plant.u_M
+    c = cfg.physical
+    rp = valve_params(cfg.valve, cfg.friction, 1.0 / c.J if c is not None else 1.0)
+    hp = getattr(plant, 'hysteresis', None) or (0.0, 1.0, 0.0)
+    return (plant.kernel_params(), disturbance_table(cfg.disturbance), m, plant.u_M,
+            cfg.valve_line, rp, hp)
 
 
 def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
@@ -186,7 +240,9 @@ def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
     from it) and :func:`run`'s arguments after ``f`` for scenario ``sc``
     (:func:`unsupported` is None)."""
     from pam_control.core.config.scenario import changed_plant
+    from pam_control.core.plant.model import HYSTERESIS_ELEMENTS
     from pam_control.core.plant.reference import reference_params
+    from pam_control.core.plant.rig import Encoder, valve_state
     from pam_control.core.sim.simulator import COLUMNS, controller_loop
     sim = sc.sim
     Tc = 1.0 / sim.control_rate
@@ -194,11 +250,11 @@ def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
     m = sim.substeps
     loop = controller_loop(sc)
     ctrl = loop.ctrl
-    p, w, m_stop, u_M = _plant_args(sc.plant)
+    p, w, m_stop, u_M, rig, rp, hp = before = _plant_args(sc.plant)
     after = changed_plant(sc)
     k_change = (int(math.ceil(sim.change_at * sim.control_rate - 1e-9))
                 if after is not None and sim.change_at != _INF else -1)
-    p2, w2, m2, u_M2 = _plant_args(after) if k_change >= 0 else (p, w, m_stop, u_M)
+    p2, w2, m2, u_M2, rig2, rp2, hp2 = _plant_args(after) if k_change >= 0 else before
     kind, q, comps = reference_params(sc.reference)
     lim = loop.limiter
     noisy = sim.noise_x1 > 0.0 or sim.noise_x2 > 0.0
@@ -209,6 +265,12 @@ def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
     i = ctrl.cfg.initial
     s = loop.settings
     out = np.zeros((len(COLUMNS), n + 1))
+    # the rig: the valve line's state with room for the changes within its delay, the
+    # hysteresis's elements, the encoder's
+    vs = np.array(valve_state(rp, 0.0, int(max(rp[1], rp2[1]) * sim.control_rate) + 3))
+    z = np.zeros(2 * HYSTERESIS_ELEMENTS if max(hp[0], hp2[0]) > 0.0 else 0)
+    enc = Encoder(sc.plant.sensor)
+    meas = np.zeros((n + 1 if delay else 0, 2))
     return loop, (p, w, m_stop, u_M, p2, w2, m2, u_M2, k_change,
                   float(sc.plant.x0[0]), float(sc.plant.x0[1]), n, Tc, m, Tc / m,
                   kind, q, np.array(comps, dtype=float).reshape(-1, 3),
@@ -216,7 +278,10 @@ def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
                   float(sim.noise_x2), delay, g,
                   ctrl.cfg.saturation.u_M != _INF, ctrl.cfg.saturation.region_params(),
                   ctrl.b0, ctrl.cfg.saturation.u_M, i.d1_hat, i.d2_hat, i.D_hat,
-                  g.projection_bound, s.state_bound, s.signal_bound, out)
+                  g.projection_bound, s.state_bound, s.signal_bound, rig, rig2, rp, rp2, vs,
+                  hp, hp2, z, (enc.q, enc.wc), np.array(enc.e), meas,
+                  ctrl._lead or (0.0, 0.0, 1.0), g.v_limit, np.array(ctrl._sr, dtype=float),
+                  np.array(ctrl._sh, dtype=float), out)
 
 
 def reason(code: int, row: np.ndarray, i: int, Tc: float, B: float, S: float,
@@ -228,6 +293,8 @@ def reason(code: int, row: np.ndarray, i: int, Tc: float, B: float, S: float,
     t = i * Tc
     if code == OK:
         return None, None
+    if code == RING_FULL:
+        raise RuntimeError(f"the valve line's ring is full at t={t:.6g}: sized too small")
     if code == PLANT_NON_FINITE:
         t = (i - 1) * Tc
         return f'plant state became non-finite after t={t:.6g}', t + Tc
@@ -249,6 +316,7 @@ def simulate_series(sc: Any, runners: tuple[Any, Any] | None = None
     entry = linear if sc.plant.model == 'linear' else physical
     count, code = entry(*args)
     out = args[-1]
-    why, t_fail = reason(code, out[:, min(count, out.shape[1] - 1)], count, args[12],
-                         args[-3], args[-2])
+    s = loop.settings
+    why, t_fail = reason(code, out[:, min(count, out.shape[1] - 1)], count,
+                         1.0 / sc.sim.control_rate, s.state_bound, s.signal_bound)
     return out[:, :count], why, t_fail

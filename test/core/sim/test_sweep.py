@@ -33,9 +33,41 @@ def _covered(name, overrides=()):
 @pytest.mark.parametrize('name', SHIPPED)
 def test_the_loop_in_python_is_the_full_simulator_to_the_bit(name):
     sc, why = _covered(name, ['sim.duration=8.0'])
-    if why is not None:
-        assert name.startswith('rig_') and 'rig' in why, why     # the rig's effects only
-        return
+    assert why is None, why
+    full, why_full, t_full = _full(sc)
+    rows, why_lean, t_lean = sweep.simulate_series(sc)
+    assert (why_lean, t_lean) == (why_full, t_full)
+    assert rows.shape == full.shape and np.array_equal(rows, full)
+
+
+#: each of the rig's effects alone, with what a real loop adds, and the controller's
+#: compensation
+RIG = {
+    'lag': ('physical_sin', ['plant.valve.tau=0.04']),
+    'delay': ('physical_sin', ['plant.valve.delay=0.0075']),
+    'deadband': ('physical_sin', ['plant.valve.deadband=0.05']),
+    'friction': ('physical_sin', ['plant.friction.coulomb=0.45', 'plant.friction.static=0.6']),
+    'hysteresis': ('physical_sin', ['plant.physical.hysteresis=0.07']),
+    'encoder': ('physical_sin', ['plant.sensor.counts_per_rev=4096']),
+    'linear': ('case1_sin', ['plant.friction.coulomb=0.3', 'plant.valve.tau=0.03',
+                             'plant.valve.delay=0.0025', 'plant.sensor.counts_per_rev=2048']),
+    'substeps-delay-noise': ('rig_sin', ['sim.substeps=3', 'sim.measurement_delay=0.002',
+                                         'sim.noise_x1=0.001', 'sim.noise_seed=3']),
+    'change': ('rig_step', ['sim.change_at=3.0', 'sim.change=plant.physical.hysteresis=0.12']),
+    # the controller's compensation of them (what pam-identify writes)
+    'lead': ('rig_sin', ['controller.compensation.valve_tau=0.04']),
+    'stops': ('rig_step', ['controller.compensation.hysteresis_thresholds=[0.01, 0.03, 0.08]',
+                           'controller.compensation.hysteresis_weights=[0.5, -0.2, 0.3]',
+                           'controller.compensation.valve_tau=0.03',
+                           'controller.compensation.valve_lead=3.0', 'controller.v_limit=3.0']),
+}
+
+
+@pytest.mark.parametrize('effect', RIG)
+def test_the_loop_in_python_is_the_full_simulator_on_each_rig_effect(effect):
+    base, overrides = RIG[effect]
+    sc, why = _covered(base, ['sim.duration=6.0', *overrides])
+    assert why is None, why
     full, why_full, t_full = _full(sc)
     rows, why_lean, t_lean = sweep.simulate_series(sc)
     assert (why_lean, t_lean) == (why_full, t_full)
@@ -61,7 +93,7 @@ def test_the_loop_in_python_follows_the_full_simulator_where_it_stops_and_clamps
 
 
 def test_what_the_loop_leaves_to_the_full_simulator_is_said():
-    cases = {'rig_sin': "rig's effects",
+    cases = {'rig_sin --sim.change_at=2.0 --sim.change=plant.valve.tau=0.05': "rig's valve",
              'case1_sin --controller.saturation.remedy=filter': 'remedy',
              'case1_sin --sim.applied_input=command': 'applied_input',
              'case1_sin --plant.disturbance=[{kind: noise, amplitude: 0.1}]': 'noise',
@@ -107,14 +139,15 @@ def _close(a, b):
 
 def test_compiled_equals_pure_with_noise_delay_change_and_a_divergence():
     _compiled()
-    for base, over in (('case1_sin', REAL), ('case1_exp', [])):
+    for base, over in (('case1_sin', REAL), ('case1_exp', []), *RIG.values()):
         sc = load_scenario(base, ['sim.duration=10.0', *over])
         a, b = simulate(sc, engine='pure'), simulate(sc, engine='compiled')
         assert (b.metrics['reason'], b.metrics['t_unbounded']) == \
             (a.metrics['reason'], a.metrics['t_unbounded'])
         for col in COLUMNS:
             np.testing.assert_allclose(b[col], a[col], rtol=1e-12, atol=1e-12, err_msg=col)
-    assert a.metrics['bounded'] is False          # case1_exp leaves its bound (x1 > 50)
+        # case1_exp leaves its bound (x1 > 50)
+        assert a.metrics['bounded'] is (base != 'case1_exp'), (base, over)
 
 
 BLOCK_NUMBA = """
