@@ -24,7 +24,8 @@ from pam_control.core.bringup.excitation import Excitation
 from pam_control.core.config.scenario import (VARIANTS, limit_warning, load_scenario,
                                               params_file_overrides, scenario_names,
                                               variant_overrides)
-from pam_control.core.sim.simulator import ENGINES, simulate
+from pam_control.core.sim.compiled import excursion_scan
+from pam_control.core.sim.simulator import ENGINES, engine_for, simulate
 
 
 def write_outputs(data: dict[str, np.ndarray], metrics: dict[str, Any], out: Path,
@@ -94,11 +95,14 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f'pam-sim: configuration error: {exc}', file=sys.stderr)
         return 2
-    warn = None if args.excite else limit_warning(sc)
-    if warn is not None:
-        print(f'pam-sim: warning: {sc.name}: {warn}', file=sys.stderr)
     exc_run = Excitation(sc.excitation) if args.excite else None
     try:
+        # a run the compiled path takes scans its reference against the limits compiled too
+        compiled_run = engine_for(sc, exc_run, args.engine)[0] is not None
+        warn = None if args.excite else limit_warning(
+            sc, scan=excursion_scan() if compiled_run else None)
+        if warn is not None:
+            print(f'pam-sim: warning: {sc.name}: {warn}', file=sys.stderr)
         res = simulate(sc, exc_run, engine=args.engine)
     except ConfigError as exc:
         print(f'pam-sim: configuration error: {exc}', file=sys.stderr)

@@ -26,7 +26,7 @@ from pam_control.core.bringup.excitation import ExcitationConfig
 from pam_control.core.control.limits import JointLimits, joint_limits, reference_excursion
 from pam_control.core.plant.model import PlantConfig, derived_coefficients
 from pam_control.core.params import build, deep_merge, param, set_dotted, to_dict
-from pam_control.core.plant.reference import ReferenceConfig, make_reference
+from pam_control.core.plant.reference import ReferenceConfig
 
 
 @dataclass(frozen=True)
@@ -350,17 +350,17 @@ def resolve_b0(sc: Scenario, controller: ControllerConfig | None = None) -> floa
 
 def limit_warning(sc: Scenario, duration: float | None = None,
                   position: tuple[float, float] | None = None,
-                  velocity: float | None = None) -> str | None:
+                  velocity: float | None = None, scan: Any = None) -> str | None:
     """What to warn before a run whose reference leaves the joint's limits (``sc``'s, or the
     ``position``, ``velocity`` given), over ``duration`` (default ``sim.duration``); None
-    when it stays inside."""
+    when it stays inside. ``scan``: the compiled scan (compiled.excursion_scan), None: pure."""
     (lo, hi), vl = joint_limits(sc)
     pos = (lo, hi) if position is None else position
     vel = vl if velocity is None else velocity
     if pos == (-math.inf, math.inf) and vel == math.inf:
         return None
-    where = reference_excursion(make_reference(sc.reference),
-                                sc.sim.duration if duration is None else duration, pos, vel)
+    where = reference_excursion(sc.reference, sc.sim.duration if duration is None else duration,
+                                pos, vel, scan=scan)
     if where is None:
         return None
     return (f'{where}: the controller clamps it to the limits, and the joint will not follow '

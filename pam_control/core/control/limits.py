@@ -25,8 +25,12 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pam_control.core.errors import ConfigError
+from pam_control.core.kernel import bind
 from pam_control.core.params import param
+from pam_control.core.plant.reference import reference_at
 
 _INF = math.inf
 
@@ -145,23 +149,40 @@ class ReferenceLimiter:
         return y, yd, ydd
 
 
-def reference_excursion(fn: object, duration: float, position: tuple[float, float],
-                        velocity: float, dt: float = 1e-3) -> str | None:
-    """Where reference ``fn`` (t -> (y_r, y_r_dot, y_r_ddot)) first leaves the limits over
-    [0, duration], sampled every ``dt``; None when it stays inside."""
+def first_excursion(lim: tuple[float, float, float], kind: int, q: tuple[float, ...],
+                    comps: Any, n: int, dt: float) -> int:
+    """The first of n samples (every dt from t = 0) at which the reference (the kernel
+    :func:`~pam_control.core.plant.reference.reference_at` of kind, q, comps) leaves the limits
+    lim = (lower, upper, velocity), in kernel form; -1 when it stays inside."""
+    lo, hi, vl = lim
+    for k in range(n):
+        y, yd, ydd = reference_at(kind, q, comps, k * dt)
+        if not (lo <= y <= hi) or abs(yd) > vl:
+            return k
+    return -1
+
+
+def reference_excursion(cfg: Any, duration: float, position: tuple[float, float],
+                        velocity: float, dt: float = 1e-3, scan: Any = None) -> str | None:
+    """Where the reference ``cfg`` (a ReferenceConfig) first leaves the limits over [0,
+    duration], sampled every ``dt`` (:func:`first_excursion`; ``scan``: its compiled entry,
+    None: its pure copy); None when it stays inside."""
+    from pam_control.core.plant.reference import make_reference, reference_params
     lo, hi = position
     n = int(math.floor(duration / dt)) + 1
-    peak = None
-    for k in range(n):
-        t = k * dt
-        y, yd, _ = fn(t)        # type: ignore[operator]
-        if not (lo <= y <= hi) or abs(yd) > velocity:
-            peak = (t, y, yd) if peak is None else peak
-            break
-    if peak is None:
+    fn = make_reference(cfg)
+    if scan is None:
+        k = bind(first_excursion, (lo, hi, velocity), drop=('kind', 'q', 'comps'),
+                 namespace={'reference_at': fn})(n, dt)
+    else:
+        kind, q, comps = reference_params(cfg)
+        k = scan((lo, hi, velocity), kind, q, np.array(comps, dtype=float).reshape(-1, 3), n,
+                 dt)
+    if k < 0:
         return None
-    t, y, yd = peak
-    ys = [fn(k * dt)[0] for k in range(n)]         # type: ignore[operator]
+    t = k * dt
+    y, yd, _ = fn(t)
+    ys = [fn(j * dt)[0] for j in range(n)]
     if not (lo <= y <= hi):
         return (f'y_r leaves the position limits [{lo:.4g}, {hi:.4g}] rad at t = {t:.3f} s '
                 f'(it spans [{min(ys):.4g}, {max(ys):.4g}] rad)')

@@ -39,7 +39,7 @@ KERNELS: tuple[Callable[..., Any], ...] = (
     rig.friction_level, rig.rig_deriv, rig.rk4_rig, rig.valve_piece, rig.valve_integrate,
     rig.encoder_reading, rig.encoder_count, limits.clamp, reference.reference_at,
     reference.ref_sin, reference.ref_exp, reference.ref_step, reference.ref_chirp,
-    reference.ref_sum, reference.ref_constant, sweep.run,
+    reference.ref_sum, reference.ref_constant, limits.first_excursion, sweep.run,
     *(fn for _, fn, _ in model._TERMS))
 _MODULES = (controller, limits, recoverable, integrators, model, reference, rig, sweep)
 
@@ -103,3 +103,26 @@ def runners() -> tuple[tuple[Callable[..., Any], Callable[..., Any]] | None, str
     where = f'cached in {path}' if cached else f'not cached: {path} is not writable'
     _state['result'] = (entry, f'compiled (numba {numba.__version__}, {where})')
     return _state['result']
+
+
+def excursion_scan() -> Callable[..., Any] | None:
+    """The compiled :func:`pam_control.core.control.limits.first_excursion` (None where the
+    loop is not compiled: :func:`runners`), for a run the compiled path takes."""
+    if runners()[0] is None:
+        return None
+    if 'scan' not in _state:
+        import numba
+        old = numba.config.CACHE_DIR
+        path = cache_dir()
+        numba.config.CACHE_DIR = str(path)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore', numba.NumbaWarning)
+                _state['scan'] = numba.njit(cache=_writable(path))(_first_excursion)
+        finally:
+            numba.config.CACHE_DIR = old
+    return _state['scan']
+
+
+def _first_excursion(lim: Any, kind: int, q: Any, comps: Any, n: int, dt: float) -> int:
+    return limits.first_excursion(lim, kind, q, comps, n, dt)

@@ -57,5 +57,18 @@ def test_the_limiter_counts_only_the_current_sample_of_a_window():
     assert lim.apply(-2.0, 1.0, 1.0) == (-1.0, 0.0, 0.0) and lim.excursions == 1
     assert lim.apply(0.0, -7.0, 1.0) == (0.0, -5.0, 0.0) and lim.excursions == 1
     assert lim.apply(0.0, 0.0, 1.0) == (0.0, 0.0, 1.0) and lim.inside
-    assert reference_excursion(make_reference(load_scenario('case1_sin').reference), 10.0,
+    assert reference_excursion(load_scenario('case1_sin').reference, 10.0,
                                (-0.5, 0.5), math.inf).startswith('y_r leaves')
+
+
+@pytest.mark.parametrize('name, position, velocity', [
+    ('case1_sin', (-0.5, 0.5), math.inf), ('physical_step', (-0.42, 0.42), math.inf),
+    ('case2_sin', (-2.0, 2.0), 0.3), ('case1_sin', (-2.0, 2.0), math.inf)])
+def test_the_compiled_scan_of_the_reference_says_what_the_pure_one_says(name, position,
+                                                                        velocity):
+    pytest.importorskip('numba', reason='the compiled path needs pam_control[fast] (numba)')
+    from pam_control.core.sim.compiled import excursion_scan
+    cfg = load_scenario(name).reference
+    pure = reference_excursion(cfg, 20.0, position, velocity)
+    assert reference_excursion(cfg, 20.0, position, velocity, scan=excursion_scan()) == pure
+    assert (pure is None) == (position == (-2.0, 2.0) and velocity == math.inf)
