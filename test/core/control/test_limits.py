@@ -10,7 +10,6 @@ from pam_control.core.config.settings import ControllerNodeSettings
 from pam_control.core.control.limits import ReferenceLimiter, joint_limits, reference_excursion
 from pam_control.core.errors import ConfigError
 from pam_control.core.params import build
-from pam_control.core.plant.reference import make_reference
 from pam_control.core.sim.simulator import simulate
 
 
