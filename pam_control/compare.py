@@ -130,8 +130,7 @@ def run_task(task: Task) -> dict[str, Any]:
     scenario, overrides, pid = task
     sc = load_scenario(scenario, list(overrides))
     ctrl = PIDController(build(PIDConfig, pid, 'pid')) if pid is not None else None
-    if ctrl is None:        # a baseline object runs the pure path: no numba to load for it
-        compiled.runners()
+    compiled.runners()      # once a worker: the law and the PID run compiled alike
     m = simulate(sc, ctrl).metrics
     return {**{k: m[k] for k in METRIC_KEYS}, 'engine': m['engine']['path']}
 

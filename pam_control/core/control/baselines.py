@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from pam_control.core.control.controller import Signals, limit
 from pam_control.core.errors import NumericalError
@@ -53,6 +54,54 @@ class PIDConfig:
                            low=0.0, low_open=True, allow_inf=True)
 
 
+#: the anti-windup forms as :func:`pid_step` numbers them
+ANTI_WINDUP = ('none', 'back_calculation', 'conditional')
+#: what :func:`pid_step` returns as its code
+PID_OK, PID_INPUT_NON_FINITE, PID_OVERFLOW = 0, 1, 2
+
+
+def pid_step(pc: tuple[float, ...], st: Any, x1: float, x2: float, y_r: float,
+             y_r_dot: float, y_r_ddot: float, u: float, dt: float, first: bool
+             ) -> tuple[int, float, float, float, float]:
+    """One control period of the PID, in kernel form (pc = (kp, ki, kd, kff, the
+    :data:`ANTI_WINDUP` form's index, 1 / T_t, v_limit); st = [I, e and v of the last step]).
+    ``u``: the input applied over the last period (ignored on the ``first`` step).
+
+    Returns:
+        (code, v, v_cmd, u used, delta_u): :data:`PID_OK`, or why the step failed (a
+        non-finite input; v overflowed, with I updated).
+    """
+    kp, ki, kd, kff, aw, k_aw, v_limit = pc
+    s = x1 + x2 + y_r + y_r_dot + y_r_ddot
+    if s - s != 0.0:
+        return PID_INPUT_NON_FINITE, 0.0, 0.0, 0.0, 0.0
+    e = y_r - x1
+    delta_u = 0.0
+    u_used = u
+    if not first:
+        pe = st[1]
+        pv = st[2]
+        delta_u = u_used - pv
+        if aw == 1.0:
+            # I is in units of e s; the correction (u - v) / T_t enters through 1 / ki
+            corr = k_aw * delta_u / ki if ki > 0.0 else 0.0
+            st[0] += dt * (pe + corr)
+        elif aw == 2.0:
+            saturated = abs(delta_u) > 1e-12 * max(1.0, abs(pv))
+            if not (saturated and pe * pv > 0.0):
+                st[0] += dt * pe
+        else:
+            st[0] += dt * pe
+    e_dot = y_r_dot - x2
+    v = kp * e + ki * st[0] + kd * e_dot + kff * y_r_ddot
+    v_cmd = limit(v, v_limit)
+    if v - v != 0.0:
+        return PID_OVERFLOW, v, v_cmd, u_used, delta_u
+    st[1] = e
+    st[2] = v
+    return PID_OK, v, v_cmd, u_used, delta_u
+
+
 class PIDController:
     """Discrete PID with anti-windup; same interface as the adaptive controller.
 
@@ -67,44 +116,46 @@ class PIDController:
             ti = cfg.kp / cfg.ki
             tt = math.sqrt(ti * cfg.kd / cfg.kp) if cfg.kd > 0.0 else ti
         self.k_aw = 1.0 / tt if tt > 0.0 else 0.0      # back-calculation gain 1 / T_t
+        self._pc = self.params
         self.reset()
 
     def reset(self) -> None:
         """Integrator to 0, no previous sample."""
-        self.integral = 0.0
-        self._prev: tuple[float, float] | None = None    # e, v of the last step
+        self._st = [0.0, 0.0, 0.0]          # pid_step's: I, e and v of the last step
+        self._first = True
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether it has not stepped since its reset."""
+        return self._first and self._st == [0.0, 0.0, 0.0]
+
+    @property
+    def integral(self) -> float:
+        """The integrator I [rad s]."""
+        return self._st[0]
+
+    @property
+    def params(self) -> tuple[float, ...]:
+        """:func:`pid_step`'s pc."""
+        c = self.cfg
+        return (c.kp, c.ki, c.kd, c.kff, float(ANTI_WINDUP.index(c.anti_windup)), self.k_aw,
+                c.v_limit)
 
     def step(self, x1: float, x2: float, y_r: float, y_r_dot: float, y_r_ddot: float,
              u: float | None, dt: float) -> Signals:
-        """One control period (see AdaptiveBacksteppingController.step)."""
-        s = x1 + x2 + y_r + y_r_dot + y_r_ddot
-        if s - s != 0.0:
+        """One control period (see AdaptiveBacksteppingController.step; :func:`pid_step`)."""
+        st = self._st
+        first = self._first
+        if not first and not dt > 0.0:
+            raise ValueError(f'dt must be > 0, got {dt!r}')
+        code, v, v_cmd, u_used, delta_u = pid_step(
+            self._pc, st, x1, x2, y_r, y_r_dot, y_r_ddot,
+            (0.0 if first else st[2]) if u is None else u, dt, first)
+        if code == PID_INPUT_NON_FINITE:
             raise NumericalError(f'non-finite input: x1={x1}, x2={x2}, y_r={y_r}')
-        c = self.cfg
+        if code == PID_OVERFLOW:
+            raise NumericalError(f'PID output overflowed: v={v}, integral={st[0]}')
+        self._first = False
         e = y_r - x1
-        delta_u = 0.0
-        u_used = 0.0 if u is None else u
-        if self._prev is not None:
-            if not dt > 0.0:
-                raise ValueError(f'dt must be > 0, got {dt!r}')
-            pe, pv = self._prev
-            u_used = pv if u is None else u
-            delta_u = u_used - pv
-            if c.anti_windup == 'back_calculation':
-                # I is in units of e s; the correction (u - v) / T_t enters through 1 / ki
-                corr = self.k_aw * delta_u / c.ki if c.ki > 0.0 else 0.0
-                self.integral += dt * (pe + corr)
-            elif c.anti_windup == 'conditional':
-                saturated = abs(delta_u) > 1e-12 * max(1.0, abs(pv))
-                if not (saturated and pe * pv > 0.0):
-                    self.integral += dt * pe
-            else:
-                self.integral += dt * pe
-        e_dot = y_r_dot - x2
-        v = c.kp * e + c.ki * self.integral + c.kd * e_dot + c.kff * y_r_ddot
-        v_cmd = limit(v, c.v_limit)
-        if v - v != 0.0:
-            raise NumericalError(f'PID output overflowed: v={v}, integral={self.integral}')
-        self._prev = (e, v)
         return Signals(v, v_cmd, v, u_used, delta_u, -e, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                        0.0, x1 - y_r, 0.0)

@@ -24,7 +24,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable
 
-from pam_control.core.control import controller, limits, recoverable
+from pam_control.core.control import baselines, controller, limits, recoverable
 from pam_control.core.plant import integrators, model, reference, rig
 from pam_control.core.sim import sweep
 
@@ -39,9 +39,10 @@ KERNELS: tuple[Callable[..., Any], ...] = (
     rig.friction_level, rig.rig_deriv, rig.rk4_rig, rig.valve_piece, rig.valve_integrate,
     rig.encoder_reading, rig.encoder_count, limits.clamp, reference.reference_at,
     reference.ref_sin, reference.ref_exp, reference.ref_step, reference.ref_chirp,
-    reference.ref_sum, reference.ref_constant, limits.first_excursion, sweep.run,
+    reference.ref_sum, reference.ref_constant, limits.first_excursion, baselines.pid_step,
+    sweep.law_sample, sweep.pid_sample, sweep.run,
     *(fn for _, fn, _ in model._TERMS))
-_MODULES = (controller, limits, recoverable, integrators, model, reference, rig, sweep)
+_MODULES = (baselines, controller, limits, recoverable, integrators, model, reference, rig, sweep)
 
 _state: dict[str, Any] = {}
 

@@ -264,7 +264,7 @@ def simulate(sc: Scenario, controller: Any = None, engine: str = 'auto') -> SimR
     runners, path = engine_for(sc, controller, engine)
     if runners is not None:
         from pam_control.core.sim.sweep import simulate_series
-        cols, reason, t_fail = simulate_series(sc, runners)
+        cols, reason, t_fail = simulate_series(sc, runners, controller)
     else:
         if sc.sim.mode == 'continuous':
             rows, reason, t_fail = _run_continuous(sc)

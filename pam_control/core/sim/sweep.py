@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.core.control.baselines import PID_INPUT_NON_FINITE, PID_OK, pid_step
 from pam_control.core.control.controller import (box, law_derivatives, law_evaluate,
                                                  lead_inverse, lead_output, region_of,
                                                  stop_operators)
@@ -37,6 +38,8 @@ _INF = math.inf
 
 #: what :func:`run` returns as its code (RING_FULL: the valve's ring was sized too small, a bug)
 OK, CONTROLLER_NON_FINITE, LEFT_BOUNDS, PLANT_NON_FINITE, RING_FULL = 0, 1, 2, 3, 4
+#: ... and the PID's: a non-finite input, v overflowed
+PID_INPUT, PID_OVERFLOWED = 5, 6
 
 
 def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M: float,
@@ -50,7 +53,8 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         rp2: tuple[float, ...], vs: np.ndarray, hp: tuple[float, float, float],
         hp2: tuple[float, float, float], z: np.ndarray, ep: tuple[float, float],
         es: np.ndarray, meas: np.ndarray, ld: tuple[float, float, float], v_limit: float,
-        hr: np.ndarray, hh: np.ndarray, out: np.ndarray) -> tuple[int, int]:
+        hr: np.ndarray, hh: np.ndarray, pid: bool, pc: tuple[float, ...],
+        out: np.ndarray) -> tuple[int, int]:
     """The closed loop of n + 1 samples, in kernel form, written into ``out`` (a row a series,
     :data:`~pam_control.core.sim.simulator.COLUMNS`, a column a sample).
 
@@ -68,7 +72,9 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
     hysteresis's ``hp`` (h = 0: none) and elements ``z``, the encoder's ``ep`` (q = 0: none)
     and state ``es``; ``meas``: the measurements, a row a sample (the delay reads them). The
     controller's compensation (Compensation): the valve lead's ``ld`` (N = 1: off) within
-    ``v_limit``, the hysteresis's stop operators' thresholds ``hr`` and weights ``hh``.
+    ``v_limit``, the hysteresis's stop operators' thresholds ``hr`` and weights ``hh``. With
+    ``pid`` the PID baseline runs instead of the law (:func:`~pam_control.core.control.
+    baselines.pid_step`'s ``pc``).
 
     Returns:
         (samples written, code): :data:`OK`, or the step that failed: its column holds what
@@ -76,18 +82,18 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         that step's.
     """
     x1, x2 = x10, x20
-    r1 = r2 = 0.0
-    d1h, d2h, Dh = d1_0, d2_0, D_0
-    px1 = px2 = pz2 = pv = 0.0
+    # the law's states: r1, r2, d1_hat, d2_hat, D_hat, the last step's x1, x2, z2, v, and the
+    # x1 the stop operators last saw
+    cs = np.zeros(10)
+    cs[2], cs[3], cs[4] = d1_0, d2_0, D_0
     u = 0.0
     last_ns = 0
     noisy = noise.shape[0] > 0
     lo, hi, vl = limits
     hyst = hp[0] > 0.0
-    lead = ld[2] > 1.0
     lst = np.zeros(3)                          # the lead's states
     hs = np.zeros(hr.shape[0])                 # the stop operators'
-    sx1 = 0.0
+    pst = np.zeros(3)                          # the PID's states
     for i in range(n + 1):
         t = i * Tc
         if i == k_change:                      # a new plant: its hysteresis starts afresh
@@ -110,52 +116,15 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         ns = int(round(t * 1e9))
         yr0, yr1, yr2 = reference_at(kind, q, comps, t)
         y, yd, ydd = clamp(lo, hi, vl, yr0, yr1, yr2)
-        if i == 0:
-            u_used = 0.0
-            delta_u = 0.0
-            dt = 0.0
-        else:
-            dt = (ns - last_ns) * 1e-9
-            u_used = u
-            delta_u = lead_inverse(ld, lst, u_used, dt) if lead else u_used - pv
-            # forward Euler of (14) and (28) over the last period, then the projection
-            r1_dot, r2_dot, d1_dot, d2_dot, D_dot = law_derivatives(
-                k, px1, px2, pz2, r1, r2, d1h, d2h, Dh, delta_u)
-            r1 += dt * r1_dot
-            r2 += dt * r2_dot
-            d1h += dt * d1_dot
-            d2h += dt * d2_dot
-            Dh += dt * D_dot
-            if Dh < 0.0 or pbound != _INF:
-                d1h, d2h, Dh = box(d1h, d2h, Dh, pbound)
+        dt = 0.0 if i == 0 else (ns - last_ns) * 1e-9
         last_ns = ns
-        hc = 0.0
-        if hr.shape[0]:
-            hc = stop_operators(hr, hh, hs, 0.0 if i == 0 or y1 - y1 != 0.0 else y1 - sx1)
-            sx1 = y1
-        v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta = law_evaluate(
-            k, y1, y2, y, yd, ydd, r1, r2, d1h, d2h, Dh, hc)
-        st = r1 + r2 + d1h + d2h + Dh + v + u_used
-        if st - st != 0.0:
-            out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = y1, y2, y, yd, ydd
-            out[5, i], out[6, i], out[7, i], out[8, i], out[9, i] = u, r1, r2, d1h, d2h
-            out[10, i] = Dh
-            return i, CONTROLLER_NON_FINITE
-        px1, px2, pz2, pv = y1, y2, z2, v
-        if lead:
-            v_cmd = lead_output(ld, lst, v, dt, i == 0, v_limit)
-        margin = 1.0
-        if guarded:
-            margin = region_of(s, b0, u_M_known, d1h, d2h, delta + Dh, y1, y2)[2]
-        out[7, i], out[8, i] = y1, y2
-        out[9, i], out[10, i], out[11, i], out[12, i], out[13, i] = (v, v_cmd, alpha_bar, u_used,
-                                                                     delta_u)
-        out[14, i], out[15, i], out[16, i], out[17, i], out[18, i] = z1, z2, r1, r2, alpha1
-        out[19, i], out[20, i], out[21, i], out[22, i] = alpha1_dot, d1h, d2h, Dh
-        out[23, i], out[24, i] = y1 - y, margin
-        if not (-B < y1 < B and -B < y2 < B and -S < v < S and -S < r1 < S and -S < r2 < S
-                and abs(d1h) + abs(d2h) + Dh < S):
-            return i, LEFT_BOUNDS
+        if pid:                                # a baseline: the PID
+            code, v_cmd = pid_sample(pc, pst, out, i, y1, y2, y, yd, ydd, u, dt, B, S)
+        else:
+            code, v_cmd = law_sample(k, cs, lst, hs, ld, hr, hh, s, guarded, b0, u_M_known,
+                                     pbound, v_limit, out, i, y1, y2, y, yd, ydd, u, dt, B, S)
+        if code != OK:
+            return i, code
         u = sat(v_cmd, u_M)                    # the valve's u, held over the period
         out[0, i], out[1, i], out[2, i] = t, x1, x2
         out[3, i], out[4, i], out[5, i], out[6, i] = yr0, yr1, yr2, u
@@ -182,6 +151,82 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
     return n + 1, OK
 
 
+def law_sample(k: Any, cs: np.ndarray, lst: np.ndarray, hs: np.ndarray,
+               ld: tuple[float, float, float], hr: np.ndarray, hh: np.ndarray,
+               s: tuple[bool, float, float, bool, float], guarded: bool, b0: float,
+               u_M_known: float, pbound: float, v_limit: float, out: np.ndarray, i: int,
+               y1: float, y2: float, y: float, yd: float, ydd: float, u: float, dt: float,
+               B: float, S: float) -> tuple[int, float]:
+    """The adaptive law's step at sample i (AdaptiveBacksteppingController.step), its signals
+    written into out's column i: (code, v_cmd); ``cs`` its states (:func:`run`)."""
+    r1, r2, d1h, d2h, Dh, px1, px2, pz2, pv, sx1 = (cs[0], cs[1], cs[2], cs[3], cs[4], cs[5],
+                                                    cs[6], cs[7], cs[8], cs[9])
+    if i == 0:
+        u_used = 0.0
+        delta_u = 0.0
+    else:
+        u_used = u
+        delta_u = lead_inverse(ld, lst, u_used, dt) if ld[2] > 1.0 else u_used - pv
+        # forward Euler of (14) and (28) over the last period, then the projection
+        r1_dot, r2_dot, d1_dot, d2_dot, D_dot = law_derivatives(
+            k, px1, px2, pz2, r1, r2, d1h, d2h, Dh, delta_u)
+        r1 += dt * r1_dot
+        r2 += dt * r2_dot
+        d1h += dt * d1_dot
+        d2h += dt * d2_dot
+        Dh += dt * D_dot
+        if Dh < 0.0 or pbound != _INF:
+            d1h, d2h, Dh = box(d1h, d2h, Dh, pbound)
+    hc = 0.0
+    if hr.shape[0]:
+        hc = stop_operators(hr, hh, hs, 0.0 if i == 0 or y1 - y1 != 0.0 else y1 - sx1)
+        cs[9] = y1
+    v, v_cmd, alpha_bar, z1, z2, alpha1, alpha1_dot, delta = law_evaluate(
+        k, y1, y2, y, yd, ydd, r1, r2, d1h, d2h, Dh, hc)
+    st = r1 + r2 + d1h + d2h + Dh + v + u_used
+    if st - st != 0.0:
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = y1, y2, y, yd, ydd
+        out[5, i], out[6, i], out[7, i], out[8, i], out[9, i] = u, r1, r2, d1h, d2h
+        out[10, i] = Dh
+        return CONTROLLER_NON_FINITE, 0.0
+    cs[0], cs[1], cs[2], cs[3], cs[4] = r1, r2, d1h, d2h, Dh
+    cs[5], cs[6], cs[7], cs[8] = y1, y2, z2, v
+    if ld[2] > 1.0:
+        v_cmd = lead_output(ld, lst, v, dt, i == 0, v_limit)
+    margin = 1.0
+    if guarded:
+        margin = region_of(s, b0, u_M_known, d1h, d2h, delta + Dh, y1, y2)[2]
+    out[7, i], out[8, i] = y1, y2
+    out[9, i], out[10, i], out[11, i], out[12, i] = v, v_cmd, alpha_bar, u_used
+    out[13, i], out[14, i], out[15, i], out[16, i], out[17, i] = delta_u, z1, z2, r1, r2
+    out[18, i], out[19, i], out[20, i], out[21, i], out[22, i] = alpha1, alpha1_dot, d1h, d2h, Dh
+    out[23, i], out[24, i] = y1 - y, margin
+    if not (-B < y1 < B and -B < y2 < B and -S < v < S and -S < r1 < S and -S < r2 < S
+            and abs(d1h) + abs(d2h) + Dh < S):
+        return LEFT_BOUNDS, v_cmd
+    return OK, v_cmd
+
+
+def pid_sample(pc: tuple[float, ...], pst: np.ndarray, out: np.ndarray, i: int, y1: float,
+               y2: float, y: float, yd: float, ydd: float, u: float, dt: float, B: float,
+               S: float) -> tuple[int, float]:
+    """The PID baseline's step at sample i (PIDController.step), its signals written into
+    out's column i: (code, v_cmd)."""
+    code, v, v_cmd, u_used, delta_u = pid_step(pc, pst, y1, y2, y, yd, ydd, u, dt, i == 0)
+    if code != PID_OK:
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = y1, y2, y, v, pst[0]
+        return (PID_INPUT if code == PID_INPUT_NON_FINITE else PID_OVERFLOWED), 0.0
+    out[7, i], out[8, i] = y1, y2
+    out[9, i], out[10, i], out[11, i], out[12, i], out[13, i] = v, v_cmd, v, u_used, delta_u
+    out[14, i] = -(y - y1)
+    for j in range(15, 23):
+        out[j, i] = 0.0
+    out[23, i], out[24, i] = y1 - y, 0.0
+    if not (-B < y1 < B and -B < y2 < B and -S < v < S):
+        return LEFT_BOUNDS, v_cmd
+    return OK, v_cmd
+
+
 def run_linear(*args: Any) -> tuple[int, int]:
     """:func:`run` on the linear model (48)."""
     return run(linear_deriv, linear_factors, *args)
@@ -201,8 +246,12 @@ def unsupported(sc: Any, controller: Any = None) -> str | None:
     from pam_control.core.config.scenario import changed_plant
     from pam_control.core.plant.model import disturbance_table
     pl, c, sim = sc.plant, sc.controller, sc.sim
-    if controller is not None:
-        return 'a controller object (a baseline) runs in the full simulator'
+    from pam_control.core.control.baselines import PIDController
+    if controller is not None and type(controller) is not PIDController:
+        return (f'a controller object ({type(controller).__name__}) runs in the full '
+                'simulator')
+    if controller is not None and not controller.at_rest:
+        return 'a PID that has stepped before (its state) runs in the full simulator'
     if sim.mode != 'sampled':
         return 'the continuous mode runs in the full simulator'
     if disturbance_table(pl.disturbance) is None:
@@ -235,10 +284,10 @@ def _plant_args(cfg: Any) -> tuple[Any, ...]:
             cfg.valve_line, rp, hp)
 
 
-def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
+def arguments(sc: Any, controller: Any = None) -> tuple[Any, tuple[Any, ...]]:
     """The controller loop the full simulator would build (its gains, limits and bounds, read
-    from it) and :func:`run`'s arguments after ``f`` for scenario ``sc``
-    (:func:`unsupported` is None)."""
+    from it) and :func:`run`'s arguments after ``f`` and ``g`` for scenario ``sc`` and
+    ``controller`` (None: the scenario's; a PIDController) (:func:`unsupported` is None)."""
     from pam_control.core.config.scenario import changed_plant
     from pam_control.core.plant.model import HYSTERESIS_ELEMENTS
     from pam_control.core.plant.reference import reference_params
@@ -281,7 +330,8 @@ def arguments(sc: Any) -> tuple[Any, tuple[Any, ...]]:
                   g.projection_bound, s.state_bound, s.signal_bound, rig, rig2, rp, rp2, vs,
                   hp, hp2, z, (enc.q, enc.wc), np.array(enc.e), meas,
                   ctrl._lead or (0.0, 0.0, 1.0), g.v_limit, np.array(ctrl._sr, dtype=float),
-                  np.array(ctrl._sh, dtype=float), out)
+                  np.array(ctrl._sh, dtype=float), controller is not None,
+                  controller.params if controller is not None else (0.0,) * 7, out)
 
 
 def reason(code: int, row: np.ndarray, i: int, Tc: float, B: float, S: float,
@@ -295,6 +345,12 @@ def reason(code: int, row: np.ndarray, i: int, Tc: float, B: float, S: float,
         return None, None
     if code == RING_FULL:
         raise RuntimeError(f"the valve line's ring is full at t={t:.6g}: sized too small")
+    if code == PID_INPUT:
+        x1, x2, y_r = row[:3].tolist()
+        return f'numerical error: non-finite input: x1={x1}, x2={x2}, y_r={y_r}', t
+    if code == PID_OVERFLOWED:
+        v, integral = row[3:5].tolist()
+        return f'numerical error: PID output overflowed: v={v}, integral={integral}', t
     if code == PLANT_NON_FINITE:
         t = (i - 1) * Tc
         return f'plant state became non-finite after t={t:.6g}', t + Tc
@@ -306,12 +362,12 @@ def reason(code: int, row: np.ndarray, i: int, Tc: float, B: float, S: float,
     return left_bounds(row[7], row[8], sig, B, S), t
 
 
-def simulate_series(sc: Any, runners: tuple[Any, Any] | None = None
+def simulate_series(sc: Any, runners: tuple[Any, Any] | None = None, controller: Any = None
                     ) -> tuple[np.ndarray, str | None, float | None]:
     """The series of :func:`run` for ``sc``, one row each (with ``runners``: the compiled
-    (linear, physical) entry points; None: this module's, pure Python), the reason it
-    stopped and when."""
-    loop, args = arguments(sc)
+    (linear, physical) entry points; None: this module's, pure Python; ``controller``: a
+    PIDController instead of the law, at rest), the reason it stopped and when."""
+    loop, args = arguments(sc, controller)
     linear, physical = runners or (run_linear, run_physical)
     entry = linear if sc.plant.model == 'linear' else physical
     count, code = entry(*args)

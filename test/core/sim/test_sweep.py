@@ -74,6 +74,57 @@ def test_the_loop_in_python_is_the_full_simulator_on_each_rig_effect(effect):
     assert rows.shape == full.shape and np.array_equal(rows, full)
 
 
+#: the PID baseline in each anti-windup form, on the plants, the rig and where it diverges
+PIDS = {
+    'back-calculation': ('case1_sin', dict(kp=20.0, ki=5.0, kd=2.0)),
+    'conditional': ('case1_exp', dict(kp=40.0, ki=30.0, kd=1.0, anti_windup='conditional')),
+    'none-limited': ('physical_sin', dict(kp=30.0, ki=10.0, kd=1.5, anti_windup='none',
+                                          v_limit=3.0)),
+    'rig-feedforward': ('rig_sin', dict(kp=30.0, ki=10.0, kd=1.5, kff=0.1,
+                                        tracking_time=0.2)),
+    'overflows': ('case1_sin', dict(kp=1e308, kd=1e308)),
+}
+
+
+def _pid(effect):
+    from pam_control.core.control.baselines import PIDConfig, PIDController
+    name, gains = PIDS[effect]
+    return load_scenario(name, ['sim.duration=6.0']), PIDController(PIDConfig(**gains))
+
+
+@pytest.mark.parametrize('effect', PIDS)
+def test_the_loop_in_python_is_the_full_simulator_with_the_pid(effect):
+    sc, pid = _pid(effect)
+    assert sweep.unsupported(sc, pid) is None
+    with np.errstate(all='ignore'):
+        rows, why_lean, t_lean = sweep.simulate_series(sc, controller=pid)
+        rows_full, why_full, t_full = _run_sampled(sc, pid)
+    full = np.array(rows_full, dtype=float).reshape(-1, len(COLUMNS)).T
+    assert (why_lean, t_lean) == (why_full, t_full)
+    assert rows.shape == full.shape and np.array_equal(rows, full)
+    if effect == 'overflows':        # at the first step: it never stepped
+        assert why_full.startswith('numerical error: PID output overflowed'), why_full
+        assert sweep.unsupported(sc, pid) is None
+    else:                            # a PID that has stepped keeps its state: the full
+        assert 'has stepped' in sweep.unsupported(sc, pid)      # simulator runs it
+
+
+def test_the_compiled_pid_equals_the_pure_one():
+    _compiled()
+    for effect in PIDS:
+        sc, pid = _pid(effect)
+        with np.errstate(all='ignore'):
+            a = simulate(sc, pid, engine='pure')
+            sc, pid = _pid(effect)
+            b = simulate(sc, pid, engine='compiled')
+        assert b.metrics['engine']['path'] == 'compiled'
+        assert (b.metrics['reason'], b.metrics['t_unbounded']) == \
+            (a.metrics['reason'], a.metrics['t_unbounded'])
+        for col in COLUMNS:
+            np.testing.assert_allclose(b[col], a[col], rtol=1e-12, atol=1e-12,
+                                       err_msg=f'{effect}: {col}')
+
+
 @pytest.mark.parametrize('base,overrides', [
     ('case1_sin', REAL),
     ('case1_exp', ['sim.duration=13.0', 'sim.state_bound=1e308', 'sim.signal_bound=1e308']),
