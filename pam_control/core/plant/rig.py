@@ -282,19 +282,20 @@ class ValveLine:
 
     def __init__(self, cfg: ValveConfig, u: float = 0.0, friction: FrictionConfig | None = None,
                  scale: float = 1.0, period: float = 1e-3) -> None:
-        self.params = valve_params(cfg, friction or FrictionConfig(), scale)
-        self.tau, self.delay, self.deadband = cfg.tau, cfg.delay, cfg.deadband
-        self.s = valve_state(self.params, u, int(cfg.delay / period) + 3)
-        rp = self.params
-        piece = bind(valve_piece, rp, drop=('p', 'w', 'rp'), namespace={
-            'rk4_plant': rk4_step2,
-            'rk4_rig': bind(rk4_rig, None, drop=('p', 'w', 'rp'), namespace={
-                'rig_deriv': bind(rig_deriv, rp, drop=('p', 'w', 'rp'))}),
-            'rig_deriv': bind(rig_deriv, rp, drop=('p', 'w', 'rp'))})
+        #: :func:`valve_params`: the kernel functions' rp
+        self.params = rp = valve_params(cfg, friction or FrictionConfig(), scale)
+        #: the line's state (:data:`U_SET` ...), a list the bound copies update in place
+        self.s = valve_state(rp, u, int(cfg.delay / period) + 3)
+        # the pure path's copies, rp bound, each calling the others' (kernel.bind)
+        kernel_only = ('p', 'w', 'rp')
+        deriv = bind(rig_deriv, rp, drop=kernel_only)
+        piece = bind(valve_piece, rp, drop=kernel_only, namespace={
+            'rk4_plant': rk4_step2, 'rig_deriv': deriv,
+            'rk4_rig': bind(rk4_rig, None, drop=kernel_only, namespace={'rig_deriv': deriv})})
         self._command = bind(valve_command, rp)
         #: ``integrate(deriv, s, t, x1, x2, h)``: :func:`valve_integrate` of ``deriv(t, x1,
         #: x2, u)`` over [t, t + h] from the line's state s (:attr:`s`)
-        self.integrate = bind(valve_integrate, rp, drop=('p', 'w', 'rp'),
+        self.integrate = bind(valve_integrate, rp, drop=kernel_only,
                               namespace={'valve_piece': piece})
 
     @property
