@@ -209,7 +209,8 @@ class DriverLoop(PlantLoop):
                              "(plant.sensor.counts_per_rev): set the board's counts per "
                              'revolution')
         self.encoder = Encoder(dataclasses.replace(plant_cfg.sensor, counts_per_rev=cpr))
-        self.valve = None               # the valve is the board's
+        self.valve = None               # the valve is the board's: no simulated valve line
+        self._rig_on = False
         self.backend = backend
         self.reading: Reading | None = None
         self.applied = settings.safe_voltage    # the voltage the board reports applying

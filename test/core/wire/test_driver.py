@@ -128,6 +128,26 @@ def test_the_boards_watchdog_applies_the_safe_voltage_when_requests_stop(tmp_pat
     assert lp.device_watchdog_trips == 1
 
 
+
+def test_the_report_on_a_rig_scenario_has_the_boards_voltage_and_no_simulated_valve(tmp_path,
+                                                                                   sc):
+    # rig_sin has a valve line, but a driver's valve is the board's: its report gives what the
+    # board applies (seen: the report read the simulated valve line, None in a driver, and
+    # valve_driver ended on its first /diagnostics)
+    dev = Board(tmp_path)
+    lp, _ = make_loop(sc, dev.path)
+    try:
+        assert lp.initial_reading(5.0)
+        lp.command_plain(0.5)
+        lp.tick(time.monotonic(), 0, 0.001)
+        assert lp._exchange(lp.request_voltage(), 0.05)
+        level, _, values = lp.report(1000.0)
+    finally:
+        dev.close()
+    values = dict(values)
+    assert 'valve_output_voltage' not in values and 'muscle_pressures_MPa' not in values
+    assert float(values['applied_voltage']) == lp.u and lp.u_valve == lp.applied == 0.5
+
 def run_wall(lp, seconds, on_period=None):
     t0 = time.monotonic()
     k = {'n': 0}
