@@ -2,7 +2,7 @@
 --valve --friction --hysteresis -> the closed loop from the identified file alone, on rig_sin
 and rig_step, for rig_sin's effects as shipped and with each effect doubled.
 
-    python benchmarks/rig_bringup.py [--only NAME ...] [--keep DIR]
+    python benchmarks/rig_bringup.py [--only NAME ...] [--keep DIR] [--jobs N]
     python benchmarks/rig_bringup.py --only alone          (each effect alone)
 
 For each rig it prints the identified valve against the true one, then the loop on rig_sin
@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 VALVE_ALONE = ['plant.physical.hysteresis=0', 'plant.friction.coulomb=0',
@@ -108,13 +110,70 @@ def _row(label: str, m: dict) -> str:
             f'{m.get("longest_pinned_s") or 0.0:.1f} s |')
 
 
+def _section(label: str, sets: list[str], base: Path, pid: object, pid_text: str) -> str:
+    """One rig's chain (excite, pam-identify twice, the loops), as the text it prints."""
+    out: list[str] = []
+    d = base / label.split(' (')[0].replace(' ', '_').replace(',', '').replace(':', '')
+    d.mkdir(parents=True, exist_ok=True)
+    out.append(f'\n### {label}\n')
+    r = _cli('sim', 'rig_sin', '--excite', '--no-plots', '--out', str(d / 'excite'),
+             *_sets(sets))
+    if r.returncode != 0:
+        out.append(f'excitation failed: {r.stderr.strip()}')
+        return '\n'.join(out)
+    ident = d / 'identified.yaml'
+    r = _cli('identify', str(d / 'excite'), '--valve', '--friction', '--hysteresis',
+             '--out', str(ident), '--report', str(d / 'report'))
+    if r.returncode != 0:
+        out.append(f'pam-identify refused (exit {r.returncode}): {r.stderr.strip()}')
+        return '\n'.join(out)
+    no_lead = d / 'identified_no_lead.yaml'
+    _cli('identify', str(d / 'excite'), '--valve', '--friction', '--hysteresis',
+         '--valve-lead', '1', '--out', str(no_lead))
+    fit = json.loads((d / 'report' / 'fit.json').read_text())['fit']
+    fc = 'none' if fit['fc'] is None else f"{fit['fc']:.2f} rad/s^2"
+    out.append(f"identified: tau {1e3 * fit['tau']:.1f} ± {1e3 * fit['se']['tau']:.1f} ms, "
+               f"delay {1e3 * fit['valve_delay']:.2f} ± {1e3 * fit['se']['valve_delay']:.2f} "
+               f"ms, b0 {fit['b0']:.1f}, f_c {fc}, held-out fit "
+               f"{fit['validation_fit']:.1f} %\n")
+    out.append('| loop | RMS [rad] | saturation | TV(u) [V] | oscillation > 2 Hz | limit cycle '
+               '| longest pinned |')
+    out.append('|---|---|---|---|---|---|---|')
+    for sc in ('rig_sin', 'rig_step'):
+        out.append(_row(f'{sc}, identified file', _loop(sc, d / f'{sc}_id', sets, ident)))
+        out.append(_row(f'{sc}, identified, no valve lead',
+                        _loop(sc, d / f'{sc}_nolead', sets, no_lead)))
+        out.append(_row(f'{sc}, identified, no hysteresis compensation', _loop(
+            sc, d / f'{sc}_nohys', [*sets, *_NO_HYSTERESIS], ident)))
+        out.append(_row(f'{sc}, identified, no friction compensation',
+                        _loop(sc, d / f'{sc}_nocomp',
+                              [*sets, 'controller.compensation.coulomb=0'], ident)))
+        out.append(_row(f'{sc}, shipped gains (tanh)',
+                        _loop(sc, d / f'{sc}_shipped', sets, None)))
+        if not sets or label.startswith('alone'):   # the other controllers, same rig
+            out.append(_row(f'{sc}, the paper as printed (sign)', _loop(
+                sc, d / f'{sc}_sign', [*sets, 'controller.robust.d_term=sign'], None)))
+            out.append(_row(f'{sc}, shipped + remedy', _loop(
+                sc, d / f'{sc}_remedy', [*sets, 'controller.saturation.remedy=filter'],
+                None)))
+            out.append(_row(f'{sc}, PID tuned on rig_sin ({pid_text})',
+                            _pid_loop(sc, pid, sets)))
+    return '\n'.join(out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--only', nargs='*', default=None, help='rigs whose label starts so')
     ap.add_argument('--keep', type=Path, default=None, help='keep the runs in this directory')
+    ap.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
+                    help='rigs run at once, each its own chain of processes (default: one a '
+                         'core); the output is printed in order all the same')
     a = ap.parse_args()
+    if a.jobs < 1:
+        ap.error('--jobs must be at least 1')
     base = a.keep or Path(tempfile.mkdtemp(prefix='rig_bringup_'))
+    pid, pid_text = None, ''
     if not a.only or any(('rig_sin as shipped'.startswith(o) or 'alone:'.startswith(o)
                           or o.startswith('alone')) for o in a.only):
         # the PID of docs/benchmarks.md's comparison, tuned the same way (compare.tune_pid:
@@ -122,56 +181,13 @@ def main() -> None:
         from pam_control.compare import tune_pid
         pid, rec = tune_pid('rig_sin')
         pid_text = f'kp {pid.kp:.3g}, ki {pid.ki:.3g}, kd {pid.kd:.3g}'
-        print(f'PID tuned on rig_sin in {rec["runs"]} runs: {pid_text}')
-    for label, sets in RIGS.items():
-        if a.only and not any(label.startswith(o) for o in a.only):
-            continue
-        d = base / label.split(' (')[0].replace(' ', '_').replace(',', '').replace(':', '')
-        d.mkdir(parents=True, exist_ok=True)
-        print(f'\n### {label}\n')
-        r = _cli('sim', 'rig_sin', '--excite', '--no-plots', '--out', str(d / 'excite'),
-                 *_sets(sets))
-        if r.returncode != 0:
-            print(f'excitation failed: {r.stderr.strip()}')
-            continue
-        ident = d / 'identified.yaml'
-        r = _cli('identify', str(d / 'excite'), '--valve', '--friction', '--hysteresis',
-                 '--out', str(ident), '--report', str(d / 'report'))
-        if r.returncode != 0:
-            print(f'pam-identify refused (exit {r.returncode}): {r.stderr.strip()}')
-            continue
-        no_lead = d / 'identified_no_lead.yaml'
-        _cli('identify', str(d / 'excite'), '--valve', '--friction', '--hysteresis',
-             '--valve-lead', '1', '--out', str(no_lead))
-        fit = json.loads((d / 'report' / 'fit.json').read_text())['fit']
-        fc = 'none' if fit['fc'] is None else f"{fit['fc']:.2f} rad/s^2"
-        print(f"identified: tau {1e3 * fit['tau']:.1f} ± {1e3 * fit['se']['tau']:.1f} ms, delay "
-              f"{1e3 * fit['valve_delay']:.2f} ± {1e3 * fit['se']['valve_delay']:.2f} ms, b0 "
-              f"{fit['b0']:.1f}, f_c {fc}, held-out fit "
-              f"{fit['validation_fit']:.1f} %\n")
-        print('| loop | RMS [rad] | saturation | TV(u) [V] | oscillation > 2 Hz | limit cycle '
-              '| longest pinned |')
-        print('|---|---|---|---|---|---|---|')
-        for sc in ('rig_sin', 'rig_step'):
-            print(_row(f'{sc}, identified file', _loop(sc, d / f'{sc}_id', sets, ident)))
-            print(_row(f'{sc}, identified, no valve lead', _loop(sc, d / f'{sc}_nolead', sets,
-                                                                 no_lead)))
-            print(_row(f'{sc}, identified, no hysteresis compensation', _loop(
-                sc, d / f'{sc}_nohys', [*sets, *_NO_HYSTERESIS], ident)))
-            print(_row(f'{sc}, identified, no friction compensation',
-                       _loop(sc, d / f'{sc}_nocomp', [*sets, 'controller.compensation.coulomb=0'],
-                             ident)))
-            print(_row(f'{sc}, shipped gains (tanh)', _loop(sc, d / f'{sc}_shipped', sets,
-                                                            None)))
-            if not sets or label.startswith('alone'):   # the other controllers, same rig
-                print(_row(f'{sc}, the paper as printed (sign)', _loop(
-                    sc, d / f'{sc}_sign', [*sets, 'controller.robust.d_term=sign'], None)))
-                print(_row(f'{sc}, shipped + remedy', _loop(
-                    sc, d / f'{sc}_remedy', [*sets, 'controller.saturation.remedy=filter'],
-                    None)))
-                print(_row(f'{sc}, PID tuned on rig_sin ({pid_text})',
-                           _pid_loop(sc, pid, sets)))
-        sys.stdout.flush()
+        print(f'PID tuned on rig_sin in {rec["runs"]} runs: {pid_text}', flush=True)
+    rigs = [(label, sets) for label, sets in RIGS.items()
+            if not a.only or any(label.startswith(o) for o in a.only)]
+    # threads: each rig's work is its CLI processes (a PID's loop runs in this process)
+    with ThreadPoolExecutor(a.jobs) as pool:
+        for text in pool.map(lambda r: _section(*r, base, pid, pid_text), rigs):
+            print(text, flush=True)
     print(f'\nruns in {base}')
 
 

@@ -13,8 +13,17 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from pam_control.core.errors import ConfigError
-from pam_control.process import broken_pipe, ignore_sigint_at_exit
+# The batch commands' linear algebra on one thread, unless the user's environment says
+# otherwise (read by OpenBLAS when numpy loads it, so before any import of numpy: a command's
+# module imports this package first). Measured (2026-12-22, 2 cores): pam-identify's valve
+# search, 326 least squares of 26000 x 10, took 3.8 s on OpenBLAS's two threads and 1.1 s on
+# one, the whole command 9.2 s and 5.1 s, the same file written; one thread also makes its
+# figures independent of the machine's core count. The sweeps parallelize over processes.
+if not any(v in os.environ for v in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS')):
+    os.environ['OPENBLAS_NUM_THREADS'] = '1'
+
+from pam_control.core.errors import ConfigError  # noqa: E402
+from pam_control.process import broken_pipe, ignore_sigint_at_exit  # noqa: E402
 
 
 def add_set(ap: argparse.ArgumentParser,
