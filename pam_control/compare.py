@@ -163,13 +163,42 @@ def run_all(tasks: Iterable[Task], executor: Executor | None = None,
     if executor is None:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as ex:
             return run_all(tasks, ex, progress=progress, desc=desc)
-    futures = [executor.submit(run_task, t) for t in tasks]
+    size = batch_size(len(tasks), _workers_of(executor))
+    batches = [tasks[i:i + size] for i in range(0, len(tasks), size)]
+    futures = {executor.submit(run_batch, b): len(b) for b in batches}
     if show_progress(progress) and futures:
         from tqdm import tqdm
-        with tqdm(total=len(futures), desc=desc, unit='run', leave=False) as bar:
-            for _ in as_completed(futures):
-                bar.update()
-    return [f.result() for f in futures]
+        with tqdm(total=len(tasks), desc=desc, unit='run', leave=False) as bar:
+            for f in as_completed(futures):
+                bar.update(futures[f])
+    return [m for f in futures for m in f.result()]
+
+
+def run_batch(tasks: Sequence[Task]) -> list[dict[str, Any]]:
+    """:func:`run_task` of each task, in order: one submission to an executor."""
+    return [run_task(t) for t in tasks]
+
+
+def batch_size(n: int, workers: int) -> int:
+    """How many tasks a submission carries: one, unless there are more than 8 a worker, and at
+    most 16. A compiled run takes ~10 ms, what Dask spends on a task (its scheduler on the
+    same cores): one a submission made a 1000-draw Monte Carlo 2.1 times slower on a 2-worker
+    LocalCluster than on the process pool (13.1 s against 6.3). At most 16 keeps the last
+    batches short (a pure run takes ~0.2 s) and a progress bar moving."""
+    return max(1, min(16, n // (8 * max(workers, 1))))
+
+
+def _workers_of(executor: Executor) -> int:
+    """The executor's workers where it tells (a process pool's; a Dask client's threads),
+    else this machine's cores."""
+    n = getattr(executor, '_max_workers', None)
+    client = getattr(executor, '_client', None)
+    if client is not None:
+        try:
+            n = sum(client.nthreads().values())
+        except Exception:           # a client that cannot say: the cores here
+            n = None
+    return int(n) if n else (os.cpu_count() or 1)
 
 
 @contextmanager
@@ -183,6 +212,7 @@ def executor(scheduler: str | None = None, workers: int | None = None) -> Iterat
             yield ex
         return
     try:
+        import dask
         from distributed import Client, LocalCluster
     except ImportError as exc:
         raise ConfigError('scheduler', 'a Dask cluster needs dask.distributed: pip install '
@@ -196,10 +226,23 @@ def executor(scheduler: str | None = None, workers: int | None = None) -> Iterat
     # silence_logs: a closing LocalCluster's workers may log a heartbeat to the scheduler that
     # has just closed as an ERROR with a traceback (dask/distributed#9032, #7192); a task's
     # own error still reaches the caller through its future
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
+    with dask.config.set({'distributed.nanny.pre-spawn-environ': _worker_environ()}), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                         dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
             Client(cluster) as client:
         yield client.get_executor()
+
+
+def _worker_environ() -> dict[str, Any]:
+    """What Dask's nannies set in a worker's environment, less ``MALLOC_TRIM_THRESHOLD_``:
+    set at all, it turns off glibc's adaptive mmap threshold, and each run's arrays were
+    mapped and unmapped afresh: a compiled run took 1.65 times as long (0.26 s for 16 runs
+    against 0.155 in a pool worker; the same in a pool worker given the variable). Read after
+    ``import distributed``, which fills the defaults in (dask/distributed#8143)."""
+    import dask
+    env = dict(dask.config.get('distributed.nanny.pre-spawn-environ', {}) or {})
+    env.pop('MALLOC_TRIM_THRESHOLD_', None)
+    return env
 
 
 def _score(m: dict[str, Any]) -> float:

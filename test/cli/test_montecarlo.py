@@ -1,8 +1,10 @@
 """The Monte Carlo on a process pool and on a Dask LocalCluster, draw for draw, and its CLI."""
 
 import json
+import os
 import subprocess
 import sys
+from concurrent.futures import Executor, Future
 
 import pytest
 
@@ -20,11 +22,40 @@ def test_dask_local_cluster_equals_the_process_pool_draw_for_draw():
     with compare.executor(workers=2) as ex:
         assert type(ex).__module__.startswith('distributed')
         dask = compare.run_monte_carlo([SHORT], KINDS, 6, 11, {}, ex, progress=False)
+        # the workers run without Dask's MALLOC_TRIM_THRESHOLD_ (1.65x the time of a run)
+        env = ex._client.run(lambda: os.environ.get('MALLOC_TRIM_THRESHOLD_'))
+        assert len(env) == 2 and set(env.values()) == {None}, env
     assert dask == pool
     runs = pool[SHORT.label]['runs']
     assert all(len(runs[k]) == 6 for k in KINDS)
     # the draws differ from each other (a sweep that ran one draw six times would pass above)
     assert len({r['rms_error'] for r in runs['paper_remedy']}) > 1
+
+
+class Inline(Executor):
+    """An executor of one worker that runs each submission at once, and counts them."""
+
+    _max_workers = 1
+
+    def __init__(self):
+        self.sizes = []
+
+    def submit(self, fn, tasks):
+        self.sizes.append(len(tasks))
+        f = Future()
+        f.set_result(fn(tasks))
+        return f
+
+
+def test_runs_are_submitted_in_batches_and_come_back_in_order(monkeypatch):
+    # one submission a run while there are few (8 a worker at most), then up to 16 a submission
+    monkeypatch.setattr(compare, 'run_task', lambda t: {'task': t})
+    for n, sizes in ((8, [1] * 8), (17, [2] * 8 + [1]), (1000, [16] * 62 + [8]), (0, [])):
+        ex = Inline()
+        tasks = [('case1_sin', (f'sim.duration={i}',), None) for i in range(n)]
+        assert compare.run_all(tasks, ex, progress=False) == [{'task': t} for t in tasks]
+        assert ex.sizes == sizes, (n, ex.sizes)
+    assert compare.batch_size(1000, 2) == 16 and compare.batch_size(100, 2) == 6
 
 
 def run_cli(*args, env=None):
