@@ -101,7 +101,10 @@ def test_recoverable_margin_on_diagnostics(tmp_path, action):
              'safe_voltage': ['--set', 'node.unrecoverable_action=safe_voltage',
                               '--duration', '8'],
              'remedy': ['--set', 'controller.saturation.remedy=filter']}[action]
-    col = dds.Collector(tmp_path, topics=['valve_command', 'diagnostics', 'controller_state'])
+    # joint_states: the collector is one of the two subscribers the plant waits for (without it
+    # the loop waited its 30 s startup_timeout, and started with the collector perhaps late)
+    col = dds.Collector(tmp_path, topics=['valve_command', 'diagnostics', 'controller_state',
+                                          'joint_states'])
     try:
         r = pam_run(tmp_path, 'case1_exp', '--duration', '4', '--composed',
                     '--set', 'node.wait_for_subscribers=2', '--set', 'node.lockstep_timeout=10.0',
@@ -109,6 +112,7 @@ def test_recoverable_margin_on_diagnostics(tmp_path, action):
         assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
     finally:
         data = col.stop()
+    assert 'peers not matched' not in (tmp_path / 'run' / 'loop.log').read_text()
     ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
     assert len(ctrl) >= 2, ctrl
     assert all(d[5]['recoverable_region'] == 'strip' for d in ctrl)
