@@ -18,6 +18,11 @@ the command out as a plain Float64: ``node.command_input: plain``). Counts go to
 JSON line at the end.
 
     python test/helpers/ros2_control_standin.py [--joints a,pam_joint,b] [--lockstep]
+        [--wait-subscribers N]
+
+With ``--wait-subscribers N`` it subscribes to the plant only once N subscribers read its
+``/joint_states`` and the controller's commands have a publisher: the plant, waiting for its one
+subscriber (``node.wait_for_subscribers: 1``), starts once the whole chain is matched.
 """
 
 import argparse
@@ -39,6 +44,7 @@ def main():
     ap.add_argument('--joints', default=f'shoulder,{JOINT},wrist')
     ap.add_argument('--controller', default='valve_controller')
     ap.add_argument('--lockstep', action='store_true')
+    ap.add_argument('--wait-subscribers', type=int, default=0)
     args = ap.parse_args()
     joints = args.joints.split(',')
     stop = install_stop_handlers()
@@ -72,15 +78,19 @@ def main():
         counts['commands'] += 1
         pub_cmd.publish(Float64(data=float(m.data[0])))
 
-    node.create_subscription(JointState, 'plant/joint_states', on_plant, plant_qos)
-    node.create_subscription(Float64MultiArray, f'/{args.controller}/commands', on_command,
-                             qos_profile_system_default)
+    commands = f'/{args.controller}/commands'
+    node.create_subscription(Float64MultiArray, commands, on_command, qos_profile_system_default)
     from rclpy.experimental import EventsExecutor
     ex = EventsExecutor()
     ex.add_node(node)
     print('standin ready', flush=True)
+    plant = None
     try:
         while not stop.is_set() and rclpy.ok():
+            if plant is None and pub_js.get_subscription_count() >= args.wait_subscribers \
+                    and node.count_publishers(commands) > 0:
+                plant = node.create_subscription(JointState, 'plant/joint_states', on_plant,
+                                                 plant_qos)
             ex.spin_once(timeout_sec=0.05)
     finally:
         print(json.dumps(counts), flush=True)

@@ -30,9 +30,10 @@ CONTROLLER = {'node.command_output': 'forward_command_controller',
               'node.applied_input': 'command'}
 
 
-def start_standin(tmp_path, lockstep: bool) -> subprocess.Popen:
+def start_standin(tmp_path, lockstep: bool, wait_subscribers: int = 0) -> subprocess.Popen:
     p = subprocess.Popen([sys.executable, str(HERE / 'ros2_control_standin.py'), '--joints',
-                          JOINTS, *(['--lockstep'] if lockstep else [])],
+                          JOINTS, *(['--lockstep'] if lockstep else []),
+                          '--wait-subscribers', str(wait_subscribers)],
                          stdout=subprocess.PIPE, stderr=(tmp_path / 'standin.log').open('wb'),
                          env=dds.env(), start_new_session=True, text=True)
     line = p.stdout.readline()
@@ -99,13 +100,15 @@ def test_lockstep_through_the_ros2_control_topics_equals_the_offline_run(tmp_pat
     params = {'/**': {'scenario': 'physical_sin'},
               'plant_sim': {'node.mode': 'lockstep', 'node.duration': 5.0,
                             'node.command_input': 'plain', 'node.lockstep_timeout': 10.0,
-                            'node.wait_for_subscribers': 2,
                             'node.stats_file': str(tmp_path / 'stats.json')},
               'adaptive_controller': {**CONTROLLER, 'node.sync': 'lockstep',
                                       'use_sim_time': True},
               'reference': {'use_sim_time': True}}
+    # the plant's one subscriber is the stand-in, which subscribes once the controller and the
+    # collector read its /joint_states (with wait_for_subscribers 2 the plant waited out its
+    # 30 s startup_timeout: it has no second subscriber under plant/)
     col = dds.Collector(tmp_path, topics=['joint_states'])
-    standin = start_standin(tmp_path, lockstep=True)
+    standin = start_standin(tmp_path, lockstep=True, wait_subscribers=2)
     procs = [dds.start_node('adaptive_controller', params, tmp_path),
              dds.start_node('reference', params, tmp_path),
              dds.start_node('plant_sim', params, tmp_path, remaps=PLANT_REMAPS)]
@@ -115,6 +118,7 @@ def test_lockstep_through_the_ros2_control_topics_equals_the_offline_run(tmp_pat
         data = col.stop()
         dds.stop(*procs)
         counts = standin_counts(standin)
+    assert 'peers not matched' not in (tmp_path / 'plant_sim.log').read_text()
     stats = json.loads((tmp_path / 'stats.json').read_text())
     assert stats['joint_states_published'] == 5001 and stats['commands_received'] == 5001, stats
     assert stats['lockstep_timeouts'] == 0
