@@ -40,7 +40,7 @@ KERNELS: tuple[Callable[..., Any], ...] = (
     rig.encoder_reading, rig.encoder_count, limits.clamp, reference.reference_at,
     reference.ref_sin, reference.ref_exp, reference.ref_step, reference.ref_chirp,
     reference.ref_sum, reference.ref_constant, limits.first_excursion, baselines.pid_step,
-    sweep.law_sample, sweep.pid_sample, sweep.run,
+    sweep.law_sample, sweep.pid_sample, sweep.measured, sweep.rig_period, sweep.run,
     *(fn for _, fn, _ in model._TERMS))
 _MODULES = (baselines, controller, limits, recoverable, integrators, model, reference, rig, sweep)
 

@@ -102,17 +102,7 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
             hyst = hp[0] > 0.0
             for j in range(z.shape[0]):
                 z[j] = 0.0
-        if ep[0] != 0.0:                       # measured: through the encoder, delayed, noisy
-            y1, y2 = encoder_reading(ep, es, t, encoder_count(ep[0], x1))
-        else:
-            y1, y2 = x1, x2
-        if delay:
-            meas[i, 0], meas[i, 1] = y1, y2
-            j = i - delay if i >= delay else 0
-            if j < i:
-                y1, y2 = meas[j, 0], meas[j, 1]
-        if noisy:
-            y1, y2 = y1 + n1 * noise[i, 0], y2 + n2 * noise[i, 1]
+        y1, y2 = measured(ep, es, delay, meas, noise, n1, n2, noisy, i, t, x1, x2)
         ns = int(round(t * 1e9))
         yr0, yr1, yr2 = reference_at(kind, q, comps, t)
         y, yd, ydd = clamp(lo, hi, vl, yr0, yr1, yr2)
@@ -133,14 +123,8 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         if rig:                                # the valve line, the friction, the hysteresis
             if not valve_command(rp, vs, t, u):
                 return i, RING_FULL
-            for j in range(substeps):
-                x1_before = x1
-                x1, x2 = valve_integrate(rp, f, p, w, vs, t + j * h, x1, x2, h)
-                if m_stop != _INF:
-                    x1, x2 = end_stops((m_stop,), x1, x2)
-                if hyst and x1 == x1:
-                    m1, m2 = hysteresis_update(hp, z, x1_before, x1)
-                    p = g(p, m1, m2)
+            x1, x2, p = rig_period(f, g, p, w, m_stop, rp, vs, hyst, hp, z, t, x1, x2,
+                                   substeps, h)
         else:
             for j in range(substeps):
                 x1, x2 = rk4_plant(f, p, w, t + j * h, x1, x2, u, h)
@@ -149,6 +133,45 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         if x1 - x1 != 0.0 or x2 - x2 != 0.0:
             return i + 1, PLANT_NON_FINITE
     return n + 1, OK
+
+
+def measured(ep: tuple[float, float], es: np.ndarray, delay: int, meas: np.ndarray,
+             noise: np.ndarray, n1: float, n2: float, noisy: bool, i: int, t: float,
+             x1: float, x2: float) -> tuple[float, float]:
+    """What the controller reads at sample i of the state (x1, x2): through the encoder (its
+    ``ep``, state ``es``; q = 0: the state itself), ``delay`` samples late (``meas`` keeps
+    them), plus the noise's sample (``noisy``: n1, n2 times ``noise[i]``)."""
+    if ep[0] != 0.0:
+        y1, y2 = encoder_reading(ep, es, t, encoder_count(ep[0], x1))
+    else:
+        y1, y2 = x1, x2
+    if delay:
+        meas[i, 0], meas[i, 1] = y1, y2
+        j = i - delay if i >= delay else 0
+        if j < i:
+            y1, y2 = meas[j, 0], meas[j, 1]
+    if noisy:
+        y1, y2 = y1 + n1 * noise[i, 0], y2 + n2 * noise[i, 1]
+    return y1, y2
+
+
+def rig_period(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float,
+               rp: tuple[float, ...], vs: np.ndarray, hyst: bool,
+               hp: tuple[float, float, float], z: np.ndarray, t: float, x1: float, x2: float,
+               substeps: int, h: float) -> tuple[float, float, tuple[float, ...]]:
+    """One control period of the rig's joint from time t, its valve line commanded: each
+    substep through the valve line's pieces, the end stops, and the muscles' hysteresis
+    (``hyst``) moving its elements ``z`` and the plant's factors in ``p``. Returns (x1, x2,
+    p)."""
+    for j in range(substeps):
+        x1_before = x1
+        x1, x2 = valve_integrate(rp, f, p, w, vs, t + j * h, x1, x2, h)
+        if m_stop != _INF:
+            x1, x2 = end_stops((m_stop,), x1, x2)
+        if hyst and x1 == x1:
+            m1, m2 = hysteresis_update(hp, z, x1_before, x1)
+            p = g(p, m1, m2)
+    return x1, x2, p
 
 
 def law_sample(k: Any, cs: np.ndarray, lst: np.ndarray, hs: np.ndarray,
