@@ -30,14 +30,19 @@ def _covered(name, overrides=()):
     return sc, sweep.unsupported(sc)
 
 
-@pytest.mark.parametrize('name', SHIPPED)
-def test_the_loop_in_python_is_the_full_simulator_to_the_bit(name):
-    sc, why = _covered(name, ['sim.duration=8.0'])
+def _equal_to_the_bit(name, overrides):
+    """The lean loop in Python against the full simulator: the same samples, reasons, times."""
+    sc, why = _covered(name, overrides)
     assert why is None, why
     full, why_full, t_full = _full(sc)
     rows, why_lean, t_lean = sweep.simulate_series(sc)
     assert (why_lean, t_lean) == (why_full, t_full)
     assert rows.shape == full.shape and np.array_equal(rows, full)
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_the_loop_in_python_is_the_full_simulator_to_the_bit(name):
+    _equal_to_the_bit(name, ['sim.duration=8.0'])
 
 
 #: each of the rig's effects alone, with what a real loop adds, and the controller's
@@ -66,12 +71,7 @@ RIG = {
 @pytest.mark.parametrize('effect', RIG)
 def test_the_loop_in_python_is_the_full_simulator_on_each_rig_effect(effect):
     base, overrides = RIG[effect]
-    sc, why = _covered(base, ['sim.duration=6.0', *overrides])
-    assert why is None, why
-    full, why_full, t_full = _full(sc)
-    rows, why_lean, t_lean = sweep.simulate_series(sc)
-    assert (why_lean, t_lean) == (why_full, t_full)
-    assert rows.shape == full.shape and np.array_equal(rows, full)
+    _equal_to_the_bit(base, ['sim.duration=6.0', *overrides])
 
 
 #: the PID baseline in each anti-windup form, on the plants, the rig and where it diverges
