@@ -181,10 +181,11 @@ def run_batch(tasks: Sequence[Task]) -> list[dict[str, Any]]:
 
 def batch_size(n: int, workers: int) -> int:
     """How many tasks a submission carries: n // (8 workers), from 1 to 16, so that each worker
-    gets at least 8 submissions while there are enough. A compiled run takes ~10 ms, what Dask spends on a task (its scheduler on the
-    same cores): one a submission made a 1000-draw Monte Carlo 2.1 times slower on a 2-worker
-    LocalCluster than on the process pool (13.1 s against 6.3). At most 16 keeps the last
-    batches short (a pure run takes ~0.2 s) and a progress bar moving."""
+    gets at least 8 submissions while there are enough. A compiled run takes ~10 ms, what Dask
+    spends on a task (its scheduler on the same cores): one a submission made a 1000-draw Monte
+    Carlo 2.1 times slower on a 2-worker LocalCluster than on the process pool (13.1 s against
+    6.3). At most 16 keeps the last batches short (a pure run takes ~0.2 s) and a progress bar
+    moving."""
     return max(1, min(16, n // (8 * max(workers, 1))))
 
 
