@@ -1,0 +1,112 @@
+"""The velocity observer against closed forms: Kalata's steady state of the double integrator,
+and the error variance a simulated joint gives against the filter's own."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pam_control.core.control.observer import (_discretize, alpha_beta, kalata, kalman_48,
+                                                quantization_noise)
+from pam_control.core.errors import ConfigError
+
+T = 1e-3
+
+
+def test_the_double_integrators_filter_is_kalatas_closed_form():
+    for sigma_a, sigma_y in ((50.0, 0.5e-3), (5.0, quantization_noise(4096)), (2000.0, 1e-4)):
+        obs = kalman_48(0.0, 0.0, 0.0, 0.0, 0.0, T, sigma_a, sigma_y)
+        a, b = kalata(sigma_a * T * T / sigma_y)
+        assert obs.gain == pytest.approx((a, b / T), rel=1e-9)
+        P = obs.covariance
+        s2 = sigma_y ** 2
+        assert P[0, 0] == pytest.approx(a * s2, rel=1e-9)
+        assert P[0, 1] == pytest.approx(b * s2 / T, rel=1e-9)
+        assert P[1, 1] == pytest.approx(b * (a - b / 2.0) / (1.0 - a) * s2 / T ** 2, rel=1e-9)
+
+
+def test_alpha_beta_with_kalatas_gains_is_the_same_filter():
+    sigma_a, sigma_y = 20.0, quantization_noise(4096)
+    kf = kalman_48(0.0, 0.0, 0.0, 0.0, 0.0, T, sigma_a, sigma_y)
+    ab = alpha_beta(*kalata(sigma_a * T * T / sigma_y), T)
+    rng = np.random.default_rng(1)
+    for y in np.cumsum(rng.normal(0.0, 1e-3, 500)):
+        assert kf.step(float(y), 0.3) == pytest.approx(ab.step(float(y), 0.3), rel=1e-9,
+                                                        abs=1e-12)
+
+
+def _joint(obs, phi, gam_u, gam_c, g_a, sigma_a, q, n, seed, u=lambda k: 0.0):
+    """Simulate x_{k+1} = phi x_k + gam_u u_k + gam_c + g_a a_k (a_k ~ N(0, sigma_a^2), held),
+    the position read by an encoder of step q. Returns, once the observer has settled, its
+    errors (x1, x2) and the error of the differenced encoder's velocity."""
+    rng = np.random.default_rng(seed)
+    acc = rng.normal(0.0, sigma_a, n)
+    x = np.zeros(phi.shape[0])
+    err = np.empty((n, 3))
+    uk, y_last = 0.0, 0.0
+    for k in range(n):
+        y = math.floor(x[0] / q + 0.5) * q
+        e1, e2 = obs.step(y, uk)
+        err[k] = e1 - x[0], e2 - x[1], (y - y_last) / T - x[1]
+        y_last = y
+        uk = u(k)
+        x = phi @ x + gam_u * uk + gam_c + g_a * acc[k]
+    return err[2000:]
+
+
+Q4096 = 2.0 * math.pi / 4096
+
+
+def test_a_double_integrators_velocity_from_quantized_position_has_the_filters_variance():
+    # 4096 counts (q = 1.53 mrad): the joint, driven by the random acceleration, crosses counts
+    # often enough that the rounding error is close to white with variance q^2 / 12, the
+    # filter's R (measured: the empirical variance 0.98-1.00 of the filter's own, sigma_a 20 to
+    # 2000, on both models)
+    sigma_a = 200.0
+    obs = kalman_48(0.0, 0.0, 0.0, 0.0, 0.0, T, sigma_a, quantization_noise(4096))
+    phi = np.array([[1.0, T], [0.0, 1.0]])
+    err = _joint(obs, phi, np.zeros(2), np.zeros(2), np.array([T * T / 2.0, T]), sigma_a,
+                 Q4096, 60_000, 7)
+    var = err.var(axis=0)
+    P = obs.covariance
+    assert var[1] == pytest.approx(P[1, 1], rel=0.15), (var, np.diag(P))
+    assert var[0] == pytest.approx(P[0, 0], rel=0.2), (var, np.diag(P))
+    assert abs(err[:, 1].mean()) < 0.1 * math.sqrt(P[1, 1])
+    # the differenced encoder, for scale: its velocity error's variance is several times the
+    # filter's (here about 6 times; 43 at sigma_a = 50, 1.05 at 2000: a joint that fast gives
+    # the model nothing to add)
+    assert var[2] > 3.0 * var[1], var
+
+
+def test_the_valves_lag_is_a_third_state_and_the_variance_holds():
+    # (48) of physical_sin's order of size with a 40 ms valve, driven by a sine: the three-state
+    # filter's velocity error against its own covariance
+    d1, d2, b0, c, tau = -30.0, -4.0, 80.0, 1.5, 0.04
+    sigma_a = 50.0
+    obs = kalman_48(d1, d2, b0, c, tau, T, sigma_a, quantization_noise(4096))
+    phi = np.array(obs.phi)
+    g_a = _discretize(np.array([[0.0, 1.0, 0.0], [d1, d2, b0], [0.0, 0.0, -1.0 / tau]]),
+                      np.array([[0.0], [1.0], [0.0]]), T)[1][:, 0]
+    err = _joint(obs, phi, np.array(obs.gamma_u), np.array(obs.gamma_c), g_a, sigma_a, Q4096,
+                 40_000, 3, u=lambda k: 0.5 * math.sin(2.0 * math.pi * 0.5 * k * T))
+    var = err.var(axis=0)
+    P = obs.covariance
+    assert var[1] == pytest.approx(P[1, 1], rel=0.15), (var, np.diag(P))
+    assert var[2] > 10.0 * var[1], var          # measured: 43 times
+
+
+def test_bad_inputs_are_clear_errors():
+    with pytest.raises(ConfigError, match='accel_noise'):
+        kalman_48(0.0, 0.0, 1.0, 0.0, 0.0, T, 0.0, 1e-3)
+    with pytest.raises(ConfigError, match='tau'):
+        kalman_48(0.0, 0.0, 1.0, 0.0, -0.1, T, 1.0, 1e-3)
+    with pytest.raises(ConfigError, match='alpha'):
+        alpha_beta(1.2, 0.5, T)
+    with pytest.raises(ConfigError):
+        quantization_noise(0)
+    obs = alpha_beta(0.5, 0.2, T)
+    obs.step(0.1, 0.0)
+    state = list(obs.x)
+    with pytest.raises(ValueError, match='non-finite'):
+        obs.step(float('nan'), 0.0)
+    assert obs.x == state
