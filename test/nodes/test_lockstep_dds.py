@@ -20,10 +20,17 @@ from loops import pam_run
 pytestmark = pytest.mark.dds
 
 
+#: rig_sin runs with the observer on (controller.observer, the model pam-identify fits there)
+OBSERVER = ['controller.observer.kind=kalman', 'controller.observer.d1=-265.0',
+            'controller.observer.d2=-6.4', 'controller.observer.valve_tau=0.039',
+            'controller.observer.valve_delay=0.008', 'controller.observer.accel_noise=100.0']
+
+
 @pytest.mark.parametrize('scenario, composed', [
     ('case1_sin', []), ('case1_sin', ['--composed']), ('physical_sin', ['--composed']),
     ('physical_sin', ['--composed', '--dds-delivery']), ('rig_sin', ['--composed'])],
-    ids=['separate', 'composed', 'physical_composed', 'physical_composed_dds', 'rig_composed'])
+    ids=['separate', 'composed', 'physical_composed', 'physical_composed_dds',
+         'rig_composed_observer'])
 def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenario, composed):
     # case1_sin (and physical_sin, composed: intra-process, and through DDS between its nodes)
     # for 12 s in lockstep. The plant's t and the reference's sample times are the offline
@@ -36,9 +43,13 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenar
     # RK4, same ZOH, same controller code) at its stamp to 1e-9. The error after t = 10 s stays
     # within the offline bound of test_scenarios (rms < 0.03 rad). rig_sin: every effect of the
     # rig (the valve's lag, delay and deadband, hysteresis, friction, the encoder) lives in
-    # PlantLoop, which plant_sim and the simulator share: the same floats again.
+    # PlantLoop, which plant_sim and the simulator share: the same floats again; and the
+    # controller's observer (ControllerLoop's, in both) estimates x2 from them the same way.
+    rig = scenario.startswith('rig')
+    sets = OBSERVER if rig else []
     r = pam_run(tmp_path, scenario, '--duration', '12', '--record',
-                '--set', 'node.lockstep_timeout=10.0', *composed)
+                '--set', 'node.lockstep_timeout=10.0', *composed,
+                *[a for kv in sets for a in ('--set', kv)])
     assert r.returncode == 0, dds.explain(r, tmp_path / 'run')
     stats = json.loads((tmp_path / 'run' / 'loop_stats.json').read_text())
     assert stats['delivery'] == ('intra-process' if composed[-1:] == ['--composed'] else 'dds')
@@ -48,13 +59,12 @@ def test_lockstep_loop_tracks_and_matches_the_offline_simulator(tmp_path, scenar
     assert info.recovered is None
     assert info.counts['/joint_states'] == 12001, info.counts
     rec = loop_series(msgs)
-    off = simulate(load_scenario(scenario, ['sim.duration=12.0']), engine='pure')  # the full one
+    off = simulate(load_scenario(scenario, ['sim.duration=12.0', *sets]), engine='pure')
     t = rec['t']
     assert len(t) == 12001
     k = np.rint(t * 1000).astype(int)
     np.testing.assert_array_equal(k, np.arange(12001))
     np.testing.assert_allclose(t, off['t'], rtol=0, atol=1e-9)
-    rig = scenario.startswith('rig')
     if rig:     # the encoder's x1, as the controller measured it offline (e = y1 - y_r)
         np.testing.assert_allclose(rec['x1'], off['e'] + off['y_r'], rtol=0, atol=1e-9)
     else:

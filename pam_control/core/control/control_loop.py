@@ -39,6 +39,7 @@ from pam_control.core.errors import NumericalError
 from pam_control.core.control.gaps import GapWatch
 from pam_control.core.control.latch import LatchDetector
 from pam_control.core.control.limits import ReferenceLimiter
+from pam_control.core.control.observer import VelocityObserver
 from pam_control.core.config.settings import ControllerNodeSettings
 
 #: the joint the loop controls by default (``node.joint``)
@@ -146,6 +147,11 @@ class ReportWindow:
         self.since = (now, steps)
 
 
+def _observer_of(cfg: ControllerConfig) -> VelocityObserver | None:
+    """The loop's observer (controller.observer), None while it is off."""
+    return None if cfg.observer.kind == 'off' else VelocityObserver(cfg.observer, cfg.b0)
+
+
 class ControllerLoop:
     """The controller's policy around the law, one object per controller.
 
@@ -206,11 +212,15 @@ class ControllerLoop:
         #: no valve_applied (ros2_control): u is the last command clipped at the known u_M
         self.from_command = s.applied_input == 'command'
         self._u_M = cfg.saturation.u_M
+        #: the law's x2 from the position and u (controller.observer), or None: the joint state's
+        self.observer = _observer_of(cfg)
 
     # -- configuration -----------------------------------------------------------------------
     def reconfigure(self, cfg: ControllerConfig) -> None:
         """New parameters (b0 resolved), same state: r1, r2, the estimates, the last sample."""
         self.ctrl = self.ctrl.reconfigured(cfg, cfg.b0)
+        if cfg.observer != self.cfg.observer or cfg.b0 != self.cfg.b0:
+            self.observer = _observer_of(cfg)
         self.cfg = cfg
         self._u_M = cfg.saturation.u_M
         self._remedy = cfg.saturation.remedy != 'none'
@@ -251,6 +261,8 @@ class ControllerLoop:
 
     def _resume(self) -> None:
         self.ctrl.resume()
+        if self.observer is not None:
+            self.observer.reset()
         self.gap.resume()
         if self.lockstep:
             # the applied values that came while not stepping answer no step of ours
@@ -543,11 +555,13 @@ class ControllerLoop:
             flagged = g.back(now)
         last = self.last_stamp
         if last is None:
-            dt = 0.0
+            dt = dt_obs = 0.0
         else:
+            dt_obs = (ns - last) * 1e-9
             dt, after_gap = g.dt((ns - last) * 1e-9, now, flagged)
             if after_gap:
                 self.ctrl.resume()      # no Euler step of (14), (28) across the gap
+                dt_obs = 0.0            # ... nor a prediction of the observer
             elif dt < s.dt_min or dt > s.dt_max:
                 self.clamped += 1
                 dt = min(max(dt, s.dt_min), s.dt_max)
@@ -563,6 +577,15 @@ class ControllerLoop:
         if self.diverged is not None:
             self.observed = (ns, x1, x2)
             return self._safe(ns, due)
+        ob = self.observer
+        if ob is not None:
+            last_sig = self.last_signals
+            u_obs = u if u is not None else (0.0 if last_sig is None else last_sig[_V_CMD])
+            try:
+                x2 = ob.x2(x1, x2, u_obs, dt_obs, g.period)
+            except ValueError as exc:
+                self.diverge(f'observer: {exc}')
+                return self._safe(ns, due)
         y, yd, ydd = ref
         lim = self.limiter
         if not (lim.lower <= y <= lim.upper and -lim.velocity <= yd <= lim.velocity):

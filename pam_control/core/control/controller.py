@@ -62,6 +62,7 @@ from typing import Any, Callable, NamedTuple
 from pam_control.core.errors import ConfigError, NumericalError
 from pam_control.core.kernel import bind
 from pam_control.core.params import param
+from pam_control.core.control.observer import Observer
 from pam_control.core.control.recoverable import Region, region_tuple, safe_limit
 from pam_control.core.control.recoverable import margin as region_margin
 
@@ -304,6 +305,9 @@ class ControllerConfig:
     saturation: Saturation = param(Saturation(), description='not in the paper: the valve '
                                                              'bound, the recoverable region '
                                                              'and the remedy')
+    observer: Observer = param(Observer(), description="not in the paper: the law's velocity "
+                                                       'from a state observer (off: the '
+                                                       "joint state's)")
 
     def resolved(self) -> 'ControllerConfig':
         """This configuration with the adaptation's time constants turned into the rates and

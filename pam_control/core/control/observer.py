@@ -22,11 +22,13 @@ alpha-beta filter (:func:`alpha_beta`), the simpler one the issue compares with.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from pam_control.core.errors import ConfigError
+from pam_control.core.params import param
 
 
 def quantization_noise(counts_per_rev: int) -> float:
@@ -62,29 +64,51 @@ class FixedGainObserver:
     gamma_c: tuple[float, ...]
     gain: tuple[float, ...]
     covariance: np.ndarray | None = None
+    #: the input's transport delay in whole periods: u of ``delay`` steps before drives the
+    #: prediction
+    delay: int = 0
 
     def __post_init__(self) -> None:
         self.x: list[float] | None = None
+        self._u: deque[float] = deque(maxlen=self.delay + 1)
 
     def reset(self) -> None:
-        """Start afresh: the next sample sets the state (x1 = y, x2 = 0, w = u)."""
+        """Start afresh: the next sample sets the state (x1 = y, x2 as given, w = u)."""
         self.x = None
+        self._u.clear()
 
-    def step(self, y: float, u: float) -> tuple[float, float]:
+    def step(self, y: float, u: float, x2: float = 0.0) -> tuple[float, float]:
         """The estimate (x1, x2) at the sample of position y, u the input held over the period
-        that ended there. Non-finite y or u: a clear error, the state kept."""
-        if not (math.isfinite(y) and math.isfinite(u)):
-            raise ValueError(f'observer: non-finite input (y={y}, u={u})')
+        that ended there (``x2``: the velocity the state starts from after a reset). Non-finite
+        y or u: a clear error, the state kept."""
+        if not (math.isfinite(y) and math.isfinite(u) and math.isfinite(x2)):
+            raise ValueError(f'observer: non-finite input (y={y}, u={u}, x2={x2})')
         x = self.x
+        ub = self._u
         if x is None:
-            self.x = [y, 0.0, u][:len(self.gain)]
-            return y, 0.0
-        phi, gu, gc, k = self.phi, self.gamma_u, self.gamma_c, self.gain
-        pred = [sum(p * xi for p, xi in zip(row, x)) + gu[i] * u + gc[i]
-                for i, row in enumerate(phi)]
-        nu = y - pred[0]
-        self.x = x = [pi + ki * nu for pi, ki in zip(pred, k)]
-        return x[0], x[1]
+            ub.extend([u] * (self.delay + 1))
+            self.x = [y, x2, u][:len(self.gain)]
+            return y, x2
+        if self.delay:
+            ub.append(u)
+            u = ub[0]
+        (p00, p01, *p0), (p10, p11, *p1), *p2 = self.phi
+        gu, gc, k = self.gamma_u, self.gamma_c, self.gain
+        if p2:                  # (x1, x2, w): the valve's lag
+            a, b, w = x
+            (p20, p21, p22), = p2
+            e1 = p00 * a + p01 * b + p0[0] * w + gu[0] * u + gc[0]
+            e2 = p10 * a + p11 * b + p1[0] * w + gu[1] * u + gc[1]
+            e3 = p20 * a + p21 * b + p22 * w + gu[2] * u + gc[2]
+            nu = y - e1
+            self.x = [e1 + k[0] * nu, e2 + k[1] * nu, e3 + k[2] * nu]
+        else:
+            a, b = x
+            e1 = p00 * a + p01 * b + gu[0] * u + gc[0]
+            e2 = p10 * a + p11 * b + gu[1] * u + gc[1]
+            nu = y - e1
+            self.x = [e1 + k[0] * nu, e2 + k[1] * nu]
+        return self.x[0], self.x[1]
 
 
 def _discretize(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
@@ -98,10 +122,10 @@ def _discretize(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.
 
 
 def kalman_48(d1: float, d2: float, b0: float, c: float, tau: float, T: float,
-              accel_noise: float, position_noise: float) -> FixedGainObserver:
+              accel_noise: float, position_noise: float, delay: int = 0) -> FixedGainObserver:
     """The steady-state Kalman filter of (48) with the valve's lag ``tau`` (0: none) at the
     period T, for the acceleration's noise ``accel_noise`` [rad/s^2] and the position's
-    ``position_noise`` [rad]."""
+    ``position_noise`` [rad]; u reaches the valve ``delay`` periods late."""
     for name, v in (('T', T), ('accel_noise', accel_noise), ('position_noise', position_noise)):
         if not (math.isfinite(v) and v > 0.0):
             raise ConfigError(f'observer.{name}', f'must be finite and > 0, got {v}')
@@ -131,7 +155,7 @@ def kalman_48(d1: float, d2: float, b0: float, c: float, tau: float, T: float,
     return FixedGainObserver(tuple(tuple(float(v) for v in row) for row in phi),
                              tuple(float(v) for v in gam[:, 0]),
                              tuple(float(v) for v in gam[:, 1]),
-                             tuple(float(v) for v in K[:, 0]), P)
+                             tuple(float(v) for v in K[:, 0]), P, delay)
 
 
 def alpha_beta(alpha: float, beta: float, T: float) -> FixedGainObserver:
@@ -142,3 +166,81 @@ def alpha_beta(alpha: float, beta: float, T: float) -> FixedGainObserver:
                                       f'and T > 0 (got {alpha}, {beta}, {T})')
     return FixedGainObserver(((1.0, T), (0.0, 1.0)), (0.0, 0.0), (0.0, 0.0),
                              (alpha, beta / T))
+
+
+@dataclass(frozen=True)
+class Observer:
+    """Not in the paper: where the law's x2 comes from (docs/rig.md, the observer)."""
+
+    kind: str = param('off', description="the velocity the law uses: off (the joint state's "
+                                         "x2, the paper's law unchanged), kalman (the steady-"
+                                         'state Kalman filter of (48) with the valve lag, from '
+                                         'the position and the applied u), alpha_beta (the '
+                                         "double integrator's, Kalata's gains for the same "
+                                         'noise levels)',
+                      choices=('off', 'kalman', 'alpha_beta'))
+    d1: float = param(0.0, description="the observer's model (48): d1 (pam-identify's fit)",
+                      unit='1/s^2')
+    d2: float = param(0.0, description="the observer's model (48): d2", unit='1/s')
+    c: float = param(0.0, description="the observer's model (48): its constant term",
+                     unit='rad/s^2')
+    valve_tau: float = param(0.0, description="the valve's first-order lag, the model's third "
+                                              'state (0: none)', unit='s', low=0.0)
+    valve_delay: float = param(0.0, description="the valve's transport delay, in whole control "
+                                                'periods (rounded)', unit='s', low=0.0)
+    accel_noise: float = param(50.0, description='the acceleration the model misses, as white '
+                                                 'noise held over each period (pam-identify '
+                                                 'writes it): higher follows faster, smooths '
+                                                 'less', unit='rad/s^2', low=0.0, low_open=True)
+    position_noise: float = param(4.4e-4, description="the position's noise (an encoder: "
+                                                      'q/sqrt(12), 4.4e-4 rad at 4096 counts; '
+                                                      'pam-identify writes it)', unit='rad',
+                                  low=0.0, low_open=True)
+    period: float = param(0.0, description='the period the filter is discretized at; 0: the '
+                                           "first step's (lockstep and offline: exact)",
+                          unit='s', low=0.0)
+
+
+class VelocityObserver:
+    """The observer of one loop: built at the control period once it is known, started again
+    after a gap or a reset (from the joint state's x2), rebuilt if the period moves by more
+    than 10 %."""
+
+    __slots__ = ('o', 'b0', 'f', 'T')
+
+    def __init__(self, o: Observer, b0: float) -> None:
+        self.o, self.b0 = o, b0
+        self.f: FixedGainObserver | None = None
+        self.T = 0.0
+        if o.period > 0.0:
+            self._build(o.period)
+
+    def _build(self, T: float) -> None:
+        o = self.o
+        if o.kind == 'kalman':
+            self.f = kalman_48(o.d1, o.d2, self.b0, o.c, o.valve_tau, T, o.accel_noise,
+                               o.position_noise, int(round(o.valve_delay / T)))
+        else:
+            self.f = alpha_beta(*kalata(o.accel_noise * T * T / o.position_noise), T)
+        self.T = T
+
+    def reset(self) -> None:
+        if self.f is not None:
+            self.f.reset()
+
+    def x2(self, x1: float, x2: float, u: float, dt: float, period: float | None) -> float:
+        """The velocity for the law at a sample of position ``x1`` (``x2`` the joint
+        state's), u held over the last period, dt the time since the last sample (0: the
+        first, or after a gap: the filter starts again), ``period`` the loop's learnt one."""
+        f = self.f
+        if f is None:
+            if not dt > 0.0:
+                return x2
+            self._build(dt)
+            f = self.f
+        elif not dt > 0.0:
+            f.reset()
+        elif self.o.period == 0.0 and period is not None and abs(period - self.T) > 0.1 * self.T:
+            self._build(period)
+            f = self.f
+        return f.step(x1, u, x2)[1]

@@ -9,9 +9,9 @@ rates, :func:`~pam_control.core.control.controller.box`), the region and margin,
 saturation, the plant's derivative and RK4, the end stops, and the rig's effects
 (:mod:`pam_control.core.plant.rig`: the valve line's deadband, delay and lag, dry friction, the
 muscles' hysteresis, the encoder). What it leaves out falls back to the full simulator
-(:func:`unsupported` says why): a noise disturbance, the valve lead and the hysteresis
-compensation, the remedy, an observed u_M, u from the command, a change of model or of the
-rig, a controller object. test_sweep.py shows it equal to the full simulator, to the bit, on
+(:func:`unsupported` says why): a noise disturbance, the remedy, an observed u_M, the
+observer, u from the command, a change of model or of the rig, a controller object.
+test_sweep.py shows it equal to the full simulator, to the bit, on
 every shipped scenario and on each rig effect.
 """
 
@@ -281,6 +281,8 @@ def unsupported(sc: Any, controller: Any = None) -> str | None:
         return 'a noise disturbance (its generator is Python)'
     if c.saturation.remedy != 'none' or c.saturation.u_M_observed:
         return 'the remedy or an observed u_M (controller.saturation)'
+    if c.observer.kind != 'off':
+        return 'the observer (controller.observer) runs in the full simulator'
     if sim.applied_input != 'valve_applied':
         return 'sim.applied_input command'
     after = changed_plant(sc)

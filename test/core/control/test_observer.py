@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from pam_control.core.control.observer import (_discretize, alpha_beta, kalata, kalman_48,
+from pam_control.core.control.observer import (Observer, VelocityObserver, _discretize,
+                                                alpha_beta, kalata, kalman_48,
                                                 quantization_noise)
 from pam_control.core.errors import ConfigError
 
@@ -110,3 +111,80 @@ def test_bad_inputs_are_clear_errors():
     with pytest.raises(ValueError, match='non-finite'):
         obs.step(float('nan'), 0.0)
     assert obs.x == state
+
+
+# -- the observer in the loop (controller.observer) -------------------------------------------
+#: the model pam-identify fits on rig_sin's excitation (docs/rig.md), rounded
+RIG_MODEL = ['controller.observer.d1=-265.0', 'controller.observer.d2=-6.4',
+             'controller.observer.valve_tau=0.039', 'controller.observer.valve_delay=0.008']
+
+
+def test_the_observer_is_off_by_default_and_the_loop_has_none():
+    import dataclasses
+    from pam_control.core.config.scenario import load_scenario, resolve_b0
+    from pam_control.core.config.settings import ControllerNodeSettings
+    from pam_control.core.control.control_loop import ControllerLoop
+    sc = load_scenario('rig_sin')
+    assert sc.controller.observer == Observer() and Observer().kind == 'off'
+    cfg = dataclasses.replace(sc.controller, b0=resolve_b0(sc))
+    loop = ControllerLoop(cfg, ControllerNodeSettings())
+    assert loop.observer is None
+    on = dataclasses.replace(cfg, observer=Observer(kind='kalman'))
+    loop.reconfigure(on)
+    assert isinstance(loop.observer, VelocityObserver) and loop.observer.b0 == cfg.b0
+    loop.reconfigure(cfg)
+    assert loop.observer is None
+
+
+def test_the_velocity_observer_starts_from_the_joint_states_x2_and_again_after_a_gap():
+    ob = VelocityObserver(Observer(kind='kalman', valve_tau=0.04), 80.0)
+    assert ob.x2(0.1, 0.7, 1.0, 0.0, None) == 0.7        # the first sample: no period yet
+    assert ob.x2(0.1007, 0.8, 1.0, T, T) == 0.8          # the period known: the filter starts
+    assert ob.T == T and len(ob.f.gain) == 3
+    x2 = ob.x2(0.1014, 0.9, 1.0, T, T)
+    assert x2 != 0.9 and math.isfinite(x2)               # from here on, its estimate
+    assert ob.x2(0.2, -0.3, 1.0, 0.0, T) == -0.3         # dt 0 (a gap): started again
+    ob.reset()
+    assert ob.x2(0.2, 0.25, 1.0, T, T) == 0.25
+    # a period 10 % off the filter's: discretized again (wall mode, observer.period 0)
+    ob.x2(0.2002, 0.25, 1.0, 2 * T, 2 * T)
+    assert ob.T == 2 * T
+    fixed = VelocityObserver(Observer(kind='alpha_beta', period=T), 80.0)
+    fixed.x2(0.0, 0.0, 0.0, 0.0, None)
+    fixed.x2(0.0, 0.0, 0.0, 2 * T, 2 * T)
+    assert fixed.T == T                                  # observer.period: kept
+    lam = 50.0 * T * T / 4.4e-4                          # the defaults' tracking index
+    a, b = kalata(lam)
+    assert fixed.f.gain == pytest.approx((a, b / T), rel=1e-12)
+    with pytest.raises(ValueError, match='non-finite'):
+        fixed.x2(math.nan, 0.0, 0.0, T, T)
+
+
+@pytest.mark.parametrize('kind, sets', [('kalman', RIG_MODEL + ['controller.observer.'
+                                                                'accel_noise=100.0']),
+                                        ('alpha_beta', [])])
+def test_the_observer_smooths_the_command_on_a_rig_at_the_same_error(kind, sets):
+    # rig_sin for 20 s with its scenario's gains: x2 differenced from 4096 counts through the
+    # driver's 100 Hz filter (off) against the observer's. Measured 2026-12-22: TV(u) 2106 V
+    # off, 546 with the Kalman filter (accel_noise 100), 299 with alpha-beta (the defaults);
+    # RMS 0.0399, 0.0430, 0.0396 rad. Margins: TV(u) below 0.4 of off, RMS within 1.25.
+    from pam_control.core.config.scenario import load_scenario
+    from pam_control.core.sim.simulator import simulate
+    off = simulate(load_scenario('rig_sin'), engine='pure').metrics
+    on = simulate(load_scenario('rig_sin', [f'controller.observer.kind={kind}', *sets]),
+                  engine='pure').metrics
+    assert on['engine']['path'] == 'pure'
+    assert on['total_variation_u'] < 0.4 * off['total_variation_u'], (on, off)
+    assert on['rms_error'] < 1.25 * off['rms_error']
+    assert on['bounded'] and not on['limit_cycle'] and on['saturation_fraction'] == 0.0
+
+
+def test_the_observer_needs_the_sampled_mode_and_falls_back_from_the_compiled_loop():
+    from pam_control.core.config.scenario import load_scenario
+    from pam_control.core.sim import sweep
+    from pam_control.core.sim.simulator import simulate
+    sc = load_scenario('case1_sin', ['controller.observer.kind=alpha_beta'])
+    assert 'observer' in sweep.unsupported(sc)
+    with pytest.raises(ConfigError, match='sampled mode'):
+        simulate(load_scenario('case1_sin', ['controller.observer.kind=alpha_beta',
+                                             'sim.mode=continuous']))
