@@ -9,12 +9,13 @@ For each rig it prints the identified valve against the true one, then the loop 
 and rig_step: RMS (t >= 10 s), saturation, TV(u), the oscillation above 2 Hz and whether it
 is a limit cycle (core.sim.metrics.oscillation), and the end-stop latch. The alternatives on the
 same rig: the shipped gains (the paper's law as rig_sin ships it, tanh); the identified file
-without the valve lead (pam-identify --valve-lead 1: c bounded by 1 / (tau + delay) instead),
-without the hysteresis compensation, and without the friction compensation; on the rig as
-shipped and each effect alone also the paper as printed (sign), the remedy, and a PID tuned on
-rig_sin as docs/benchmarks.md tunes its PIDs. A refusal of
-pam-identify is printed as such: the chain then writes no gains, which is what it must do for a
-rig it cannot describe.
+without its observer (pam-identify writes one where the position is an encoder's; off: the law
+takes the driver's filtered difference of the counts), without the valve lead (pam-identify
+--valve-lead 1: c bounded by 1 / (tau + delay) instead), without the hysteresis compensation,
+and without the friction compensation; on the rig as shipped and each effect alone also the
+paper as printed (sign), the remedy, and a PID tuned on rig_sin as docs/benchmarks.md tunes its
+PIDs. A refusal of pam-identify is printed as such: the chain then writes no gains, which is
+what it must do for a rig it cannot describe.
 """
 
 from __future__ import annotations
@@ -141,6 +142,9 @@ def _section(label: str, sets: list[str], base: Path, pid: object, pid_text: str
     out.append('|---|---|---|---|---|---|---|')
     for sc in ('rig_sin', 'rig_step'):
         out.append(_row(f'{sc}, identified file', _loop(sc, d / f'{sc}_id', sets, ident)))
+        out.append(_row(f"{sc}, identified, no observer (the driver's x2)",
+                        _loop(sc, d / f'{sc}_noobs', [*sets, 'controller.observer.kind=off'],
+                              ident)))
         out.append(_row(f'{sc}, identified, no valve lead',
                         _loop(sc, d / f'{sc}_nolead', sets, no_lead)))
         out.append(_row(f'{sc}, identified, no hysteresis compensation', _loop(

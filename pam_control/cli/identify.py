@@ -41,6 +41,8 @@ import yaml
 from pam_control.bag_io import BagError, read_bag, role
 from pam_control.core.base import stamp_ns
 from pam_control.cli import add_out, interruptible
+from pam_control.core.bringup.noise import (NoiseLevels, encoder_step, noise_levels,
+                                            observer_model, observer_parameters)
 from pam_control.core.bringup.identify import (Fit, FitOptions, GainRule, IdentificationError,
                                                controller_parameters, fit)
 
@@ -258,6 +260,12 @@ def _parser() -> argparse.ArgumentParser:
                     help="with --valve: write the controller's lead that makes the fitted lag "
                          'tau this many times faster (controller.compensation.valve_tau, '
                          'docs/rig.md); 1 = no lead, c bounded by 1 / (tau + delay) alone')
+    ap.add_argument('--observer', choices=('auto', 'kalman', 'alpha_beta', 'off'),
+                    default='auto',
+                    help="write the controller's velocity observer (controller.observer, "
+                         'docs/rig.md) on the fitted model, its noise levels from the data; '
+                         'auto: kalman where the position comes from an encoder (on a grid of '
+                         'counts), else off')
     return ap
 
 
@@ -357,12 +365,41 @@ def _warn(a: argparse.Namespace, p: Fit, params: dict[str, Any], rate: float,
               '; a loop with these gains may stick or cycle at reversals', file=sys.stderr)
 
 
-def _report(a: argparse.Namespace, p: Fit, params: dict[str, Any], custom: Any) -> None:
+def _observer(a: argparse.Namespace, p: Fit, data: dict[str, np.ndarray],
+              params: dict[str, Any]) -> NoiseLevels | None:
+    """--observer: its parameters into ``params``, chosen on the excitation's own position and
+    applied input (core.bringup.noise); what was chosen, said. None: off."""
+    if a.observer == 'off':
+        return None
+    grid = encoder_step(data['x1'])
+    if a.observer == 'auto' and grid is None:
+        print('pam-identify: the position lies on no grid of counts (no encoder): the '
+              'observer is left off (--observer kalman writes it)')
+        return None
+    kind = 'kalman' if a.observer == 'auto' else a.observer
+    model, delay = observer_model(p)
+    x1 = data['x1']
+    # the loop's observer takes the u held over the period that ends at each sample
+    u_prev = np.concatenate([[data['u'][0]], data['u'][:-1]])
+    ok = np.isfinite(x1) & np.isfinite(u_prev)
+    x1, u_prev = x1[ok], u_prev[ok]          # (a bag's missing samples: left out)
+    levels = noise_levels(x1, u_prev, p.period, model, delay, a.cutoff)
+    params.update(observer_parameters(p, levels, kind))
+    print(f'pam-identify: observer {kind}: position noise {1e3 * levels.position_noise:.3g} '
+          'mrad' + (f' (an encoder of {2 * np.pi / grid:.0f} counts/rev)' if grid else '')
+          + f', acceleration noise {levels.accel_noise:g} rad/s^2 (the likeliest; its '
+          f'innovations {levels.consistency:.2f} times the variance it expects)')
+    return levels
+
+
+def _report(a: argparse.Namespace, p: Fit, params: dict[str, Any], custom: Any,
+            levels: NoiseLevels | None) -> None:
     """--report: fit.json (with the errors against the true coefficients a simulated bag
     stores) and validation.png."""
     a.report.mkdir(parents=True, exist_ok=True)
     out = {'bag': str(a.bag), 'fit': p.summary(), 'parameters': params,
-           'true_local': true_coefficients(custom)}
+           'true_local': true_coefficients(custom),
+           'observer': None if levels is None else levels.summary()}
     truth = out['true_local']
     if truth:
         out['errors_percent'] = {k: 100.0 * (getattr(p, k) / truth[k] - 1.0)
@@ -404,13 +441,14 @@ def main(argv: list[str] | None = None) -> int:
     rule = GainRule(bandwidth_ratio=a.bandwidth_ratio, tau_adapt=a.tau_adapt,
                     valve_lead=a.valve_lead)
     params = controller_parameters(p, rate, rule)
+    levels = _observer(a, p, data, params)
     header = _header(a, p, _u_M(a, p, params))
     write_params(a.out, params, header)
     print('\n'.join(header[2:]))
     _warn(a, p, params, rate, rule)
     print(f'pam-identify: wrote {a.out}')
     if a.report is not None:
-        _report(a, p, params, custom)
+        _report(a, p, params, custom, levels)
     return 0
 
 

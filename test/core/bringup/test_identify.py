@@ -18,6 +18,7 @@ from pam_control.core.bringup.excitation import Excitation
 from pam_control.core.bringup.identify import (FitOptions, GainRule, IdentificationError,
                                                controller_parameters, fit, valve_input)
 from pam_control.cli.identify import write_params
+from pam_control.core.bringup.noise import noise_levels, observer_model, observer_parameters
 from pam_control.core.config.scenario import load_dict, load_scenario, params_file_overrides
 from pam_control.core.sim.simulator import simulate
 
@@ -147,6 +148,17 @@ def test_the_whole_rig_is_brought_up_from_data(tmp_path):
     assert len(params['controller.compensation.hysteresis_weights']) == 6
     write_params(tmp_path / 'identified.yaml', params, ['test'])
     overrides = params_file_overrides(tmp_path / 'identified.yaml')
+    # the observer pam-identify writes from the same data (the position is an encoder's):
+    # the model of the fit, the position's noise from the counts' step, the likeliest
+    # acceleration noise (measured: 56.2 rad/s^2, the innovations 0.85 of their variance)
+    model, delay = observer_model(p)
+    assert delay == 8 and model[4] == p.tau
+    lv = noise_levels(x1, np.concatenate([[u[0]], u[:-1]]), T, model, delay, 20.0)
+    assert lv.q == pytest.approx(2.0 * math.pi / 4096, rel=1e-9)
+    assert 10.0 <= lv.accel_noise <= 300.0 and 0.5 < lv.consistency < 2.0, lv.table
+    write_params(tmp_path / 'observed.yaml', {**params,
+                                              **observer_parameters(p, lv, 'kalman')}, ['test'])
+    observed = params_file_overrides(tmp_path / 'observed.yaml')
     for scenario, rms_max in (('rig_sin', 0.01), ('rig_step', 0.005)):
         data = load_dict(scenario)
         data.pop('controller')                 # nothing of the plant's own coefficients
@@ -156,6 +168,12 @@ def test_the_whole_rig_is_brought_up_from_data(tmp_path):
         assert m['rms_error'] <= rms_max, (scenario, m['rms_error'])
         assert m['saturation_fraction'] < 0.05 and not m['limit_cycle'], (scenario, m)
         assert not m['longest_pinned_s'], m
+        # with the observer: the same targets, and the command smoother (rig_sin measured
+        # TV(u) 2991 -> 492 V at RMS 0.0051 -> 0.0049 rad)
+        o = simulate(load_scenario(data, observed)).metrics
+        assert o['rms_error'] <= rms_max and not o['limit_cycle'], (scenario, o)
+        assert o['saturation_fraction'] < 0.05 and not o['longest_pinned_s'], o
+        assert o['total_variation_u'] < 0.35 * m['total_variation_u'], (scenario, o, m)
 
 
 @pytest.mark.slow
