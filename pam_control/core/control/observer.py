@@ -22,12 +22,13 @@ alpha-beta filter (:func:`alpha_beta`), the simpler one the issue compares with.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from pam_control.core.errors import ConfigError
+from pam_control.core.kernel import bind
 from pam_control.core.params import param
 
 
@@ -51,9 +52,45 @@ def kalata(lam: float) -> tuple[float, float]:
     return alpha, beta
 
 
+def observe(op: tuple[float, ...], xs: np.ndarray, ub: np.ndarray, y: float, u: float,
+            x2: float) -> float:
+    """One step of the fixed-gain observer in kernel form (the loop's and the compiled
+    sweeps' one source): x^- = Phi x + Gamma_u u + Gamma_c, x = x^- + K (y - x^-[0]); returns
+    the estimate of x2 (x1's is ``xs[1]``).
+
+    ``op``: (n, delay, Phi by rows (3 x 3, zero-padded for n = 2), Gamma_u, Gamma_c, K);
+    ``xs``: (started, x1, x2, w, the delay ring's index); ``ub``: the ring of the last
+    delay + 1 inputs. Not started (xs[0] = 0): the state is set from this sample (x1 = y, x2
+    as given, w = u) and x2 returned."""
+    n, d, p00, p01, p02, p10, p11, p12, p20, p21, p22, g0, g1, g2, c0, c1, c2, k0, k1, k2 = op
+    if xs[0] == 0.0:
+        xs[0], xs[1], xs[2], xs[3], xs[4] = 1.0, y, x2, u, 0.0
+        for j in range(int(d) + 1):
+            ub[j] = u
+        return x2
+    if d > 0.0:
+        j = int(xs[4])
+        ub[j] = u
+        j = j + 1 if j < d else 0
+        xs[4] = j
+        u = ub[j]
+    a, b, w = xs[1], xs[2], xs[3]
+    if n == 3.0:                # (x1, x2, w): the valve's lag
+        e1 = p00 * a + p01 * b + p02 * w + g0 * u + c0
+        e2 = p10 * a + p11 * b + p12 * w + g1 * u + c1
+        e3 = p20 * a + p21 * b + p22 * w + g2 * u + c2
+    else:
+        e1 = p00 * a + p01 * b + g0 * u + c0
+        e2 = p10 * a + p11 * b + g1 * u + c1
+        e3 = w
+    nu = y - e1
+    xs[1], xs[2], xs[3] = e1 + k0 * nu, e2 + k1 * nu, e3 + k2 * nu
+    return xs[2]
+
+
 @dataclass
 class FixedGainObserver:
-    """x^- = Phi x + Gamma_u u + Gamma_c, x = x^- + K (y - x^-[0]): the observer a step.
+    """The fixed-gain observer (:func:`observe`) with its state.
 
     ``phi`` (n x n), ``gamma_u``, ``gamma_c`` and ``gain`` (n each) as nested tuples of floats;
     n = 2 (x1, x2) or 3 (x1, x2, w). ``covariance``: the steady state's error covariance after
@@ -69,13 +106,29 @@ class FixedGainObserver:
     delay: int = 0
 
     def __post_init__(self) -> None:
-        self.x: list[float] | None = None
-        self._u: deque[float] = deque(maxlen=self.delay + 1)
+        n = len(self.gain)
+        rows = [tuple(r) + (0.0,) * (3 - n) for r in self.phi] + [(0.0,) * 3] * (3 - n)
+        pad = (0.0,) * (3 - n)
+        #: :func:`observe`'s parameters
+        self.op = (float(n), float(self.delay), *(v for r in rows for v in r),
+                   *self.gamma_u, *pad, *self.gamma_c, *pad, *self.gain, *pad)
+        self.xs = np.zeros(5)
+        self.ub = np.zeros(self.delay + 1)
+        self._step: Any = None        # the pure path's copy of observe, bound at first use
+
+    @property
+    def x(self) -> list[float] | None:
+        """The state (x1, x2[, w]), None before the first sample."""
+        return None if self.xs[0] == 0.0 else self.xs[1:1 + len(self.gain)].tolist()
+
+    @x.setter
+    def x(self, value: list[float]) -> None:
+        self.xs[0] = 1.0
+        self.xs[1:1 + len(value)] = value
 
     def reset(self) -> None:
         """Start afresh: the next sample sets the state (x1 = y, x2 as given, w = u)."""
-        self.x = None
-        self._u.clear()
+        self.xs[0] = 0.0
 
     def step(self, y: float, u: float, x2: float = 0.0) -> tuple[float, float]:
         """The estimate (x1, x2) at the sample of position y, u the input held over the period
@@ -83,32 +136,10 @@ class FixedGainObserver:
         y or u: a clear error, the state kept."""
         if not (math.isfinite(y) and math.isfinite(u) and math.isfinite(x2)):
             raise ValueError(f'observer: non-finite input (y={y}, u={u}, x2={x2})')
-        x = self.x
-        ub = self._u
-        if x is None:
-            ub.extend([u] * (self.delay + 1))
-            self.x = [y, x2, u][:len(self.gain)]
-            return y, x2
-        if self.delay:
-            ub.append(u)
-            u = ub[0]
-        (p00, p01, *p0), (p10, p11, *p1), *p2 = self.phi
-        gu, gc, k = self.gamma_u, self.gamma_c, self.gain
-        if p2:                  # (x1, x2, w): the valve's lag
-            a, b, w = x
-            (p20, p21, p22), = p2
-            e1 = p00 * a + p01 * b + p0[0] * w + gu[0] * u + gc[0]
-            e2 = p10 * a + p11 * b + p1[0] * w + gu[1] * u + gc[1]
-            e3 = p20 * a + p21 * b + p22 * w + gu[2] * u + gc[2]
-            nu = y - e1
-            self.x = [e1 + k[0] * nu, e2 + k[1] * nu, e3 + k[2] * nu]
-        else:
-            a, b = x
-            e1 = p00 * a + p01 * b + gu[0] * u + gc[0]
-            e2 = p10 * a + p11 * b + gu[1] * u + gc[1]
-            nu = y - e1
-            self.x = [e1 + k[0] * nu, e2 + k[1] * nu]
-        return self.x[0], self.x[1]
+        if self._step is None:
+            self._step = bind(observe, self.op)
+        x2 = self._step(self.xs, self.ub, y, u, x2)
+        return float(self.xs[1]), float(x2)
 
 
 def _discretize(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
@@ -215,13 +246,16 @@ class VelocityObserver:
         if o.period > 0.0:
             self._build(o.period)
 
-    def _build(self, T: float) -> None:
+    def filter_at(self, T: float) -> FixedGainObserver:
+        """The filter of this configuration discretized at the period T."""
         o = self.o
         if o.kind == 'kalman':
-            self.f = kalman_48(o.d1, o.d2, self.b0, o.c, o.valve_tau, T, o.accel_noise,
-                               o.position_noise, int(round(o.valve_delay / T)))
-        else:
-            self.f = alpha_beta(*kalata(o.accel_noise * T * T / o.position_noise), T)
+            return kalman_48(o.d1, o.d2, self.b0, o.c, o.valve_tau, T, o.accel_noise,
+                             o.position_noise, int(round(o.valve_delay / T)))
+        return alpha_beta(*kalata(o.accel_noise * T * T / o.position_noise), T)
+
+    def _build(self, T: float) -> None:
+        self.f = self.filter_at(T)
         self.T = T
 
     def reset(self) -> None:

@@ -24,7 +24,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable
 
-from pam_control.core.control import baselines, controller, limits, recoverable
+from pam_control.core.control import baselines, controller, limits, observer, recoverable
 from pam_control.core.plant import integrators, model, reference, rig
 from pam_control.core.sim import sweep
 
@@ -40,9 +40,11 @@ KERNELS: tuple[Callable[..., Any], ...] = (
     rig.encoder_reading, rig.encoder_count, limits.clamp, reference.reference_at,
     reference.ref_sin, reference.ref_exp, reference.ref_step, reference.ref_chirp,
     reference.ref_sum, reference.ref_constant, limits.first_excursion, baselines.pid_step,
-    sweep.law_sample, sweep.pid_sample, sweep.measured, sweep.rig_period, sweep.run,
+    sweep.law_sample, sweep.pid_sample, sweep.measured, sweep.rig_period, observer.observe,
+    sweep.run,
     *(fn for _, fn, _ in model._TERMS))
-_MODULES = (baselines, controller, limits, recoverable, integrators, model, reference, rig, sweep)
+_MODULES = (baselines, controller, limits, observer, recoverable, integrators, model, reference,
+            rig, sweep)
 
 _state: dict[str, Any] = {}
 

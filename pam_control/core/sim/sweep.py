@@ -9,9 +9,9 @@ rates, :func:`~pam_control.core.control.controller.box`), the region and margin,
 saturation, the plant's derivative and RK4, the end stops, and the rig's effects
 (:mod:`pam_control.core.plant.rig`: the valve line's deadband, delay and lag, dry friction, the
 muscles' hysteresis, the encoder). What it leaves out falls back to the full simulator
-(:func:`unsupported` says why): a noise disturbance, the remedy, an observed u_M, the
-observer, u from the command, a change of model or of the rig, a controller object.
-test_sweep.py shows it equal to the full simulator, to the bit, on
+(:func:`unsupported` says why): a noise disturbance, the remedy, an observed u_M, an
+observer at another period, u from the command, a change of model or of the rig, a controller
+object. test_sweep.py shows it equal to the full simulator, to the bit, on
 every shipped scenario and on each rig effect.
 """
 
@@ -27,6 +27,7 @@ from pam_control.core.control.controller import (box, law_derivatives, law_evalu
                                                  lead_inverse, lead_output, region_of,
                                                  stop_operators)
 from pam_control.core.control.limits import clamp
+from pam_control.core.control.observer import observe
 from pam_control.core.plant.reference import reference_at
 from pam_control.core.plant.integrators import rk4_plant
 from pam_control.core.plant.model import (end_stops, hysteresis_update, linear_deriv,
@@ -54,6 +55,7 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         hp2: tuple[float, float, float], z: np.ndarray, ep: tuple[float, float],
         es: np.ndarray, meas: np.ndarray, ld: tuple[float, float, float], v_limit: float,
         hr: np.ndarray, hh: np.ndarray, pid: bool, pc: tuple[float, ...],
+        observing: bool, op: tuple[float, ...], xs: np.ndarray, ub: np.ndarray,
         out: np.ndarray) -> tuple[int, int]:
     """The closed loop of n + 1 samples, in kernel form, written into ``out`` (a row a series,
     :data:`~pam_control.core.sim.simulator.COLUMNS`, a column a sample).
@@ -74,7 +76,9 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
     controller's compensation (Compensation): the valve lead's ``ld`` (N = 1: off) within
     ``v_limit``, the hysteresis's stop operators' thresholds ``hr`` and weights ``hh``. With
     ``pid`` the PID baseline runs instead of the law (:func:`~pam_control.core.control.
-    baselines.pid_step`'s ``pc``).
+    baselines.pid_step`'s ``pc``). With ``observing``, the observer
+    (:func:`~pam_control.core.control.observer.observe`: ``op``, its state ``xs`` and ring
+    ``ub``) gives the controller its x2 from the second sample on, as ControllerLoop's does.
 
     Returns:
         (samples written, code): :data:`OK`, or the step that failed: its column holds what
@@ -108,13 +112,16 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         y, yd, ydd = clamp(lo, hi, vl, yr0, yr1, yr2)
         dt = 0.0 if i == 0 else (ns - last_ns) * 1e-9
         last_ns = ns
+        x2c = observe(op, xs, ub, y1, u, y2) if observing and i > 0 else y2
         if pid:                                # a baseline: the PID
-            code, v_cmd = pid_sample(pc, pst, out, i, y1, y2, y, yd, ydd, u, dt, B, S)
+            code, v_cmd = pid_sample(pc, pst, out, i, y1, x2c, y, yd, ydd, u, dt, B, S)
         else:
             code, v_cmd = law_sample(k, cs, lst, hs, ld, hr, hh, s, guarded, b0, u_M_known,
-                                     pbound, v_limit, out, i, y1, y2, y, yd, ydd, u, dt, B, S)
+                                     pbound, v_limit, out, i, y1, x2c, y, yd, ydd, u, dt, B,
+                                     S)
         if code != OK:
             return i, code
+        out[8, i] = y2                         # the x2 measured (the law had x2c)
         u = sat(v_cmd, u_M)                    # the valve's u, held over the period
         out[0, i], out[1, i], out[2, i] = t, x1, x2
         out[3, i], out[4, i], out[5, i], out[6, i] = yr0, yr1, yr2, u
@@ -281,8 +288,8 @@ def unsupported(sc: Any, controller: Any = None) -> str | None:
         return 'a noise disturbance (its generator is Python)'
     if c.saturation.remedy != 'none' or c.saturation.u_M_observed:
         return 'the remedy or an observed u_M (controller.saturation)'
-    if c.observer.kind != 'off':
-        return 'the observer (controller.observer) runs in the full simulator'
+    if c.observer.kind != 'off' and c.observer.period not in (0.0, 1.0 / sim.control_rate):
+        return 'an observer discretized at another period than the control period'
     if sim.applied_input != 'valve_applied':
         return 'sim.applied_input command'
     after = changed_plant(sc)
@@ -345,6 +352,11 @@ def arguments(sc: Any, controller: Any = None) -> tuple[Any, tuple[Any, ...]]:
     z = np.zeros(2 * HYSTERESIS_ELEMENTS if max(hp[0], hp2[0]) > 0.0 else 0)
     enc = Encoder(sc.plant.sensor)
     meas = np.zeros((n + 1 if delay else 0, 2))
+    # the observer, as ControllerLoop builds it at the first step's dt (the stamps' spacing)
+    ob = loop.observer
+    fo = None if ob is None else ob.filter_at(ob.o.period or int(round(Tc * 1e9)) * 1e-9)
+    op = fo.op if fo is not None else (0.0,) * 20
+    xs, ub = np.zeros(5), np.zeros(fo.delay + 1 if fo is not None else 1)
     return loop, (p, w, m_stop, u_M, p2, w2, m2, u_M2, k_change,
                   float(sc.plant.x0[0]), float(sc.plant.x0[1]), n, Tc, m, Tc / m,
                   kind, q, np.array(comps, dtype=float).reshape(-1, 3),
@@ -356,7 +368,8 @@ def arguments(sc: Any, controller: Any = None) -> tuple[Any, tuple[Any, ...]]:
                   hp, hp2, z, (enc.q, enc.wc), np.array(enc.e), meas,
                   ctrl._lead or (0.0, 0.0, 1.0), g.v_limit, np.array(ctrl._sr, dtype=float),
                   np.array(ctrl._sh, dtype=float), controller is not None,
-                  controller.params if controller is not None else (0.0,) * 7, out)
+                  controller.params if controller is not None else (0.0,) * 7,
+                  fo is not None, op, xs, ub, out)
 
 
 def reason(code: int, row: np.ndarray, i: int, Tc: float, B: float, S: float,

@@ -179,12 +179,18 @@ def test_the_observer_smooths_the_command_on_a_rig_at_the_same_error(kind, sets)
     assert on['bounded'] and not on['limit_cycle'] and on['saturation_fraction'] == 0.0
 
 
-def test_the_observer_needs_the_sampled_mode_and_falls_back_from_the_compiled_loop():
+def test_the_observer_needs_the_sampled_mode_and_the_control_period_for_the_compiled_loop():
+    # the sweeps' loop runs the same kernel (core.control.observer.observe: test_sweep.py
+    # compares it to the bit); a filter discretized at another period is left to the full
+    # simulator
     from pam_control.core.config.scenario import load_scenario
     from pam_control.core.sim import sweep
     from pam_control.core.sim.simulator import simulate
     sc = load_scenario('case1_sin', ['controller.observer.kind=alpha_beta'])
-    assert 'observer' in sweep.unsupported(sc)
+    assert sweep.unsupported(sc) is None
+    sc = load_scenario('case1_sin', ['controller.observer.kind=alpha_beta',
+                                     'controller.observer.period=0.002'])
+    assert 'another period' in sweep.unsupported(sc)
     with pytest.raises(ConfigError, match='sampled mode'):
         simulate(load_scenario('case1_sin', ['controller.observer.kind=alpha_beta',
                                              'sim.mode=continuous']))

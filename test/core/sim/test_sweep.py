@@ -65,6 +65,17 @@ RIG = {
                            'controller.compensation.hysteresis_weights=[0.5, -0.2, 0.3]',
                            'controller.compensation.valve_tau=0.03',
                            'controller.compensation.valve_lead=3.0', 'controller.v_limit=3.0']),
+    # the controller's observer (controller.observer): the Kalman filter with the valve's lag
+    # and delay, on the rig with noise; alpha-beta on the linear plant
+    'observer-kalman': ('rig_sin', ['controller.observer.kind=kalman',
+                                    'controller.observer.d1=-265.0',
+                                    'controller.observer.d2=-6.4', 'controller.observer.c=0.1',
+                                    'controller.observer.valve_tau=0.039',
+                                    'controller.observer.valve_delay=0.008',
+                                    'controller.observer.accel_noise=60.0',
+                                    'sim.noise_x1=0.0005', 'sim.noise_seed=5']),
+    'observer-alpha-beta': ('case1_sin', ['controller.observer.kind=alpha_beta',
+                                          'plant.sensor.counts_per_rev=2048']),
 }
 
 
@@ -83,13 +94,15 @@ PIDS = {
     'rig-feedforward': ('rig_sin', dict(kp=30.0, ki=10.0, kd=1.5, kff=0.1,
                                         tracking_time=0.2)),
     'overflows': ('case1_sin', dict(kp=1e308, kd=1e308)),
+    'rig-observer': ('rig_sin', dict(kp=30.0, ki=10.0, kd=1.5)),
 }
 
 
 def _pid(effect):
     from pam_control.core.control.baselines import PIDConfig, PIDController
     name, gains = PIDS[effect]
-    return load_scenario(name, ['sim.duration=6.0']), PIDController(PIDConfig(**gains))
+    obs = ['controller.observer.kind=alpha_beta'] if 'observer' in effect else []
+    return load_scenario(name, ['sim.duration=6.0', *obs]), PIDController(PIDConfig(**gains))
 
 
 @pytest.mark.parametrize('effect', PIDS)
@@ -145,6 +158,8 @@ def test_the_loop_in_python_follows_the_full_simulator_where_it_stops_and_clamps
 
 def test_what_the_loop_leaves_to_the_full_simulator_is_said():
     cases = {'rig_sin --sim.change_at=2.0 --sim.change=plant.valve.tau=0.05': "rig's valve",
+             'rig_sin --controller.observer.kind=kalman --controller.observer.period=0.002':
+             'another period',
              'case1_sin --controller.saturation.remedy=filter': 'remedy',
              'case1_sin --sim.applied_input=command': 'applied_input',
              'case1_sin --plant.disturbance=[{kind: noise, amplitude: 0.1}]': 'noise',
