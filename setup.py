@@ -53,6 +53,7 @@ setup(
             'valve_driver = pam_control.nodes.valve_driver:main',
             'pam-fake-device = pam_control.cli.fake_device:main',
             'pam-check-driver = pam_control.cli.check_driver:main',
+            'pam-tune = pam_control.cli.tune:main',
         ],
     },
 )

@@ -165,13 +165,22 @@ def run_all(tasks: Iterable[Task], executor: Executor | None = None,
             return run_all(tasks, ex, progress=progress, desc=desc)
     size = batch_size(len(tasks), _workers_of(executor))
     batches = [tasks[i:i + size] for i in range(0, len(tasks), size)]
-    futures = {executor.submit(run_batch, b): len(b) for b in batches}
-    if show_progress(progress) and futures:
-        from tqdm import tqdm
-        with tqdm(total=len(tasks), desc=desc, unit='run', leave=False) as bar:
-            for f in as_completed(futures):
-                bar.update(futures[f])
-    return [m for f in futures for m in f.result()]
+    futures: dict[Any, int] = {}
+    try:
+        for b in batches:
+            futures[executor.submit(run_batch, b)] = len(b)
+        if show_progress(progress) and futures:
+            from tqdm import tqdm
+            with tqdm(total=len(tasks), desc=desc, unit='run', leave=False) as bar:
+                for f in as_completed(futures):
+                    bar.update(futures[f])
+        return [m for f in futures for m in f.result()]
+    except KeyboardInterrupt:
+        # Ctrl-C: what has not started is dropped, so that the executor's shutdown does not
+        # run it first (a caller that keeps what it has, pam-tune, stops at once)
+        for f in futures:
+            f.cancel()
+        raise
 
 
 def run_batch(tasks: Sequence[Task]) -> list[dict[str, Any]]:

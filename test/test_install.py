@@ -41,7 +41,7 @@ NODES = ('plant_sim', 'adaptive_controller', 'reference', 'recorder')
 EXECUTABLES = {'adaptive_controller', 'excitation', 'loop', 'pam-identify', 'pam-montecarlo',
                'pam-report', 'pam-reproduce',
                'pam-run', 'pam-sim', 'plant_sim', 'recorder', 'reference', 'replay',
-               'valve_driver', 'pam-fake-device', 'pam-check-driver'}
+               'valve_driver', 'pam-fake-device', 'pam-check-driver', 'pam-tune'}
 
 
 def sh(cmd: list[str], *, env: dict[str, str], cwd: Path, timeout: float = 600.0
@@ -333,6 +333,8 @@ def test_colcon_workspace(venv, tmp_path, symlink):
         'pam-report': [str(bindir / 'pam-report'), str(out / 'loop' / 'bag'), '--out', 'rep'],
         'pam-identify': [str(bindir / 'pam-identify'), str(runs / 'excite'), '--out',
                          'identified.yaml'],
+        'pam-tune': [str(bindir / 'pam-tune'), 'dmsp10_sin', '--budget', '100000', '--out',
+                     'tuned.yaml'],
     })
     procs = {n: start(c, senv, runs, runs / f'{n}.log') for n, c in cmds.items()}
     # pam-run and loop start their own three nodes: each on a domain of its own

@@ -14,6 +14,11 @@ class ConfigError(ValueError):
         self.reason = reason
         super().__init__(f'{key}: {reason}' if key else reason)
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        # picklable as itself: a process pool's worker raises it to the caller (pickle's
+        # default passes the message alone, and __init__ needs both)
+        return (type(self), (self.key, self.reason))
+
 
 class NumericalError(ArithmeticError):
     """A non-finite value reached a place where it cannot be used (input or state)."""

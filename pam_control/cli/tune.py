@@ -1,0 +1,162 @@
+"""pam-tune: the controller's gains tuned for a scenario, or for a rig from its identified
+params file, over draws of its uncertainty (pam_control.tune says how), into a params file that
+every node and CLI loads.
+
+    pam-tune rig_sin --params-file identified.yaml --out tuned.yaml
+    pam-sim rig_sin --params-file tuned.yaml --out results/tuned      (or pam-run, ros2 launch)
+    pam-tune rig_sin --params-file identified.yaml --controller pid --out pid.yaml
+
+The cost of a candidate: the worst (or 90th-percentile) over its draws of the RMS error over
+t >= metrics.t_start plus --tv-weight times TV(u) per second; a draw that saturates 5 % of the
+time or more, holds a limit cycle, latches or leaves its bounds makes it infeasible. Ctrl-C
+stops the search and writes the best candidate so far (exit 130).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pam_control import compare
+from pam_control import tune as T
+from pam_control.cli import add_params_file, add_set, interruptible
+from pam_control.core.config.scenario import params_file_overrides
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='pam-tune', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('scenario', help='scenario name or YAML file: the plant tuned for')
+    add_params_file(ap, "the controller's starting parameters (what pam-identify writes); "
+                        'the tuned file holds them with the tuned gains')
+    add_set(ap)
+    ap.add_argument('--out', type=Path, required=True, help='the params file to write')
+    ap.add_argument('--controller', choices=('law', 'pid'), default='law',
+                    help="law: the paper's (default); pid: the PID baseline, the same cost, "
+                         'draws and budget')
+    ap.add_argument('--budget', type=int, default=400,
+                    help='candidates evaluated, at most (default 400)')
+    ap.add_argument('--draws', type=int, default=8,
+                    help='plants each candidate runs on: the nominal and draws (default 8)')
+    ap.add_argument('--band', type=float, default=0.2,
+                    help="the model's parameters each times U(1 - band, 1 + band) (0.2)")
+    ap.add_argument('--rig-band', type=float, default=0.5,
+                    help="the rig's effects' sizes each times U(1 - b, 1 + b) (0.5)")
+    ap.add_argument('--statistic', choices=T.STATISTICS, default='worst',
+                    help='over the draws: worst (default) or p90')
+    ap.add_argument('--tv-weight', type=float, default=4e-5,
+                    help="rad per (V/s) of TV(u): the weight of the command's roughness "
+                         '(default 4e-5: 25 V/s costs 1 mrad)')
+    ap.add_argument('--seed', type=int, default=1, help="the search's and the draws' seed")
+    ap.add_argument('--scheduler', metavar='ADDRESS',
+                    help='a running dask.distributed scheduler, e.g. tcp://host:8786')
+    ap.add_argument('--workers', type=int, metavar='N',
+                    help='without --scheduler: a Dask LocalCluster of N worker processes '
+                         '(default: a process pool on every core)')
+    bar = ap.add_mutually_exclusive_group()
+    bar.add_argument('--progress', dest='progress', action='store_true', default=None,
+                     help='a progress bar even off a terminal')
+    bar.add_argument('--no-progress', dest='progress', action='store_false')
+    return ap
+
+
+def _header(a: argparse.Namespace, pr: T.Problem, r: T.Result, budget: int,
+            nominal: dict[str, Any]) -> list[str]:
+    knobs = ', '.join(f'{k.name} in [{k.low:.4g}, {k.high:.4g}]' for k in pr.knobs)
+    files = ' + '.join(str(f) for f in a.params_files) or 'its own parameters'
+    return [
+        f'{"the PID" if pr.controller == "pid" else "adaptive_controller"} tuned by pam-tune '
+        f'for {a.scenario} from {files}',
+        f'on {time.strftime("%Y-%m-%d %H:%M:%S")}; how: pam_control/tune.py, docs/tuning.md.',
+        f'cost: the {pr.statistic} over {len(pr.plant_draws)} draws of RMS(e, t >= t_start) + '
+        f'{pr.tv_weight:g} TV(u)/s; infeasible: saturated >= 5 %, a limit cycle, a latch, '
+        'unbounded',
+        f'best cost {r.cost:.6g}'
+        + (f'; on the nominal plant RMS {nominal["rms_error"]:.5g} rad, TV(u) '
+           f'{nominal["total_variation_u"]:.5g} V, saturated '
+           f'{100 * nominal["saturation_fraction"]:.1f} %' if nominal else ''),
+        f'budget {budget} candidates, {r.evaluations} evaluated in {r.generations} '
+        f'generations' + (' (INTERRUPTED: the best so far)' if r.interrupted else '')
+        + f'; seed {a.seed}',
+        f"draws: the model x U(1 -+ {a.band:g}), the rig's effects x U(1 -+ {a.rig_band:g}), "
+        f'seed {a.seed}; knobs: {knobs}',
+    ]
+
+
+def write(path: Path, pr: T.Problem, values: dict[str, float], base: list[str],
+          header: list[str]) -> None:
+    """The tuned file: the law's, the starting parameters with the tuned ones (a ROS params
+    file); the PID's, its PIDConfig under ``pid``."""
+    if pr.controller == 'pid':
+        from pam_control.compare import pid_from_normalised
+        pid = pid_from_normalised(values['Kp'], values['inv_Ti'], values['Td'], pr.b0)
+        body = yaml.safe_dump({'pid': asdict(pid)}, sort_keys=False)
+    else:
+        params: dict[str, Any] = {}
+        for o in base:
+            k, _, v = o.partition('=')
+            params[k] = yaml.safe_load(v)
+        params.update({k: float(f'{v:.6g}') for k, v in values.items()})
+        body = yaml.safe_dump({'/**/adaptive_controller': {'ros__parameters': params}},
+                              sort_keys=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(''.join(f'# {h}\n' for h in header) + body)
+
+
+@interruptible('pam-tune')
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of pam-tune."""
+    ap = _parser()
+    a = ap.parse_args(argv)
+    for name in ('budget', 'draws'):
+        if getattr(a, name) < 1:
+            ap.error(f'--{name} must be at least 1')
+    if a.workers is not None and a.workers < 1:
+        ap.error('--workers must be at least 1')
+    if not (a.tv_weight >= 0.0 and math.isfinite(a.tv_weight)):
+        ap.error('--tv-weight must be finite and >= 0')
+    base = [o for f in a.params_files for o in params_file_overrides(f)
+            if o.startswith('controller.')]
+    pr, x0 = T.problem(a.scenario, base + a.overrides, a.controller, a.draws, a.seed, a.band,
+                       a.rig_band, a.tv_weight, a.statistic)
+    bar = None
+    if compare.show_progress(a.progress):
+        from tqdm import tqdm
+        bar = tqdm(total=a.budget // (5 * len(pr.knobs)), desc='pam-tune', unit='gen')
+
+    def progress(g: int, n: int, best: float) -> None:
+        if bar is not None:
+            bar.total = n
+            bar.set_postfix_str(f'best {best:.5g}')
+            bar.update(1)
+    t0 = time.monotonic()
+    with compare.executor(a.scheduler, a.workers) as ex:
+        r = T.tune(pr, x0, a.budget, a.seed, ex, progress=progress)
+    if bar is not None:
+        bar.close()
+    if not r.evaluations:
+        print('pam-tune: interrupted before a candidate was scored: nothing written',
+              file=sys.stderr)
+        return 130
+    nominal = r.best_runs[0] if r.best_runs else {}
+    write(a.out, pr, r.values, base + a.overrides, _header(a, pr, r, a.budget, nominal))
+    for h in _header(a, pr, r, a.budget, nominal)[2:]:
+        print(h)
+    print('tuned: ' + ', '.join(f'{k} = {v:.4g}' for k, v in r.values.items()))
+    print(f'pam-tune: wrote {a.out} ({time.monotonic() - t0:.0f} s)')
+    if r.interrupted:
+        print('pam-tune: interrupted: the file holds the best candidate so far',
+              file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
