@@ -68,7 +68,7 @@ _OVERRIDES: dict[str, tuple[str, ...]] = {
 }
 METRIC_KEYS: tuple[str, ...] = ('rms_error', 'max_abs_error', 'settling_time',
                                 'total_variation_u', 'saturation_fraction', 'bounded',
-                                't_unbounded', 'reason')
+                                't_unbounded', 'reason', 'limit_cycle', 'longest_pinned_s')
 
 KP_GRID: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0)
 INV_TI_GRID: tuple[float, ...] = (0.0, 0.2, 1.0, 5.0)

@@ -166,7 +166,7 @@ class Problem:
 
     def tasks(self, x: np.ndarray) -> list[Task]:
         """The runs of candidate x (the knobs' logarithms): one a draw."""
-        vals = [math.exp(v) for v in x]
+        vals = list(self.values(x).values())
         if self.controller == 'pid':
             pid = pid_from_normalised(*vals, self.b0)
             return [(self.scenario, self.overrides + d, asdict(pid)) for d in self.plant_draws]
@@ -174,7 +174,9 @@ class Problem:
         return [(self.scenario, self.overrides + d + own, None) for d in self.plant_draws]
 
     def values(self, x: np.ndarray) -> dict[str, float]:
-        return {k.name: math.exp(v) for k, v in zip(self.knobs, x)}
+        """The knobs' values of candidate x, to 6 significant digits: what the runs use is
+        what the params file says, to the bit."""
+        return {k.name: float(f'{math.exp(v):.6g}') for k, v in zip(self.knobs, x)}
 
 
 def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law',

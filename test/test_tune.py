@@ -107,6 +107,9 @@ def test_a_small_budget_finds_the_optimum_a_brute_force_grid_computes():
     assert r.cost <= costs[k] * 1.01, (r, costs[k])
     assert abs(math.log(r.values[C1.name]) - grid[k]) < math.log(1.25)
     assert r.cost == min(c for _, c in r.history)
+    # what a run reports carries every rule of the cost (a limit cycle was once dropped)
+    assert {'limit_cycle', 'longest_pinned_s', 'saturation_fraction', 'bounded',
+            'total_variation_u', 'rms_error'} <= set(r.best_runs[0])
 
 
 def test_the_search_is_deterministic_under_its_seed_on_any_executor():
@@ -172,8 +175,11 @@ def test_pam_tune_writes_a_params_file_the_loop_loads_with_its_header(tmp_path, 
     assert set(kv) >= {'controller.gains.c1', 'controller.gains.c2',
                        'controller.robust.boundary_layer'}
     assert 'controller.observer.accel_noise' not in kv       # the observer is off here
+    assert not any(o.startswith(('sim.', 'metrics.')) for o in ov)   # the node's only
+    assert 'tuned with --set sim.duration=4.0' in text
+    # the file alone, on the nominal plant, gives the header's figures: the runs had its values
     m = simulate(load_scenario('physical_sin', SMOOTH + ov)).metrics
-    assert m['bounded']
+    assert f'RMS {m["rms_error"]:.5g} rad, TV(u) {m["total_variation_u"]:.5g} V' in text
     # the PID, the same budget and cost: its gains under pid
     pid = tmp_path / 'pid.yaml'
     assert cli.main(['physical_sin', *sets, '--controller', 'pid', '--draws', '1',

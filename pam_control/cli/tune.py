@@ -54,6 +54,11 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--tv-weight', type=float, default=4e-5,
                     help="rad per (V/s) of TV(u): the weight of the command's roughness "
                          '(default 4e-5: 25 V/s costs 1 mrad)')
+    ap.add_argument('--knob', action='append', default=[], metavar='NAME=LOW:HIGH',
+                    help='search this parameter too (or instead of the default bounds), in '
+                         'log scale, e.g. controller.adaptation.tau_d1=0.2:20 (repeatable); '
+                         'default: c1, c2, the boundary layer (tanh, psi_sgn) and the '
+                         "observer's accel_noise (when on), 0.2-5x / 0.1-10x the start")
     ap.add_argument('--seed', type=int, default=1, help="the search's and the draws' seed")
     ap.add_argument('--scheduler', metavar='ADDRESS',
                     help='a running dask.distributed scheduler, e.g. tcp://host:8786')
@@ -71,6 +76,7 @@ def _header(a: argparse.Namespace, pr: T.Problem, r: T.Result, budget: int,
             nominal: dict[str, Any]) -> list[str]:
     knobs = ', '.join(f'{k.name} in [{k.low:.4g}, {k.high:.4g}]' for k in pr.knobs)
     files = ' + '.join(str(f) for f in a.params_files) or 'its own parameters'
+    other = [o for o in a.overrides if not o.startswith('controller.')]
     return [
         f'{"the PID" if pr.controller == "pid" else "adaptive_controller"} tuned by pam-tune '
         f'for {a.scenario} from {files}',
@@ -87,6 +93,7 @@ def _header(a: argparse.Namespace, pr: T.Problem, r: T.Result, budget: int,
         + f'; seed {a.seed}',
         f"draws: the model x U(1 -+ {a.band:g}), the rig's effects x U(1 -+ {a.rig_band:g}), "
         f'seed {a.seed}; knobs: {knobs}',
+        *([f'tuned with --set {" ".join(other)}'] if other else []),
     ]
 
 
@@ -102,8 +109,9 @@ def write(path: Path, pr: T.Problem, values: dict[str, float], base: list[str],
         params: dict[str, Any] = {}
         for o in base:
             k, _, v = o.partition('=')
-            params[k] = yaml.safe_load(v)
-        params.update({k: float(f'{v:.6g}') for k, v in values.items()})
+            if k.startswith('controller.'):     # the node's; the plant's and sim's: header
+                params[k] = yaml.safe_load(v)
+        params.update(values)           # as the runs had them (tune.Problem.values)
         body = yaml.safe_dump({'/**/adaptive_controller': {'ros__parameters': params}},
                               sort_keys=False)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -124,8 +132,21 @@ def main(argv: list[str] | None = None) -> int:
         ap.error('--tv-weight must be finite and >= 0')
     base = [o for f in a.params_files for o in params_file_overrides(f)
             if o.startswith('controller.')]
+    knobs = None
+    if a.knob:
+        extra = []
+        for spec in a.knob:
+            name, _, rng = spec.partition('=')
+            lo, _, hi = rng.partition(':')
+            try:
+                extra.append(T.Knob(name.strip(), float(lo), float(hi)))
+            except ValueError:
+                ap.error(f'--knob {spec!r}: expected NAME=LOW:HIGH')
+        default, _ = T.problem(a.scenario, base + a.overrides, a.controller, 1, a.seed)
+        names = {k.name for k in extra}
+        knobs = [k for k in default.knobs if k.name not in names] + extra
     pr, x0 = T.problem(a.scenario, base + a.overrides, a.controller, a.draws, a.seed, a.band,
-                       a.rig_band, a.tv_weight, a.statistic)
+                       a.rig_band, a.tv_weight, a.statistic, knobs)
     bar = None
     if compare.show_progress(a.progress):
         from tqdm import tqdm
