@@ -143,7 +143,7 @@ def _section(label: str, sets: list[str], base: Path, pid: object, pid_text: str
     for sc in ('rig_sin', 'rig_step'):
         out.append(_row(f'{sc}, identified file', _loop(sc, d / f'{sc}_id', sets, ident)))
         out.append(_row(f"{sc}, identified, no observer (the driver's x2)",
-                        _loop(sc, d / f'{sc}_noobs', [*sets, 'controller.observer.kind=off'],
+                        _loop(sc, d / f'{sc}_noobs', [*sets, 'controller.observer.kind=none'],
                               ident)))
         out.append(_row(f'{sc}, identified, no valve lead',
                         _loop(sc, d / f'{sc}_nolead', sets, no_lead)))

@@ -203,7 +203,7 @@ def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law
             knobs = tuple(Knob(name, lo * value_of(sc, name), hi * value_of(sc, name))
                           for name, lo, hi in LAW_KNOBS
                           if (name != 'controller.observer.accel_noise'
-                              or c.observer.kind != 'off')
+                              or c.observer.kind != 'none')
                           and (name != 'controller.robust.boundary_layer'
                                or c.robust.d_term != 'sign'))
     knobs = tuple(knobs)

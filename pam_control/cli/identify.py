@@ -260,12 +260,12 @@ def _parser() -> argparse.ArgumentParser:
                     help="with --valve: write the controller's lead that makes the fitted lag "
                          'tau this many times faster (controller.compensation.valve_tau, '
                          'docs/rig.md); 1 = no lead, c bounded by 1 / (tau + delay) alone')
-    ap.add_argument('--observer', choices=('auto', 'kalman', 'alpha_beta', 'off'),
+    ap.add_argument('--observer', choices=('auto', 'kalman', 'alpha_beta', 'none'),
                     default='auto',
                     help="write the controller's velocity observer (controller.observer, "
                          'docs/rig.md) on the fitted model, its noise levels from the data; '
                          'auto: kalman where the position comes from an encoder (on a grid of '
-                         'counts), else off')
+                         'counts), else none')
     return ap
 
 
@@ -369,7 +369,7 @@ def _observer(a: argparse.Namespace, p: Fit, data: dict[str, np.ndarray],
               params: dict[str, Any]) -> NoiseLevels | None:
     """--observer: its parameters into ``params``, chosen on the excitation's own position and
     applied input (core.bringup.noise); what was chosen, said. None: off."""
-    if a.observer == 'off':
+    if a.observer == 'none':
         return None
     grid = encoder_step(data['x1'])
     if a.observer == 'auto' and grid is None:

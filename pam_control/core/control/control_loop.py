@@ -149,7 +149,7 @@ class ReportWindow:
 
 def _observer_of(cfg: ControllerConfig) -> VelocityObserver | None:
     """The loop's observer (controller.observer), None while it is off."""
-    return None if cfg.observer.kind == 'off' else VelocityObserver(cfg.observer, cfg.b0)
+    return None if cfg.observer.kind == 'none' else VelocityObserver(cfg.observer, cfg.b0)
 
 
 class ControllerLoop:

@@ -306,7 +306,7 @@ class ControllerConfig:
                                                              'bound, the recoverable region '
                                                              'and the remedy')
     observer: Observer = param(Observer(), description="not in the paper: the law's velocity "
-                                                       'from a state observer (off: the '
+                                                       'from a state observer (none: the '
                                                        "joint state's)")
 
     def resolved(self) -> 'ControllerConfig':

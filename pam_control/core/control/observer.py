@@ -203,13 +203,13 @@ def alpha_beta(alpha: float, beta: float, T: float) -> FixedGainObserver:
 class Observer:
     """Not in the paper: where the law's x2 comes from (docs/rig.md, the observer)."""
 
-    kind: str = param('off', description="the velocity the law uses: off (the joint state's "
+    kind: str = param('none', description="the velocity the law uses: none (the joint state's "
                                          "x2, the paper's law unchanged), kalman (the steady-"
                                          'state Kalman filter of (48) with the valve lag, from '
                                          'the position and the applied u), alpha_beta (the '
                                          "double integrator's, Kalata's gains for the same "
                                          'noise levels)',
-                      choices=('off', 'kalman', 'alpha_beta'))
+                      choices=('none', 'kalman', 'alpha_beta'))
     d1: float = param(0.0, description="the observer's model (48): d1 (pam-identify's fit)",
                       unit='1/s^2')
     d2: float = param(0.0, description="the observer's model (48): d2", unit='1/s')

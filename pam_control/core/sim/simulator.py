@@ -254,7 +254,7 @@ def simulate(sc: Scenario, controller: Any = None, engine: str = 'auto') -> SimR
                               'the remedy runs in the sampled mode only')
         if controller is not None:
             raise ConfigError('sim.mode', 'a controller object runs in the sampled mode only')
-        if sc.controller.observer.kind != 'off':
+        if sc.controller.observer.kind != 'none':
             raise ConfigError('controller.observer.kind', 'the observer runs in the sampled '
                                                           'mode only')
         if (sc.sim.noise_x1 or sc.sim.noise_x2 or sc.sim.measurement_delay

@@ -288,7 +288,7 @@ def unsupported(sc: Any, controller: Any = None) -> str | None:
         return 'a noise disturbance (its generator is Python)'
     if c.saturation.remedy != 'none' or c.saturation.u_M_observed:
         return 'the remedy or an observed u_M (controller.saturation)'
-    if c.observer.kind != 'off' and c.observer.period not in (0.0, 1.0 / sim.control_rate):
+    if c.observer.kind != 'none' and c.observer.period not in (0.0, 1.0 / sim.control_rate):
         return 'an observer discretized at another period than the control period'
     if sim.applied_input != 'valve_applied':
         return 'sim.applied_input command'

@@ -125,7 +125,7 @@ def test_the_observer_is_off_by_default_and_the_loop_has_none():
     from pam_control.core.config.settings import ControllerNodeSettings
     from pam_control.core.control.control_loop import ControllerLoop
     sc = load_scenario('rig_sin')
-    assert sc.controller.observer == Observer() and Observer().kind == 'off'
+    assert sc.controller.observer == Observer() and Observer().kind == 'none'
     cfg = dataclasses.replace(sc.controller, b0=resolve_b0(sc))
     loop = ControllerLoop(cfg, ControllerNodeSettings())
     assert loop.observer is None
