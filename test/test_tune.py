@@ -196,3 +196,41 @@ def test_bad_input_is_refused_with_a_clear_message(capsys):
     assert cli.main(['physical_sin', '--budget', '5', '--out', 'x.yaml']) == 2
     assert 'needs at least two generations' in capsys.readouterr().err
     assert cli.main(['no_such_scenario', '--out', 'x.yaml']) == 2
+
+
+@pytest.mark.slow
+def test_the_chain_excite_identify_tune_closes_the_loop_on_rig_sin(tmp_path, monkeypatch):
+    # excite -> pam-identify (its observer on: the encoder's counts) -> pam-tune on the
+    # nominal plant (one draw: the start is in the first generation, so the tuned cost is at
+    # most the identified file's) -> the closed loop on the tuned file alone
+    import subprocess
+    import sys
+    from contextlib import contextmanager
+
+    from pam_control.cli import tune as cli
+    from pam_control.core.sim.simulator import simulate
+    ex, ident, tuned = tmp_path / 'excite', tmp_path / 'identified.yaml', tmp_path / 'tuned.yaml'
+    for args in (['pam_control.cli.sim', 'rig_sin', '--excite', '--no-plots', '--out', str(ex)],
+                 ['pam_control.cli.identify', str(ex), '--valve', '--friction', '--hysteresis',
+                  '--out', str(ident)]):
+        r = subprocess.run([sys.executable, '-m', *args], capture_output=True, text=True,
+                           timeout=600)
+        assert r.returncode == 0, r.stderr
+    assert 'pam-identify: observer kalman' in r.stdout
+
+    @contextmanager
+    def inline(scheduler=None, workers=None):
+        yield Inline()
+    monkeypatch.setattr(cli.compare, 'executor', inline)
+    assert cli.main(['rig_sin', '--params-file', str(ident), '--draws', '1', '--budget', '40',
+                     '--out', str(tuned), '--no-progress']) == 0
+
+    def cost(path):
+        m = simulate(load_scenario('rig_sin', params_file_overrides(path))).metrics
+        return T.run_cost(m, 20.0, 4e-5), m
+    c_id, m_id = cost(ident)
+    c_tu, m_tu = cost(tuned)
+    # measured 2026-12-22: identified 0.0049 rad, TV(u) 489 V; tuned at this budget below it
+    assert c_tu <= c_id + 1e-12, (m_tu, m_id)
+    assert m_tu['rms_error'] <= 0.01 and not m_tu['limit_cycle'], m_tu
+    assert m_tu['saturation_fraction'] < 0.05 and not m_tu['longest_pinned_s'], m_tu
