@@ -81,8 +81,12 @@ def main() -> None:
                 return bool(m.get('bounded')) and not m.get('limit_cycle') \
                     and m['saturation_fraction'] < T.MAX_SATURATION
             if ok(law) and ok(pid):
-                ratio = pid['rms_error'] / law['rms_error']
-                who = (f'law {ratio:.2f}x' if ratio >= 1.0 else f'PID {1.0 / ratio:.2f}x')
+                a_, b_ = law['rms_error'], pid['rms_error']
+                if min(a_, b_) < 1e-5:             # a step's integral action: exact
+                    who = 'law' if a_ < b_ else 'PID'
+                    who += ' (its RMS below 1e-5 rad)'
+                else:
+                    who = f'law {b_ / a_:.2f}x' if b_ >= a_ else f'PID {a_ / b_:.2f}x'
             else:
                 who = 'law' if ok(law) else ('PID' if ok(pid) else 'neither')
                 who += ' (the other infeasible on the nominal plant)'
