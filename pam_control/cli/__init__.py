@@ -39,6 +39,20 @@ def add_params_file(ap: argparse.ArgumentParser, help: str) -> None:
                     type=Path, metavar='FILE', help=help)
 
 
+def add_sweep(ap: argparse.ArgumentParser) -> None:
+    """A sweep's executor and progress bar: ``--scheduler``, ``--workers`` (into
+    compare.executor), ``--progress`` / ``--no-progress`` (compare.show_progress)."""
+    ap.add_argument('--scheduler', metavar='ADDRESS',
+                    help='a running dask.distributed scheduler, e.g. tcp://host:8786')
+    ap.add_argument('--workers', type=int, metavar='N',
+                    help='without --scheduler: a Dask LocalCluster of N worker processes '
+                         '(default: a process pool on every core)')
+    bar = ap.add_mutually_exclusive_group()
+    bar.add_argument('--progress', dest='progress', action='store_true', default=None,
+                     help='progress bars even off a terminal')
+    bar.add_argument('--no-progress', dest='progress', action='store_false')
+
+
 def add_out(ap: argparse.ArgumentParser, help: str = 'output directory',
             required: bool = True) -> None:
     """``--out DIR`` (a path)."""

@@ -22,7 +22,7 @@ from dataclasses import asdict
 from typing import Any
 
 from pam_control import compare
-from pam_control.cli import add_out, interruptible
+from pam_control.cli import add_out, add_sweep, interruptible
 
 PAPER_CASES = tuple(c.label for c in compare.CASES if c.paper)
 
@@ -50,16 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--controllers', default='paper_sign,paper_remedy,no_aux,pid',
                     help='comma-separated, of: ' + ', '.join(compare.CONTROLLERS))
     add_out(ap)
-    ap.add_argument('--scheduler', metavar='ADDRESS',
-                    help='a running dask.distributed scheduler, e.g. tcp://host:8786')
-    ap.add_argument('--workers', type=int, metavar='N',
-                    help='without --scheduler: a Dask LocalCluster of N worker processes '
-                         '(default: a process pool on every core)')
+    add_sweep(ap)
     ap.add_argument('--no-plots', action='store_true')
-    bar = ap.add_mutually_exclusive_group()
-    bar.add_argument('--progress', dest='progress', action='store_true', default=None,
-                     help='progress bars even off a terminal')
-    bar.add_argument('--no-progress', dest='progress', action='store_false')
     args = ap.parse_args(argv)
     kinds = [k.strip() for k in args.controllers.split(',') if k.strip()]
     bad = [k for k in kinds if k not in compare.CONTROLLERS]

@@ -26,7 +26,7 @@ import yaml
 
 from pam_control import compare
 from pam_control import tune as T
-from pam_control.cli import add_params_file, add_set, interruptible
+from pam_control.cli import add_params_file, add_set, add_sweep, interruptible
 from pam_control.core.config.scenario import params_file_overrides
 
 
@@ -60,15 +60,7 @@ def _parser() -> argparse.ArgumentParser:
                          'default: c1, c2, the boundary layer (tanh, psi_sgn) and the '
                          "observer's accel_noise (when on), 0.2-5x / 0.1-10x the start")
     ap.add_argument('--seed', type=int, default=1, help="the search's and the draws' seed")
-    ap.add_argument('--scheduler', metavar='ADDRESS',
-                    help='a running dask.distributed scheduler, e.g. tcp://host:8786')
-    ap.add_argument('--workers', type=int, metavar='N',
-                    help='without --scheduler: a Dask LocalCluster of N worker processes '
-                         '(default: a process pool on every core)')
-    bar = ap.add_mutually_exclusive_group()
-    bar.add_argument('--progress', dest='progress', action='store_true', default=None,
-                     help='a progress bar even off a terminal')
-    bar.add_argument('--no-progress', dest='progress', action='store_false')
+    add_sweep(ap)
     return ap
 
 
