@@ -555,13 +555,13 @@ class ControllerLoop:
             flagged = g.back(now)
         last = self.last_stamp
         if last is None:
-            dt = dt_obs = 0.0
+            dt = 0.0
         else:
-            dt_obs = (ns - last) * 1e-9
             dt, after_gap = g.dt((ns - last) * 1e-9, now, flagged)
             if after_gap:
                 self.ctrl.resume()      # no Euler step of (14), (28) across the gap
-                dt_obs = 0.0            # ... nor a prediction of the observer
+                if self.observer is not None:
+                    self.observer.reset()   # ... nor a prediction of the observer
             elif dt < s.dt_min or dt > s.dt_max:
                 self.clamped += 1
                 dt = min(max(dt, s.dt_min), s.dt_max)
@@ -582,7 +582,7 @@ class ControllerLoop:
             last_sig = self.last_signals
             u_obs = u if u is not None else (0.0 if last_sig is None else last_sig[_V_CMD])
             try:
-                x2 = ob.x2(x1, x2, u_obs, dt_obs, g.period)
+                x2 = ob.x2(x1, x2, u_obs, dt, g.period)   # dt: after a gap, the period
             except ValueError as exc:
                 self.diverge(f'observer: {exc}')
                 return self._safe(ns, due)
