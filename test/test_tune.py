@@ -225,6 +225,10 @@ def test_the_chain_excite_identify_tune_closes_the_loop_on_rig_sin(tmp_path, mon
     assert cli.main(['rig_sin', '--params-file', str(ident), '--draws', '1', '--budget', '40',
                      '--out', str(tuned), '--no-progress']) == 0
 
+    # pam-identify's spread (its refits) wrote the bands, and pam-tune drew from them
+    assert 'pam_tune' in yaml.safe_load(ident.read_text())
+    assert 'band from the params file, rig_band from the params file' in tuned.read_text()
+
     def cost(path):
         m = simulate(load_scenario('rig_sin', params_file_overrides(path))).metrics
         return T.run_cost(m, 20.0, 4e-5), m

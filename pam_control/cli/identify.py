@@ -41,6 +41,7 @@ import yaml
 from pam_control.bag_io import BagError, read_bag, role
 from pam_control.core.base import stamp_ns
 from pam_control.cli import add_out, interruptible
+from pam_control.core.bringup.spread import Spread, bands, spread
 from pam_control.core.bringup.noise import (NoiseLevels, encoder_step, noise_levels,
                                             observer_model, observer_parameters)
 from pam_control.core.bringup.identify import (Fit, FitOptions, GainRule, IdentificationError,
@@ -176,10 +177,14 @@ def true_coefficients(custom: dict[str, Any]) -> dict[str, float] | None:
     return {'d1': lin.d1, 'd2': lin.d2, 'b0': lin.b0, 'b2': 0.0}
 
 
-def write_params(path: Path, params: dict[str, Any], header: list[str]) -> None:
-    """The params file: comments, then one section for the controller in any namespace."""
-    body = yaml.safe_dump({'/**/adaptive_controller': {'ros__parameters': params}},
-                          sort_keys=False)
+def write_params(path: Path, params: dict[str, Any], header: list[str],
+                 tune: dict[str, Any] | None = None) -> None:
+    """The params file: comments, then one section for the controller in any namespace (and
+    ``tune``: pam-tune's, a section no node reads)."""
+    doc: dict[str, Any] = {'/**/adaptive_controller': {'ros__parameters': params}}
+    if tune:
+        doc['pam_tune'] = {'ros__parameters': tune}
+    body = yaml.safe_dump(doc, sort_keys=False)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(''.join(f'# {line}\n' for line in header) + body)
 
@@ -260,6 +265,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="with --valve: write the controller's lead that makes the fitted lag "
                          'tau this many times faster (controller.compensation.valve_tau, '
                          'docs/rig.md); 1 = no lead, c bounded by 1 / (tau + delay) alone')
+    ap.add_argument('--no-spread', dest='spread', action='store_false',
+                    help='skip the refits that show a bias (the first and the second half, '
+                         'without each effect: core.bringup.spread), and the bands pam-tune '
+                         'draws from')
     ap.add_argument('--observer', choices=('auto', 'kalman', 'alpha_beta', 'none'),
                     default='auto',
                     help="write the controller's velocity observer (controller.observer, "
@@ -365,6 +374,19 @@ def _warn(a: argparse.Namespace, p: Fit, params: dict[str, Any], rate: float,
               '; a loop with these gains may stick or cycle at reversals', file=sys.stderr)
 
 
+def _spread_line(sp: Spread) -> str:
+    """The header's line of the refits (core.bringup.spread)."""
+    done = [k for k, r in sp.refits if not isinstance(r, str)]
+    refused = [k for k, r in sp.refits if isinstance(r, str)]
+    b = bands(sp)
+    return (f'spread over refits ({", ".join(done)}' + (f'; refused: {", ".join(refused)}'
+                                                       if refused else '') + '): '
+            + ', '.join(f'{k} {100 * m:.1f} %' for k, m in sp.move.items())
+            + '; over the halves alone: '
+            + ', '.join(f'{k} {100 * m:.1f} %' for k, m in sp.data_move.items())
+            + f'; pam-tune bands {b["band"]:g} (model), {b["rig_band"]:g} (rig), from the halves')
+
+
 def _observer(a: argparse.Namespace, p: Fit, data: dict[str, np.ndarray],
               params: dict[str, Any]) -> NoiseLevels | None:
     """--observer: its parameters into ``params``, chosen on the excitation's own position and
@@ -393,13 +415,14 @@ def _observer(a: argparse.Namespace, p: Fit, data: dict[str, np.ndarray],
 
 
 def _report(a: argparse.Namespace, p: Fit, params: dict[str, Any], custom: Any,
-            levels: NoiseLevels | None) -> None:
+            levels: NoiseLevels | None, sp: Spread | None = None) -> None:
     """--report: fit.json (with the errors against the true coefficients a simulated bag
     stores) and validation.png."""
     a.report.mkdir(parents=True, exist_ok=True)
     out = {'bag': str(a.bag), 'fit': p.summary(), 'parameters': params,
            'true_local': true_coefficients(custom),
-           'observer': None if levels is None else levels.summary()}
+           'observer': None if levels is None else levels.summary(),
+           'spread': None if sp is None else sp.summary()}
     truth = out['true_local']
     if truth:
         out['errors_percent'] = {k: 100.0 * (getattr(p, k) / truth[k] - 1.0)
@@ -443,12 +466,21 @@ def main(argv: list[str] | None = None) -> int:
     params = controller_parameters(p, rate, rule)
     levels = _observer(a, p, data, params)
     header = _header(a, p, _u_M(a, p, params))
-    write_params(a.out, params, header)
+    sp = spread(data['t'], data['x1'], data['x2'], data['u'], v, opts, p) if a.spread else None
+    if sp is not None:
+        header.append(_spread_line(sp))
+    write_params(a.out, params, header, bands(sp) if sp is not None else None)
     print('\n'.join(header[2:]))
     _warn(a, p, params, rate, rule)
+    if sp is not None and sp.wide():
+        print('pam-identify: warning: the fit moves with the data or the model (' +
+              ', '.join(f'{k} {100 * sp.move[k]:.0f} %, {sp.in_se[k]:.1f} standard errors'
+                        for k in sp.wide()) +
+              '): a bias its standard errors do not show; pam-tune draws within the bands '
+              'written (docs/tuning.md)', file=sys.stderr)
     print(f'pam-identify: wrote {a.out}')
     if a.report is not None:
-        _report(a, p, params, custom, levels)
+        _report(a, p, params, custom, levels, sp)
     return 0
 
 

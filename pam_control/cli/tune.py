@@ -45,10 +45,12 @@ def _parser() -> argparse.ArgumentParser:
                     help='candidates evaluated, at most (default 400)')
     ap.add_argument('--draws', type=int, default=8,
                     help='plants each candidate runs on: the nominal and draws (default 8)')
-    ap.add_argument('--band', type=float, default=0.2,
-                    help="the model's parameters each times U(1 - band, 1 + band) (0.2)")
-    ap.add_argument('--rig-band', type=float, default=0.5,
-                    help="the rig's effects' sizes each times U(1 - b, 1 + b) (0.5)")
+    ap.add_argument('--band', type=float, default=None,
+                    help="the model's parameters each times U(1 - band, 1 + band) (default: "
+                         "the params file's, from pam-identify's spread; else 0.2)")
+    ap.add_argument('--rig-band', type=float, default=None,
+                    help="the rig's effects' sizes each times U(1 - b, 1 + b) (default: the "
+                         "params file's; else 0.5)")
     ap.add_argument('--statistic', choices=T.STATISTICS, default='worst',
                     help='over the draws: worst (default) or p90')
     ap.add_argument('--tv-weight', type=float, default=4e-5,
@@ -84,7 +86,7 @@ def _header(a: argparse.Namespace, pr: T.Problem, r: T.Result, budget: int,
         f'generations' + (' (INTERRUPTED: the best so far)' if r.interrupted else '')
         + f'; seed {a.seed}',
         f"draws: the model x U(1 -+ {a.band:g}), the rig's effects x U(1 -+ {a.rig_band:g}), "
-        f'seed {a.seed}; knobs: {knobs}',
+        f'seed {a.seed} ({a.bands_from}); knobs: {knobs}',
         *([f'tuned with --set {" ".join(other)}'] if other else []),
     ]
 
@@ -110,6 +112,29 @@ def write(path: Path, pr: T.Problem, values: dict[str, float], base: list[str],
     path.write_text(''.join(f'# {h}\n' for h in header) + body)
 
 
+#: the draws' bands without a params file that gives them
+DEFAULT_BANDS = {'band': 0.2, 'rig_band': 0.5}
+
+
+def _bands(a: argparse.Namespace) -> str:
+    """--band and --rig-band where not given: a params file's pam_tune section (pam-identify's
+    spread), else :data:`DEFAULT_BANDS`. Returns where they came from."""
+    given: dict[str, float] = {}
+    for f in a.params_files:
+        for o in params_file_overrides(f, node='pam_tune'):
+            k, _, v = o.partition('=')
+            if k in DEFAULT_BANDS:
+                given[k] = float(v)
+    src = []
+    for k, default in DEFAULT_BANDS.items():
+        if getattr(a, k) is None:
+            setattr(a, k, given.get(k, default))
+            src.append(f'{k} {"from the params file" if k in given else "default"}')
+        else:
+            src.append(f'{k} given')
+    return ', '.join(src)
+
+
 @interruptible('pam-tune')
 def main(argv: list[str] | None = None) -> int:
     """Entry point of pam-tune."""
@@ -124,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error('--tv-weight must be finite and >= 0')
     base = [o for f in a.params_files for o in params_file_overrides(f)
             if o.startswith('controller.')]
+    a.bands_from = _bands(a)
     knobs = None
     if a.knob:
         extra = []
