@@ -83,7 +83,11 @@ RIG_PARAMS = ('plant.valve.tau', 'plant.valve.delay', 'plant.valve.deadband',
 
 
 def value_of(sc: Scenario, name: str) -> Any:
-    """The value of a dotted parameter in a scenario (``controller.gains.c1``)."""
+    """The value of a dotted parameter in a scenario (``controller.gains.c1``).
+
+    Raises:
+        AttributeError: no such parameter.
+    """
     obj: Any = sc
     for part in name.split('.'):
         obj = getattr(obj, part)
@@ -212,8 +216,16 @@ def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law
             raise ConfigError('knobs', 'the PID is tuned on Kp, inv_Ti and Td')
         x0 = np.array([0.5 * (math.log(k.low) + math.log(k.high)) for k in knobs])
     else:
-        x0 = np.array([math.log(min(max(float(value_of(sc, k.name)), k.low), k.high))
-                       for k in knobs])
+        start = []
+        for k in knobs:
+            try:
+                v = value_of(sc, k.name)
+            except AttributeError:
+                raise ConfigError(f'knob {k.name}', 'no such parameter of the scenario') from None
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f'knob {k.name}', f'is not a number ({v!r})')
+            start.append(math.log(min(max(float(v), k.low), k.high)))
+        x0 = np.array(start)
     d = tuple(draws(sc, n_draws, seed, band, rig_band))
     return Problem(scenario, tuple(overrides), controller, knobs, d, tv_weight, stat,
                    sc.sim.duration, resolve_b0(sc)), x0

@@ -196,6 +196,12 @@ def test_bad_input_is_refused_with_a_clear_message(capsys):
     assert cli.main(['physical_sin', '--budget', '5', '--out', 'x.yaml']) == 2
     assert 'needs at least two generations' in capsys.readouterr().err
     assert cli.main(['no_such_scenario', '--out', 'x.yaml']) == 2
+    assert cli.main(['physical_sin', '--knob', 'controller.gains.nope=1:2', '--out',
+                     'x.yaml']) == 2
+    assert 'no such parameter' in capsys.readouterr().err
+    assert cli.main(['physical_sin', '--knob', 'controller.robust.d_term=1:2', '--out',
+                     'x.yaml']) == 2
+    assert 'is not a number' in capsys.readouterr().err
 
 
 @pytest.mark.slow
