@@ -183,15 +183,27 @@ class Problem:
         return {k.name: float(f'{math.exp(v):.6g}') for k, v in zip(self.knobs, x)}
 
 
+def default_knobs(sc: Scenario, controller: str) -> tuple[Knob, ...]:
+    """The PID's :data:`PID_KNOBS`; the law's :data:`LAW_KNOBS` around scenario ``sc``'s
+    values (the observer's only where it is on; the boundary layer only with a smooth D
+    term)."""
+    if controller == 'pid':
+        return PID_KNOBS
+    c = sc.controller
+    return tuple(Knob(name, lo * value_of(sc, name), hi * value_of(sc, name))
+                 for name, lo, hi in LAW_KNOBS
+                 if (name != 'controller.observer.accel_noise' or c.observer.kind != 'none')
+                 and (name != 'controller.robust.boundary_layer'
+                      or c.robust.d_term != 'sign'))
+
+
 def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law',
             n_draws: int = 8, seed: int = 1, band: float = 0.2, rig_band: float = 0.5,
             tv_weight: float = 4e-5, stat: str = 'worst',
             knobs: Sequence[Knob] | None = None) -> tuple[Problem, np.ndarray]:
     """The problem of tuning ``controller`` on ``scenario`` (with ``overrides``: a params
     file's, --set) and the start (the knobs' logarithms at the scenario's values, or, for the
-    PID, the middle of its bounds). The law's default knobs are :data:`LAW_KNOBS` around the
-    start's values (the observer's only where it is on; the boundary layer only with a
-    smooth D term)."""
+    PID, the middle of its bounds); ``knobs`` None: :func:`default_knobs`."""
     if controller not in ('law', 'pid'):
         raise ConfigError('controller', f'{controller!r}: expected law or pid')
     if stat not in STATISTICS:
@@ -199,18 +211,7 @@ def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law
     if not (tv_weight >= 0.0 and math.isfinite(tv_weight)):
         raise ConfigError('tv_weight', f'must be finite and >= 0, got {tv_weight}')
     sc = load_scenario(scenario, list(overrides))
-    if knobs is None:
-        if controller == 'pid':
-            knobs = PID_KNOBS
-        else:
-            c = sc.controller
-            knobs = tuple(Knob(name, lo * value_of(sc, name), hi * value_of(sc, name))
-                          for name, lo, hi in LAW_KNOBS
-                          if (name != 'controller.observer.accel_noise'
-                              or c.observer.kind != 'none')
-                          and (name != 'controller.robust.boundary_layer'
-                               or c.robust.d_term != 'sign'))
-    knobs = tuple(knobs)
+    knobs = default_knobs(sc, controller) if knobs is None else tuple(knobs)
     if controller == 'pid':
         if [k.name for k in knobs] != [k.name for k in PID_KNOBS]:
             raise ConfigError('knobs', 'the PID is tuned on Kp, inv_Ti and Td')
@@ -287,11 +288,11 @@ def tune(pr: Problem, x0: np.ndarray, budget: int, seed: int,
     interrupted = False
     try:
         differential_evolution(_unused, bounds, maxiter=maxiter, popsize=popsize,
-                               polish=False, updating='deferred', workers=_Mapper(evaluate),
+                               polish=False, updating='deferred',
+                               # a map-like callable: it gets a whole generation at once
+                               workers=lambda f, xs: evaluate(f, list(xs)),
                                x0=np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds]),
-                               tol=0.0, atol=0.0,
-                               init='sobol' if _pow2(pop) else 'latinhypercube',
-                               **_seeded(differential_evolution, seed))
+                               tol=0.0, atol=0.0, **_seeded(differential_evolution, seed))
     except KeyboardInterrupt:
         interrupted = True
     return Result(pr.values(best['x']), best['cost'], len(history), gen[0], interrupted,
@@ -309,17 +310,4 @@ def _seeded(fn: Any, seed: int) -> dict[str, int]:
     return {'rng' if 'rng' in inspect.signature(fn).parameters else 'seed': seed}
 
 
-def _pow2(n: int) -> bool:
-    return n > 0 and n & (n - 1) == 0
-
-
-class _Mapper:
-    """differential_evolution's ``workers``: a map-like callable that gets a generation at
-    once; this one evaluates it through the executor (all candidates x draws together)."""
-
-    def __init__(self, evaluate: Callable[[Any, Any], list[float]]) -> None:
-        self.evaluate = evaluate
-
-    def __call__(self, func: Any, iterable: Any) -> list[float]:
-        return self.evaluate(func, list(iterable))
 

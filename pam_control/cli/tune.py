@@ -27,7 +27,7 @@ import yaml
 from pam_control import compare
 from pam_control import tune as T
 from pam_control.cli import add_params_file, add_set, add_sweep, interruptible
-from pam_control.core.config.scenario import params_file_overrides
+from pam_control.core.config.scenario import load_scenario, params_file_overrides
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -160,15 +160,15 @@ def main(argv: list[str] | None = None) -> int:
                 extra.append(T.Knob(name.strip(), float(lo), float(hi)))
             except ValueError:
                 ap.error(f'--knob {spec!r}: expected NAME=LOW:HIGH')
-        default, _ = T.problem(a.scenario, base + a.overrides, a.controller, 1, a.seed)
         names = {k.name for k in extra}
-        knobs = [k for k in default.knobs if k.name not in names] + extra
+        default = T.default_knobs(load_scenario(a.scenario, base + a.overrides), a.controller)
+        knobs = [k for k in default if k.name not in names] + extra
     pr, x0 = T.problem(a.scenario, base + a.overrides, a.controller, a.draws, a.seed, a.band,
                        a.rig_band, a.tv_weight, a.statistic, knobs)
     bar = None
     if compare.show_progress(a.progress):
         from tqdm import tqdm
-        bar = tqdm(total=a.budget // (5 * len(pr.knobs)), desc='pam-tune', unit='gen')
+        bar = tqdm(desc='pam-tune', unit='gen')      # its total: the first generation's
 
     def progress(g: int, n: int, best: float) -> None:
         if bar is not None:
