@@ -120,8 +120,11 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
     # few. The bag's time is the recorder's receive time on its sim clock, which follows /clock
     # a few steps behind now and then (the first command stamped at 0 to 14 ms seen, and the
     # window 3002 to 2988 commands long with it), and DDS orders nothing across writers
+    # (3016 commands in a 2996 ms window under a loaded clean clone, 2026-12-22: the recorder's
+    # clock 20 ms behind at one end; 50 keeps the check about the count, thousands off at a
+    # wrong rate, and clear of the recorder's lag)
     span_ms = (msgs[-1].t_ns - msgs[0].t_ns) * 1e-6 - 9000.0
-    assert abs(len(want) - (span_ms + 1)) <= 10, (len(want), span_ms)
+    assert abs(len(want) - (span_ms + 1)) <= 50, (len(want), span_ms)
     # playback starts at --start: the replay published exactly the bag's messages from there
     assert f'replayed {len(want)} messages' in r.stderr, r.stderr
     # the values are the bag's, in its order: the collector's subscription is best effort and
