@@ -49,17 +49,24 @@ class AppliedInput:
         return True
 
     def sent(self, stamp_ns: int, command: float) -> None:
-        """Wall mode: a command sent, remembered by its stamp to pair the applied values."""
-        self._sent[stamp_ns] = command
+        """Wall mode: a command sent, remembered by its stamp to pair the applied values. A
+        second command at one stamp (the disarm's safe voltage, stamped with the newest joint
+        state, which the last step's command answered too) makes that stamp's applied values
+        answer neither: which of the two each one applied is not known."""
+        sent = self._sent
+        if stamp_ns in sent:
+            sent[stamp_ns] = math.nan
+            return
+        sent[stamp_ns] = command
         order = self._order
         order.append(stamp_ns)
         if len(order) > SENT_KEPT:
-            self._sent.pop(order.popleft(), None)
+            sent.pop(order.popleft(), None)
 
     def stamped(self, stamp_ns: int, effort: Sequence[float]) -> bool | None:
         """Wall mode: the applied voltage (the one value of ``effort``) of the command sent at
         ``stamp_ns``. Returns whether the valve saturated that command; None when it answers no
-        command of ours (the safe voltage, or one forgotten).
+        command of ours (the safe voltage, one forgotten, or two at one stamp).
 
         Raises:
             ValueError: the applied value is not finite.
@@ -68,7 +75,7 @@ class AppliedInput:
             self.paired = True
             self.u = None
         v = self._sent.get(stamp_ns)
-        if v is None or len(effort) != 1:
+        if v is None or v != v or len(effort) != 1:
             return None
         u = effort[0]
         if u - u != 0.0:

@@ -244,6 +244,40 @@ def test_a_disarmed_controller_reports_no_saturation():
     assert 'inactive' in message and float(dict(values)['saturation_fraction']) == 0.0
 
 
+def test_a_late_answer_to_the_last_command_before_a_disarm_sets_no_clip_level():
+    # seen over DDS under load (stop 37's CI): the disarm's safe voltage carries the stamp of
+    # the last command; the valve's answer to that command came after it, was paired with
+    # the safe voltage (0 V) and read as a clip at the command's level: after the re-arm every
+    # command was "clipped" there and r2 wound up to 1.03 against 0 before the disarm
+    loop, clock, _ = make(scenario='physical_sin', safe_voltage=0.0)
+
+    def run(k0, k1, x1):
+        out = []
+        for k in range(k0, k1):
+            clock.t += 1e-3
+            loop.reference([(k * MS, [0.0], [0.0], [0.0])])
+            (r,) = loop.joint_state(k * MS, [JOINT], [x1], [0.0], k * MS)
+            if k < k1 - 1:
+                loop.applied_stamped(k * MS, [r.command])       # applied as asked
+            out.append(r)
+        return out
+
+    last = run(1, 200, 0.05)[-1]
+    clip = loop.applied_input.clip
+    assert abs(last.command) > 0.01 and clip[0] < last.command < clip[1], (last.command, clip)
+    loop.deactivate()                                   # safe voltage at stamp 199 ms
+    loop.applied_stamped(199 * MS, [last.command])      # the late answer to the last command
+    loop.applied_stamped(199 * MS, [0.0])               # ... and the safe voltage's
+    assert loop.applied_input.clip == clip
+    for k in range(200, 300):
+        clock.t += 1e-3
+        loop.joint_state(k * MS, [JOINT], [0.05], [0.0], k * MS)
+    loop.activate()
+    after = run(300, 400, 0.05)
+    assert all(r.signals.delta_u == 0.0 for r in after), [r.signals.delta_u for r in after]
+    assert max(abs(r.signals.r2) for r in after) == 0.0
+
+
 def test_the_tracking_error_is_reported_and_warns_above_its_threshold():
     loop, clock, _ = make()
     feed(loop, clock, 1, 101, x1=0.05, y=0.0)         # e = 0.05 rad for 100 steps
