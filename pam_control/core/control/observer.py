@@ -1,19 +1,25 @@
 """A state observer for the velocity the command uses: a Kalman filter on the identified model
-(48), with the valve's first-order lag as a third state, driven by the applied voltage and
-corrected by the encoder's position alone.
+(48), with the valve's first-order lag as a third state and, optionally, the acceleration the
+model misses as a fourth, driven by the applied voltage and corrected by the encoder's position
+alone.
 
-The model, in continuous time, with w the valve's output (tau = 0: w = u, no third state):
+The model, in continuous time, with w the valve's output (tau = 0: w = u, no state of its own)
+and d an acceleration disturbance (``disturbance_noise`` = 0: none):
 
     x1' = x2
-    x2' = d1 x1 + d2 x2 + b0 w + c + a          a: the unmodelled acceleration
+    x2' = d1 x1 + d2 x2 + b0 w + c + d + a      a: the unmodelled acceleration, white
     w'  = (u - w) / tau
+    d'  = j                                      j: white; d a random walk
     y   = x1 + n                                 n: the position's noise (an encoder's q/sqrt(12))
 
-discretized over the control period T with u held (ZOH), and a held over each period as white
-noise of standard deviation ``accel_noise`` (the piecewise-constant white acceleration model:
-on the double integrator its steady state is Kalata's closed form, :func:`kalata`). The filter
-runs with its steady-state gain (the discrete algebraic Riccati equation's, computed once): a
-few multiply-adds a step, and the covariance it would converge to is known (``covariance``).
+discretized over the control period T with u held (ZOH), and a (j) held over each period as
+white noise of standard deviation ``accel_noise`` (``disturbance_noise``): the piecewise-
+constant white acceleration model, whose steady state on the double integrator is Kalata's
+closed form (:func:`kalata`). d is what a rig's dry friction, hysteresis, load and model error
+add to (48) and change slowly against the period: estimated, it leaves x2's estimate unbiased
+where a white a alone lets the filter lean on a wrong model. The filter runs with its
+steady-state gain (the discrete algebraic Riccati equation's, computed once): a few
+multiply-adds a step, and the covariance it would converge to is known (``covariance``).
 
 The same fixed-gain filter on the double integrator with gains (alpha, beta / T) is the
 alpha-beta filter (:func:`alpha_beta`), the simpler one the issue compares with.
@@ -30,6 +36,12 @@ import numpy as np
 from pam_control.core.errors import ConfigError
 from pam_control.core.kernel import bind
 from pam_control.core.params import param
+
+
+#: the length of :func:`observe`'s state array ``xs``
+STATE_SIZE = 6
+#: the length of :func:`observe`'s parameters ``op``
+OP_SIZE = 30
 
 
 def quantization_noise(counts_per_rev: int) -> float:
@@ -58,33 +70,42 @@ def observe(op: tuple[float, ...], xs: np.ndarray, ub: np.ndarray, y: float, u: 
     sweeps' one source): x^- = Phi x + Gamma_u u + Gamma_c, x = x^- + K (y - x^-[0]); returns
     the estimate of x2 (x1's is ``xs[1]``).
 
-    ``op``: (n, delay, Phi by rows (3 x 3, zero-padded for n = 2), Gamma_u, Gamma_c, K);
-    ``xs``: (started, x1, x2, w, the delay ring's index); ``ub``: the ring of the last
-    delay + 1 inputs. Not started (xs[0] = 0): the state is set from this sample (x1 = y, x2
-    as given, w = u) and x2 returned."""
-    n, d, p00, p01, p02, p10, p11, p12, p20, p21, p22, g0, g1, g2, c0, c1, c2, k0, k1, k2 = op
+    ``op``: (n, delay, Phi by rows (4 x 4, zero-padded for n < 4), Gamma_u, Gamma_c, K);
+    the states (x1, x2, w, d), n = 2: (x1, x2), n = 3: (x1, x2, w), n = 4 all four (w's row
+    and column zero where the valve has no lag); ``xs``: (started, x1, x2, w, d, the delay
+    ring's index); ``ub``: the ring of the last delay + 1 inputs. Not started (xs[0] = 0): the
+    state is set from this sample (x1 = y, x2 as given, w = u, d = 0) and x2 returned."""
+    (n, dl, p00, p01, p02, p03, p10, p11, p12, p13, p20, p21, p22, p23, p30, p31, p32, p33,
+     g0, g1, g2, g3, c0, c1, c2, c3, k0, k1, k2, k3) = op
     if xs[0] == 0.0:
-        xs[0], xs[1], xs[2], xs[3], xs[4] = 1.0, y, x2, u, 0.0
-        for j in range(int(d) + 1):
+        xs[0], xs[1], xs[2], xs[3], xs[4], xs[5] = 1.0, y, x2, u, 0.0, 0.0
+        for j in range(int(dl) + 1):
             ub[j] = u
         return x2
-    if d > 0.0:
-        j = int(xs[4])
+    if dl > 0.0:
+        j = int(xs[5])
         ub[j] = u
-        j = j + 1 if j < d else 0
-        xs[4] = j
+        j = j + 1 if j < dl else 0
+        xs[5] = j
         u = ub[j]
-    a, b, w = xs[1], xs[2], xs[3]
-    if n == 3.0:                # (x1, x2, w): the valve's lag
+    a, b, w, f = xs[1], xs[2], xs[3], xs[4]
+    if n == 4.0:                # (x1, x2, w, d): the valve's lag and the disturbance
+        e1 = p00 * a + p01 * b + p02 * w + p03 * f + g0 * u + c0
+        e2 = p10 * a + p11 * b + p12 * w + p13 * f + g1 * u + c1
+        e3 = p20 * a + p21 * b + p22 * w + p23 * f + g2 * u + c2
+        e4 = p30 * a + p31 * b + p32 * w + p33 * f + g3 * u + c3
+    elif n == 3.0:              # (x1, x2, w): the valve's lag
         e1 = p00 * a + p01 * b + p02 * w + g0 * u + c0
         e2 = p10 * a + p11 * b + p12 * w + g1 * u + c1
         e3 = p20 * a + p21 * b + p22 * w + g2 * u + c2
+        e4 = f
     else:
         e1 = p00 * a + p01 * b + g0 * u + c0
         e2 = p10 * a + p11 * b + g1 * u + c1
         e3 = w
+        e4 = f
     nu = y - e1
-    xs[1], xs[2], xs[3] = e1 + k0 * nu, e2 + k1 * nu, e3 + k2 * nu
+    xs[1], xs[2], xs[3], xs[4] = e1 + k0 * nu, e2 + k1 * nu, e3 + k2 * nu, e4 + k3 * nu
     return xs[2]
 
 
@@ -93,8 +114,8 @@ class FixedGainObserver:
     """The fixed-gain observer (:func:`observe`) with its state.
 
     ``phi`` (n x n), ``gamma_u``, ``gamma_c`` and ``gain`` (n each) as nested tuples of floats;
-    n = 2 (x1, x2) or 3 (x1, x2, w). ``covariance``: the steady state's error covariance after
-    the correction (None where the gains were given, not computed)."""
+    n = 2 (x1, x2), 3 (x1, x2, w) or 4 (x1, x2, w, d). ``covariance``: the steady state's
+    error covariance after the correction (None where the gains were given, not computed)."""
 
     phi: tuple[tuple[float, ...], ...]
     gamma_u: tuple[float, ...]
@@ -107,18 +128,20 @@ class FixedGainObserver:
 
     def __post_init__(self) -> None:
         n = len(self.gain)
-        rows = [tuple(r) + (0.0,) * (3 - n) for r in self.phi] + [(0.0,) * 3] * (3 - n)
-        pad = (0.0,) * (3 - n)
+        if not 2 <= n <= 4:
+            raise ConfigError('observer', f'2 to 4 states, got {n}')
+        rows = [tuple(r) + (0.0,) * (4 - n) for r in self.phi] + [(0.0,) * 4] * (4 - n)
+        pad = (0.0,) * (4 - n)
         #: :func:`observe`'s parameters
         self.op = (float(n), float(self.delay), *(v for r in rows for v in r),
                    *self.gamma_u, *pad, *self.gamma_c, *pad, *self.gain, *pad)
-        self.xs = np.zeros(5)
+        self.xs = np.zeros(STATE_SIZE)
         self.ub = np.zeros(self.delay + 1)
         self._step: Any = None        # the pure path's copy of observe, bound at first use
 
     @property
     def x(self) -> list[float] | None:
-        """The state (x1, x2[, w]), None before the first sample."""
+        """The state (x1, x2[, w[, d]]), None before the first sample."""
         return None if self.xs[0] == 0.0 else self.xs[1:1 + len(self.gain)].tolist()
 
     @x.setter
@@ -127,7 +150,7 @@ class FixedGainObserver:
         self.xs[1:1 + len(value)] = value
 
     def reset(self) -> None:
-        """Start afresh: the next sample sets the state (x1 = y, x2 as given, w = u)."""
+        """Start afresh: the next sample sets the state (x1 = y, x2 as given, w = u, d = 0)."""
         self.xs[0] = 0.0
 
     def step(self, y: float, u: float, x2: float = 0.0) -> tuple[float, float]:
@@ -153,26 +176,33 @@ def _discretize(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.
 
 
 def kalman_48(d1: float, d2: float, b0: float, c: float, tau: float, T: float,
-              accel_noise: float, position_noise: float, delay: int = 0) -> FixedGainObserver:
+              accel_noise: float, position_noise: float, delay: int = 0,
+              disturbance_noise: float = 0.0) -> FixedGainObserver:
     """The steady-state Kalman filter of (48) with the valve's lag ``tau`` (0: none) at the
     period T, for the acceleration's noise ``accel_noise`` [rad/s^2] and the position's
-    ``position_noise`` [rad]; u reaches the valve ``delay`` periods late."""
+    ``position_noise`` [rad]; u reaches the valve ``delay`` periods late; with
+    ``disturbance_noise`` [rad/s^3] > 0, the disturbance d as a fourth state."""
     for name, v in (('T', T), ('accel_noise', accel_noise), ('position_noise', position_noise)):
         if not (math.isfinite(v) and v > 0.0):
             raise ConfigError(f'observer.{name}', f'must be finite and > 0, got {v}')
+    if not (math.isfinite(disturbance_noise) and disturbance_noise >= 0.0):
+        raise ConfigError('observer.disturbance_noise',
+                          f'must be finite and >= 0, got {disturbance_noise}')
     if not all(math.isfinite(v) for v in (d1, d2, b0, c, tau)) or tau < 0.0:
         raise ConfigError('observer', f'the model needs finite d1, d2, b0, c and tau >= 0 (got '
                                       f'{d1}, {d2}, {b0}, {c}, {tau})')
-    if tau > 0.0:
-        A = np.array([[0.0, 1.0, 0.0], [d1, d2, b0], [0.0, 0.0, -1.0 / tau]])
-        B = np.array([[0.0, 0.0, 0.0], [0.0, c, 1.0], [1.0 / tau, 0.0, 0.0]])
-    else:
-        A = np.array([[0.0, 1.0], [d1, d2]])
-        B = np.array([[0.0, 0.0, 0.0], [b0, c, 1.0]])
-    phi, gam = _discretize(A, B, T)          # columns: u, the constant 1, the acceleration
-    g_a = gam[:, 2:3]
-    Q = g_a @ g_a.T * accel_noise ** 2
-    n = A.shape[0]
+    # the states (x1, x2, w, d), of which the model has those it needs: w with a lag, d with
+    # a disturbance; B's columns: u, the constant 1, the acceleration a, the disturbance's j
+    lag = 1.0 / tau if tau > 0.0 else 0.0
+    A4 = np.array([[0.0, 1.0, 0.0, 0.0], [d1, d2, b0, 1.0], [0.0, 0.0, -lag, 0.0],
+                   [0.0, 0.0, 0.0, 0.0]])
+    B4 = np.array([[0.0, 0.0, 0.0, 0.0], [0.0 if tau > 0.0 else b0, c, 1.0, 0.0],
+                   [lag, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    keep = [0, 1] + ([2] if tau > 0.0 else []) + ([3] if disturbance_noise > 0.0 else [])
+    phi, gam = _discretize(A4[np.ix_(keep, keep)], B4[keep], T)
+    g_a, g_j = gam[:, 2:3], gam[:, 3:4]
+    Q = g_a @ g_a.T * accel_noise ** 2 + g_j @ g_j.T * disturbance_noise ** 2
+    n = len(keep)
     H = np.zeros((1, n))
     H[0, 0] = 1.0
     R = np.array([[position_noise ** 2]])
@@ -183,10 +213,25 @@ def kalman_48(d1: float, d2: float, b0: float, c: float, tau: float, T: float,
     if not (np.all(np.isfinite(K)) and np.all(np.isfinite(P))):
         raise ConfigError('observer', 'the Riccati equation has no finite solution for this '
                                       'model (is x1 observable?)')
+    if keep == [0, 1, 3]:
+        # d without a lag: in observe's layout, w's row and column zero (w = 0 throughout)
+        phi, gam, K, P = (_embed(m, keep) for m in (phi, gam, K, P))
     return FixedGainObserver(tuple(tuple(float(v) for v in row) for row in phi),
                              tuple(float(v) for v in gam[:, 0]),
                              tuple(float(v) for v in gam[:, 1]),
                              tuple(float(v) for v in K[:, 0]), P, delay)
+
+
+def _embed(m: np.ndarray, keep: list[int]) -> np.ndarray:
+    """The rows (and, for a square matrix, the columns) of the states ``keep`` placed in the
+    four states' layout, zeros elsewhere."""
+    if m.shape[0] == m.shape[1]:
+        out = np.zeros((4, 4))
+        out[np.ix_(keep, keep)] = m
+    else:
+        out = np.zeros((4, m.shape[1]))
+        out[keep] = m
+    return out
 
 
 def alpha_beta(alpha: float, beta: float, T: float) -> FixedGainObserver:
@@ -223,6 +268,12 @@ class Observer:
                                                  'noise held over each period (pam-identify '
                                                  'writes it): higher follows faster, smooths '
                                                  'less', unit='rad/s^2', low=0.0, low_open=True)
+    disturbance_noise: float = param(0.0, description='kalman: the acceleration disturbance '
+                                                     "(friction, hysteresis, load, the model's "
+                                                     'error) as a fourth state, a random walk '
+                                                     'whose rate is white noise of this size '
+                                                     'held over each period; 0: no such state',
+                                     unit='rad/s^3', low=0.0)
     position_noise: float = param(4.4e-4, description="the position's noise (an encoder: "
                                                       'q/sqrt(12), 4.4e-4 rad at 4096 counts; '
                                                       'pam-identify writes it)', unit='rad',
@@ -251,7 +302,8 @@ class VelocityObserver:
         o = self.o
         if o.kind == 'kalman':
             return kalman_48(o.d1, o.d2, self.b0, o.c, o.valve_tau, T, o.accel_noise,
-                             o.position_noise, int(round(o.valve_delay / T)))
+                             o.position_noise, int(round(o.valve_delay / T)),
+                             o.disturbance_noise)
         return alpha_beta(*kalata(o.accel_noise * T * T / o.position_noise), T)
 
     def _build(self, T: float) -> None:

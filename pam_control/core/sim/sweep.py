@@ -27,7 +27,7 @@ from pam_control.core.control.controller import (box, law_derivatives, law_evalu
                                                  lead_inverse, lead_output, region_of,
                                                  stop_operators)
 from pam_control.core.control.limits import clamp
-from pam_control.core.control.observer import observe
+from pam_control.core.control.observer import OP_SIZE, STATE_SIZE, observe
 from pam_control.core.plant.reference import reference_at
 from pam_control.core.plant.integrators import rk4_plant
 from pam_control.core.plant.model import (end_stops, hysteresis_update, linear_deriv,
@@ -355,8 +355,8 @@ def arguments(sc: Any, controller: Any = None) -> tuple[Any, tuple[Any, ...]]:
     # the observer, as ControllerLoop builds it at the first step's dt (the stamps' spacing)
     ob = loop.observer
     fo = None if ob is None else ob.filter_at(ob.o.period or int(round(Tc * 1e9)) * 1e-9)
-    op = fo.op if fo is not None else (0.0,) * 20
-    xs, ub = np.zeros(5), np.zeros(fo.delay + 1 if fo is not None else 1)
+    op = fo.op if fo is not None else (0.0,) * OP_SIZE
+    xs, ub = np.zeros(STATE_SIZE), np.zeros(fo.delay + 1 if fo is not None else 1)
     return loop, (p, w, m_stop, u_M, p2, w2, m2, u_M2, k_change,
                   float(sc.plant.x0[0]), float(sc.plant.x0[1]), n, Tc, m, Tc / m,
                   kind, q, np.array(comps, dtype=float).reshape(-1, 3),

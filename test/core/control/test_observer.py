@@ -96,6 +96,59 @@ def test_the_valves_lag_is_a_third_state_and_the_variance_holds():
     assert var[2] > 10.0 * var[1], var          # measured: 43 times
 
 
+def test_the_disturbance_state_removes_the_bias_a_wrong_model_leaves():
+    # (48) with a 40 ms valve, and an acceleration the filter's model lacks: a constant 20
+    # rad/s^2 plus a slow 0.5 Hz sine of 10 (what dry friction, hysteresis and a load add on a
+    # rig). Without the fourth state the velocity's estimate carries a bias; with it, the mean
+    # error is a small part of the filter's own standard deviation, and its variance is near
+    # the covariance the filter reports for the white part (the disturbance's is not white).
+    d1, d2, b0, c, tau = -30.0, -4.0, 80.0, 0.0, 0.04
+    sigma_a, q = 50.0, Q4096
+    A = np.array([[0.0, 1.0, 0.0], [d1, d2, b0], [0.0, 0.0, -1.0 / tau]])
+    B = np.array([[0.0, 0.0], [0.0, 1.0], [1.0 / tau, 0.0]])
+    phi, gam = _discretize(A, B, T)
+    n = 30_000
+    rng = np.random.default_rng(4)
+    acc = rng.normal(0.0, sigma_a, n)
+    k = np.arange(n)
+    dist = 20.0 + 10.0 * np.sin(2.0 * math.pi * 0.5 * k * T)
+    errs = {}
+    for name, dn in (('white', 0.0), ('state', 2000.0)):
+        obs = kalman_48(d1, d2, b0, c, tau, T, sigma_a, quantization_noise(4096),
+                        disturbance_noise=dn)
+        assert len(obs.gain) == (3 if dn == 0.0 else 4)
+        x = np.zeros(3)
+        e = np.empty(n)
+        uk = 0.0
+        for i in range(n):
+            y = math.floor(x[0] / q + 0.5) * q
+            e[i] = obs.step(y, uk)[1] - x[1]
+            uk = 0.5 * math.sin(2.0 * math.pi * 0.5 * i * T)
+            x = phi @ x + gam[:, 0] * uk + gam[:, 1] * (acc[i] + dist[i])
+        errs[name] = (e[3000:], obs.covariance)
+    e, P = errs['white']
+    sd = math.sqrt(P[1, 1])
+    assert abs(e.mean()) > 0.4 * sd, (e.mean(), sd)         # measured: 0.75-0.78 sd
+    e, P = errs['state']
+    sd = math.sqrt(P[1, 1])
+    assert abs(e.mean()) < 0.05 * sd, (e.mean(), sd)        # measured: 0.0003-0.0009 sd
+    # measured 0.92-0.93 of the filter's own variance (seeds 4-6)
+    assert e.var() == pytest.approx(P[1, 1], rel=0.25), (e.var(), P[1, 1])
+
+
+def test_the_disturbance_state_without_a_valve_lag_and_in_the_loop():
+    # tau = 0: four states, w's row and column zero; the loop's VelocityObserver builds it
+    f = kalman_48(-30.0, -4.0, 80.0, 0.0, 0.0, T, 50.0, 4.4e-4, disturbance_noise=100.0)
+    assert len(f.gain) == 4 and f.gain[2] == 0.0 and all(v == 0.0 for v in f.phi[2])
+    ob = VelocityObserver(Observer(kind='kalman', valve_tau=0.04, disturbance_noise=500.0), 80.0)
+    ob.x2(0.1, 0.7, 1.0, 0.0, None)
+    ob.x2(0.1007, 0.7, 1.0, T, T)
+    assert len(ob.f.gain) == 4 and ob.f.x[3] == 0.0       # d starts at 0
+    assert math.isfinite(ob.x2(0.1014, 0.7, 1.0, T, T))
+    with pytest.raises(ConfigError, match='disturbance_noise'):
+        kalman_48(0.0, 0.0, 1.0, 0.0, 0.0, T, 1.0, 1e-3, disturbance_noise=-1.0)
+
+
 def test_bad_inputs_are_clear_errors():
     with pytest.raises(ConfigError, match='accel_noise'):
         kalman_48(0.0, 0.0, 1.0, 0.0, 0.0, T, 0.0, 1e-3)

@@ -74,6 +74,13 @@ RIG = {
                                     'controller.observer.valve_delay=0.008',
                                     'controller.observer.accel_noise=60.0',
                                     'sim.noise_x1=0.0005', 'sim.noise_seed=5']),
+    'observer-disturbance': ('rig_sin', ['controller.observer.kind=kalman',
+                                         'controller.observer.d1=-265.0',
+                                         'controller.observer.d2=-6.4',
+                                         'controller.observer.valve_tau=0.039',
+                                         'controller.observer.valve_delay=0.008',
+                                         'controller.observer.accel_noise=20.0',
+                                         'controller.observer.disturbance_noise=1000.0']),
     'observer-alpha-beta': ('case1_sin', ['controller.observer.kind=alpha_beta',
                                           'plant.sensor.counts_per_rev=2048']),
 }
