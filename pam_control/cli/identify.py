@@ -409,8 +409,10 @@ def _observer(a: argparse.Namespace, p: Fit, data: dict[str, np.ndarray],
     params.update(observer_parameters(p, levels, kind))
     print(f'pam-identify: observer {kind}: position noise {1e3 * levels.position_noise:.3g} '
           'mrad' + (f' (an encoder of {2 * np.pi / grid:.0f} counts/rev)' if grid else '')
-          + f', acceleration noise {levels.accel_noise:g} rad/s^2 (the likeliest; its '
-          f'innovations {levels.consistency:.2f} times the variance it expects)')
+          + f', acceleration noise {levels.accel_noise:g} rad/s^2, disturbance '
+          + (f'{levels.disturbance_noise:g} rad/s^3' if levels.disturbance_noise else 'none')
+          + f' (the likeliest; its innovations {levels.consistency:.2f} times the variance it '
+          'expects)')
     return levels
 
 

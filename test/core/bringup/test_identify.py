@@ -150,12 +150,17 @@ def test_the_whole_rig_is_brought_up_from_data(tmp_path):
     overrides = params_file_overrides(tmp_path / 'identified.yaml')
     # the observer pam-identify writes from the same data (the position is an encoder's):
     # the model of the fit, the position's noise from the counts' step, the likeliest
-    # acceleration noise (measured: 56.2 rad/s^2, the innovations 0.85 of their variance)
+    # acceleration noise and disturbance (measured: 10 rad/s^2 and 1000 rad/s^3, the
+    # innovations 0.92 of their variance; without the disturbance state the likeliest was
+    # 56.2 rad/s^2 alone, 0.14 per sample less likely)
     model, delay = observer_model(p)
     assert delay == 8 and model[4] == p.tau
     lv = noise_levels(x1, np.concatenate([[u[0]], u[:-1]]), T, model, delay, 20.0)
     assert lv.q == pytest.approx(2.0 * math.pi / 4096, rel=1e-9)
-    assert 10.0 <= lv.accel_noise <= 300.0 and 0.5 < lv.consistency < 2.0, lv.table
+    assert 3.0 <= lv.accel_noise <= 300.0 and 0.5 < lv.consistency < 2.0, lv.table
+    assert 100.0 <= lv.disturbance_noise <= 1e4, lv.table
+    none = min(r[2] for r in lv.table if r[1] == 0.0)
+    assert none - min(r[2] for r in lv.table) > 0.05, lv.table
     write_params(tmp_path / 'observed.yaml', {**params,
                                               **observer_parameters(p, lv, 'kalman')}, ['test'])
     observed = params_file_overrides(tmp_path / 'observed.yaml')
@@ -168,8 +173,9 @@ def test_the_whole_rig_is_brought_up_from_data(tmp_path):
         assert m['rms_error'] <= rms_max, (scenario, m['rms_error'])
         assert m['saturation_fraction'] < 0.05 and not m['limit_cycle'], (scenario, m)
         assert not m['longest_pinned_s'], m
-        # with the observer: the same targets, and the command smoother (rig_sin measured
-        # TV(u) 2991 -> 492 V at RMS 0.0051 -> 0.0049 rad)
+        # with the observer: the same targets, and the command smoother (measured on rig_sin
+        # TV(u) 2991 -> 200 V at RMS 0.0051 -> 0.0041 rad, rig_step 68 -> 5 V at 0.0020 ->
+        # 0.0002 rad)
         o = simulate(load_scenario(data, observed)).metrics
         assert o['rms_error'] <= rms_max and not o['limit_cycle'], (scenario, o)
         assert o['saturation_fraction'] < 0.05 and not o['longest_pinned_s'], o

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from pam_control.core.bringup.noise import (CANDIDATES, encoder_step, noise_levels,
-                                            observer_velocity, position_noise)
+from pam_control.core.bringup.noise import (CANDIDATES, DISTURBANCE_CANDIDATES, encoder_step,
+                                            noise_levels, observer_velocity, position_noise)
 from pam_control.core.control.observer import kalman_48, quantization_noise
 
 T = 1e-3
@@ -31,15 +31,16 @@ def test_an_encoders_grid_is_read_from_its_positions_and_a_smooth_position_has_n
     assert encoder_step(np.zeros(100)) is None                   # a still joint: no grid seen
 
 
-@pytest.mark.parametrize('tau, delay', [(0.0, 0), (0.04, 0), (0.04, 8)])
-def test_the_filters_transfer_functions_are_its_step_from_a_zero_state(tau, delay):
+@pytest.mark.parametrize('tau, delay, sigma_d', [(0.0, 0, 0.0), (0.04, 0, 0.0), (0.04, 8, 0.0),
+                                                 (0.0, 0, 500.0), (0.04, 8, 1000.0)])
+def test_the_filters_transfer_functions_are_its_step_from_a_zero_state(tau, delay, sigma_d):
     rng = np.random.default_rng(7)
     n = 3000
     u = np.cumsum(rng.normal(0.0, 0.05, n))
     x1 = np.cumsum(np.cumsum(rng.normal(0.0, 1e-5, n)))
     model = (-265.0, -6.4, 77.0, 0.3, tau)
-    fast = observer_velocity(x1, u, T, model, 60.0, 4e-4, delay)
-    f = kalman_48(*model, T, 60.0, 4e-4, delay)
+    fast = observer_velocity(x1, u, T, model, 60.0, 4e-4, delay, sigma_d)
+    f = kalman_48(*model, T, 60.0, 4e-4, delay, sigma_d)
     f.step(0.0, u[0])                              # started, then set to the zero state
     f.x = [0.0] * len(f.gain)
     slow = np.array([f.step(float(y), float(uk))[1] for y, uk in zip(x1, u)])
@@ -63,8 +64,39 @@ def test_the_acceleration_noise_chosen_is_the_one_that_drives_the_joint():
         lv = noise_levels(y, np.zeros(n), T, (0.0, 0.0, 0.0, 0.0, 0.0), 0, 20.0)
         assert lv.q == pytest.approx(q)
         assert lv.accel_noise == sigma_a, lv.table
-        nll = {s: v for s, v, _ in lv.table}
         i = CANDIDATES.index(sigma_a)
         for nb in (CANDIDATES[i - 1], CANDIDATES[i + 1]):
-            assert nll[nb] - nll[sigma_a] > 0.02, lv.table
+            assert lv.nll(nb) - lv.nll(sigma_a) > 0.02, lv.table
         assert 0.7 < lv.consistency < 1.6
+        # no disturbance in the data: a disturbance state adds nothing (measured: the
+        # likeliest none, the smallest 10 rad/s^3 within 3e-5 per sample of it)
+        best_d = min(r[2] for r in lv.table if r[1] > 0.0)
+        assert best_d - lv.nll(sigma_a) > -1e-3, lv.table
+
+
+def test_a_random_walk_disturbance_is_found_and_its_level_chosen():
+    # the same joint with an acceleration disturbance d' = j, j white of 1000 rad/s^3 held
+    # over each period (the filter's fourth state): the likeliest pair is the truth, the
+    # likeliest without the state 0.59-0.69 worse per sample, the disturbance's neighbours
+    # 0.020-0.024 worse (seeds 11, 12; measured)
+    q = 2.0 * math.pi / 4096
+    sigma_a, sigma_d = CANDIDATES[4], DISTURBANCE_CANDIDATES[5]
+    assert sigma_d == 1000.0
+    rng = np.random.default_rng(11)
+    n = 30000
+    a = rng.normal(0.0, sigma_a, n)
+    d = np.cumsum(rng.normal(0.0, sigma_d, n)) * T
+    x1 = np.empty(n)
+    x = v = 0.0
+    for k in range(n):
+        x1[k] = x
+        acc = a[k] + d[k]
+        x += v * T + 0.5 * acc * T * T
+        v += acc * T
+    lv = noise_levels(np.rint(x1 / q) * q, np.zeros(n), T, (0.0,) * 5, 0, 20.0)
+    assert (lv.accel_noise, lv.disturbance_noise) == (sigma_a, sigma_d), lv.table
+    none = min(r[2] for r in lv.table if r[1] == 0.0)
+    assert none - lv.nll(sigma_a, sigma_d) > 0.3, lv.table
+    for nb in (DISTURBANCE_CANDIDATES[4], DISTURBANCE_CANDIDATES[6]):
+        assert lv.nll(sigma_a, nb) - lv.nll(sigma_a, sigma_d) > 0.01, lv.table
+    assert 0.8 < lv.consistency < 1.25
