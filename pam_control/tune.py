@@ -69,7 +69,8 @@ class Knob:
 LAW_KNOBS: tuple[tuple[str, float, float], ...] = (
     ('controller.gains.c1', 0.2, 5.0), ('controller.gains.c2', 0.2, 5.0),
     ('controller.robust.boundary_layer', 0.1, 10.0),
-    ('controller.observer.accel_noise', 0.1, 10.0))
+    ('controller.observer.accel_noise', 0.1, 10.0),
+    ('controller.observer.disturbance_noise', 0.1, 10.0))
 #: the PID's knobs, b0-normalised (compare.pid_from_normalised): absolute bounds
 PID_KNOBS: tuple[Knob, ...] = (Knob('Kp', 0.5, 500.0), Knob('inv_Ti', 0.01, 50.0),
                                Knob('Td', 1e-4, 1.0))
@@ -185,16 +186,17 @@ class Problem:
 
 def default_knobs(sc: Scenario, controller: str) -> tuple[Knob, ...]:
     """The PID's :data:`PID_KNOBS`; the law's :data:`LAW_KNOBS` around scenario ``sc``'s
-    values (the observer's only where it is on; the boundary layer only with a smooth D
-    term)."""
+    values (the observer's only where it is on, its disturbance level only where the filter
+    has that state; the boundary layer only with a smooth D term)."""
     if controller == 'pid':
         return PID_KNOBS
     c = sc.controller
+    off = {'controller.observer.accel_noise': c.observer.kind == 'none',
+           'controller.observer.disturbance_noise': c.observer.kind != 'kalman'
+           or not c.observer.disturbance_noise > 0.0,
+           'controller.robust.boundary_layer': c.robust.d_term == 'sign'}
     return tuple(Knob(name, lo * value_of(sc, name), hi * value_of(sc, name))
-                 for name, lo, hi in LAW_KNOBS
-                 if (name != 'controller.observer.accel_noise' or c.observer.kind != 'none')
-                 and (name != 'controller.robust.boundary_layer'
-                      or c.robust.d_term != 'sign'))
+                 for name, lo, hi in LAW_KNOBS if not off.get(name, False))
 
 
 def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law',

@@ -93,6 +93,27 @@ def _problem():
     return T.problem('physical_sin', SMOOTH, n_draws=1, seed=1, tv_weight=1e-4, knobs=[C1])
 
 
+def test_the_default_knobs_are_those_the_scenario_has():
+    def names(sets):
+        return [k.name for k in T.default_knobs(load_scenario('rig_sin', sets), 'law')]
+    base = ['controller.gains.c1', 'controller.gains.c2', 'controller.robust.boundary_layer']
+    assert names([]) == base
+    assert names(['controller.robust.d_term=sign']) == base[:2]
+    kal = ['controller.observer.kind=kalman']
+    assert names(kal) == base + ['controller.observer.accel_noise']
+    assert names(kal + ['controller.observer.disturbance_noise=1000.0']) == base + [
+        'controller.observer.accel_noise', 'controller.observer.disturbance_noise']
+    # alpha-beta has no disturbance state: its level is no knob there
+    assert names(['controller.observer.kind=alpha_beta',
+                  'controller.observer.disturbance_noise=1000.0']) == base + [
+        'controller.observer.accel_noise']
+    k = T.default_knobs(load_scenario('rig_sin', kal + [
+        'controller.observer.disturbance_noise=1000.0']), 'law')[-1]
+    assert (k.low, k.high) == pytest.approx((100.0, 1e4))
+    assert [k.name for k in T.default_knobs(load_scenario('rig_sin'), 'pid')] == [
+        'Kp', 'inv_Ti', 'Td']
+
+
 def test_a_small_budget_finds_the_optimum_a_brute_force_grid_computes():
     pr, x0 = _problem()
     ex = Inline()
