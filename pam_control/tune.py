@@ -13,7 +13,8 @@ ROS-free; the console script is :mod:`pam_control.cli.tune`.
   random numbers): the nominal plant first, then the model's parameters each times
   U(1 - band, 1 + band) and the rig's effects' sizes each times U(1 - rig_band, 1 + rig_band),
   from one seeded generator. The candidate's cost is the statistic over its draws: ``worst``
-  (the largest) or ``p90`` (the 90th percentile, the draw at rank ceil(0.9 n)).
+  (the largest), ``p90`` (the 90th percentile, the draw at rank ceil(0.9 n)) or ``nominal``
+  (the nominal plant's, provided every draw is feasible: else the worst).
 - **The search** (:func:`tune`): scipy.optimize.differential_evolution over the knobs in log
   scale (gains span decades), seeded, with the start (the scenario's or the file's values)
   in its first population, ``updating='deferred'`` so that a whole generation (candidates x
@@ -47,7 +48,10 @@ from pam_control.core.errors import ConfigError
 INFEASIBLE = 1000.0
 #: the feasibility bound on the time saturated
 MAX_SATURATION = 0.05
-STATISTICS = ('worst', 'p90')
+STATISTICS = ('nominal', 'worst', 'p90')
+#: the statistic over the draws where none is given: the best on the nominal plant among the
+#: candidates feasible on every draw
+DEFAULT_STATISTIC = 'nominal'
 
 
 @dataclass(frozen=True)
@@ -65,10 +69,14 @@ class Knob:
                                                    f'{self.high}')
 
 
-#: the law's knobs: factors of the start's value (low, high); the observer's where it is on
+#: the law's knobs: factors of the start's value (low, high), each where its start is > 0 (a
+#: log-scale search needs one; the adaptation's time constants are pam-identify's) and means
+#: something (the observer's where it is on, the boundary layer with a smooth D term)
 LAW_KNOBS: tuple[tuple[str, float, float], ...] = (
     ('controller.gains.c1', 0.2, 5.0), ('controller.gains.c2', 0.2, 5.0),
     ('controller.robust.boundary_layer', 0.1, 10.0),
+    ('controller.robust.delta_c', 0.1, 10.0),
+    ('controller.adaptation.tau_d1', 0.1, 10.0), ('controller.adaptation.tau_d2', 0.1, 10.0),
     ('controller.observer.accel_noise', 0.1, 10.0),
     ('controller.observer.disturbance_noise', 0.1, 10.0))
 #: the PID's knobs, b0-normalised (compare.pid_from_normalised): absolute bounds
@@ -144,13 +152,17 @@ def run_cost(m: dict[str, Any], duration: float, tv_weight: float) -> float:
 
 
 def statistic(costs: Sequence[float], kind: str) -> float:
-    """``worst``: the largest cost; ``p90``: the draw at rank ceil(0.9 n) of the sorted costs
-    (no interpolation: a cost some draw had)."""
+    """The cost of a candidate from its draws' (``costs[0]`` the nominal plant's): ``worst``
+    the largest; ``p90`` the draw at rank ceil(0.9 n) of the sorted costs (no interpolation:
+    a cost some draw had); ``nominal`` the nominal plant's where every draw is feasible, else
+    the worst (robust feasibility, nominal performance)."""
     c = sorted(costs)
     if kind == 'worst':
         return c[-1]
     if kind == 'p90':
         return c[max(math.ceil(0.9 * len(c)) - 1, 0)]
+    if kind == 'nominal':
+        return c[-1] if c[-1] >= INFEASIBLE else costs[0]
     raise ConfigError('statistic', f'{kind!r}: expected one of {", ".join(STATISTICS)}')
 
 
@@ -165,7 +177,7 @@ class Problem:
     knobs: tuple[Knob, ...]
     plant_draws: tuple[tuple[str, ...], ...]
     tv_weight: float = 4e-5
-    statistic: str = 'worst'
+    statistic: str = DEFAULT_STATISTIC
     duration: float = 20.0
     b0: float = 1.0
 
@@ -186,22 +198,23 @@ class Problem:
 
 def default_knobs(sc: Scenario, controller: str) -> tuple[Knob, ...]:
     """The PID's :data:`PID_KNOBS`; the law's :data:`LAW_KNOBS` around scenario ``sc``'s
-    values (the observer's only where it is on, its disturbance level only where the filter
-    has that state; the boundary layer only with a smooth D term)."""
+    values, where the start is > 0 and the knob means something: the observer's only where
+    it is on, its disturbance level only where the Kalman filter has that state, the boundary
+    layer only with a smooth D term."""
     if controller == 'pid':
         return PID_KNOBS
     c = sc.controller
     off = {'controller.observer.accel_noise': c.observer.kind == 'none',
-           'controller.observer.disturbance_noise': c.observer.kind != 'kalman'
-           or not c.observer.disturbance_noise > 0.0,
+           'controller.observer.disturbance_noise': c.observer.kind != 'kalman',
            'controller.robust.boundary_layer': c.robust.d_term == 'sign'}
     return tuple(Knob(name, lo * value_of(sc, name), hi * value_of(sc, name))
-                 for name, lo, hi in LAW_KNOBS if not off.get(name, False))
+                 for name, lo, hi in LAW_KNOBS
+                 if not off.get(name, False) and value_of(sc, name) > 0.0)
 
 
 def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law',
             n_draws: int = 8, seed: int = 1, band: float = 0.2, rig_band: float = 0.5,
-            tv_weight: float = 4e-5, stat: str = 'worst',
+            tv_weight: float = 4e-5, stat: str = DEFAULT_STATISTIC,
             knobs: Sequence[Knob] | None = None) -> tuple[Problem, np.ndarray]:
     """The problem of tuning ``controller`` on ``scenario`` (with ``overrides``: a params
     file's, --set) and the start (the knobs' logarithms at the scenario's values, or, for the
@@ -302,7 +315,7 @@ def tune(pr: Problem, x0: np.ndarray, budget: int, seed: int,
 
 
 def _unused(x: Any) -> float:
-    raise AssertionError('the generations go through _Mapper')
+    raise AssertionError('the generations go through tune.evaluate')
 
 
 def _seeded(fn: Any, seed: int) -> dict[str, int]:

@@ -55,6 +55,9 @@ def test_a_run_costs_its_rms_and_roughness_and_an_infeasible_one_costs_more_than
     assert T.run_cost(_metrics(limit_cycle=True, rms_error=0.01), 20.0, 0.0) < \
         T.run_cost(_metrics(limit_cycle=True, rms_error=0.02), 20.0, 0.0)
     assert T.statistic([3.0, 1.0, 2.0], 'worst') == 3.0
+    # nominal: the first draw's (the nominal plant), unless a draw is infeasible
+    assert T.statistic([2.0, 1.0, 3.0], 'nominal') == 2.0
+    assert T.statistic([2.0, T.INFEASIBLE + 0.5, 3.0], 'nominal') == T.INFEASIBLE + 0.5
     costs = list(range(1, 21))              # 20 draws: rank ceil(18) = the 18th
     assert T.statistic(costs, 'p90') == 18
     assert T.statistic([5.0], 'p90') == 5.0
@@ -96,9 +99,14 @@ def _problem():
 def test_the_default_knobs_are_those_the_scenario_has():
     def names(sets):
         return [k.name for k in T.default_knobs(load_scenario('rig_sin', sets), 'law')]
-    base = ['controller.gains.c1', 'controller.gains.c2', 'controller.robust.boundary_layer']
+    base = ['controller.gains.c1', 'controller.gains.c2', 'controller.robust.boundary_layer',
+            'controller.robust.delta_c']
     assert names([]) == base
-    assert names(['controller.robust.d_term=sign']) == base[:2]
+    assert names(['controller.robust.d_term=sign']) == [base[0], base[1], base[3]]
+    # the adaptation's time constants where the start has them (pam-identify writes them)
+    assert names(['controller.adaptation.tau_d1=2.0', 'controller.adaptation.tau_d2=2.0']) == \
+        base + ['controller.adaptation.tau_d1', 'controller.adaptation.tau_d2']
+    assert names(['controller.robust.delta_c=0.0']) == base[:3]     # 0: no log scale
     kal = ['controller.observer.kind=kalman']
     assert names(kal) == base + ['controller.observer.accel_noise']
     assert names(kal + ['controller.observer.disturbance_noise=1000.0']) == base + [
@@ -156,15 +164,16 @@ def test_ctrl_c_stops_the_search_and_keeps_the_best_so_far(tmp_path, monkeypatch
 
     @contextmanager
     def interrupting(scheduler=None, workers=None):
-        yield Inline(stop_after=40)   # c1, c2, the boundary layer: generations of 15
+        # c1, c2, the boundary layer, delta_c: generations of 20, in submissions of 2
+        yield Inline(stop_after=20)
     monkeypatch.setattr(cli.compare, 'executor', interrupting)
     out = tmp_path / 'tuned.yaml'
     sets = [a for s in SMOOTH for a in ('--set', s)]
-    rc = cli.main(['physical_sin', *sets, '--draws', '1', '--budget', '60', '--out', str(out),
+    rc = cli.main(['physical_sin', *sets, '--draws', '1', '--budget', '80', '--out', str(out),
                    '--no-progress', '--tv-weight', '1e-4'])
     assert rc == 130
     text = out.read_text()
-    assert 'INTERRUPTED: the best so far' in text and '30 evaluated in 2 generations' in text
+    assert 'INTERRUPTED: the best so far' in text and '40 evaluated in 2 generations' in text
     ov = dict(o.split('=', 1) for o in params_file_overrides(out))
     assert float(ov['controller.gains.c1']) > 0 and 'controller.gains.c2' in ov
 
@@ -185,10 +194,10 @@ def test_pam_tune_writes_a_params_file_the_loop_loads_with_its_header(tmp_path, 
     out = tmp_path / 'tuned.yaml'
     sets = [a for s in SMOOTH for a in ('--set', s)]
     assert cli.main(['physical_sin', '--params-file', str(start), *sets, '--draws', '2',
-                     '--budget', '30', '--seed', '3', '--out', str(out), '--no-progress']) == 0
+                     '--budget', '40', '--seed', '3', '--out', str(out), '--no-progress']) == 0
     text = out.read_text()
-    for words in ('tuned by pam-tune for physical_sin', 'the worst over 2 draws',
-                  'budget 30 candidates, 30 evaluated', 'seed 3', 'controller.gains.c1 in'):
+    for words in ('tuned by pam-tune for physical_sin', 'where each of 2 draws is feasible',
+                  'budget 40 candidates, 40 evaluated', 'seed 3', 'controller.gains.c1 in'):
         assert words in text, text
     ov = params_file_overrides(out)
     kv = dict(o.split('=', 1) for o in ov)

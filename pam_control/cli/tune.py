@@ -51,8 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--rig-band', type=float, default=None,
                     help="the rig's effects' sizes each times U(1 - b, 1 + b) (default: the "
                          "params file's; else 0.5)")
-    ap.add_argument('--statistic', choices=T.STATISTICS, default='worst',
-                    help='over the draws: worst (default) or p90')
+    ap.add_argument('--statistic', choices=T.STATISTICS, default=T.DEFAULT_STATISTIC,
+                    help="over the draws: nominal (default: the nominal plant's cost where "
+                         'every draw is feasible, else the worst), worst, or p90')
     ap.add_argument('--tv-weight', type=float, default=4e-5,
                     help="rad per (V/s) of TV(u): the weight of the command's roughness "
                          '(default 4e-5: 25 V/s costs 1 mrad)')
@@ -75,8 +76,11 @@ def _header(a: argparse.Namespace, pr: T.Problem, r: T.Result, budget: int,
         f'{"the PID" if pr.controller == "pid" else "adaptive_controller"} tuned by pam-tune '
         f'for {a.scenario} from {files}',
         f'on {time.strftime("%Y-%m-%d %H:%M:%S")}; how: pam_control/tune.py, docs/tuning.md.',
-        f'cost: the {pr.statistic} over {len(pr.plant_draws)} draws of RMS(e, t >= t_start) + '
-        f'{pr.tv_weight:g} TV(u)/s; infeasible: saturated >= 5 %, a limit cycle, a latch, '
+        (f"cost: the nominal plant's RMS(e, t >= t_start) + {pr.tv_weight:g} TV(u)/s, "
+         f'where each of {len(pr.plant_draws)} draws is feasible'
+         if pr.statistic == 'nominal' else
+         f'cost: the {pr.statistic} over {len(pr.plant_draws)} draws of RMS(e, t >= t_start) + '
+         f'{pr.tv_weight:g} TV(u)/s') + '; infeasible: saturated >= 5 %, a limit cycle, a latch, '
         'unbounded',
         f'best cost {r.cost:.6g}'
         + (f'; on the nominal plant RMS {nominal["rms_error"]:.5g} rad, TV(u) '
