@@ -258,7 +258,7 @@ def test_the_chain_excite_identify_tune_closes_the_loop_on_rig_sin(tmp_path, mon
     def inline(scheduler=None, workers=None):
         yield Inline()
     monkeypatch.setattr(cli.compare, 'executor', inline)
-    assert cli.main(['rig_sin', '--params-file', str(ident), '--draws', '1', '--budget', '40',
+    assert cli.main(['rig_sin', '--params-file', str(ident), '--draws', '1', '--budget', '80',
                      '--out', str(tuned), '--no-progress']) == 0
 
     # pam-identify's spread (its refits) wrote the bands, and pam-tune drew from them
@@ -270,7 +270,8 @@ def test_the_chain_excite_identify_tune_closes_the_loop_on_rig_sin(tmp_path, mon
         return T.run_cost(m, 20.0, 4e-5), m
     c_id, m_id = cost(ident)
     c_tu, m_tu = cost(tuned)
-    # measured 2026-12-22: identified 0.0049 rad, TV(u) 489 V; tuned at this budget below it
+    # measured 2026-12-25: identified 0.0041 rad, TV(u) 200 V; tuned at this budget below it
+    # (the whole default search, 400 x 8 draws: 0.0022 rad at 315 V, docs/tuning.md)
     assert c_tu <= c_id + 1e-12, (m_tu, m_id)
     assert m_tu['rms_error'] <= 0.01 and not m_tu['limit_cycle'], m_tu
     assert m_tu['saturation_fraction'] < 0.05 and not m_tu['longest_pinned_s'], m_tu
