@@ -1,15 +1,16 @@
 """The paper's law tuned against the PID tuned (docs/baselines.md): pam-tune's search, the same
 budget, draws and cost for both, on every scenario; the paper's gains as they ship beside them.
 
-    python benchmarks/tuned_vs_tuned.py [--budget N] [--draws N] [--only NAME ...]
+    python benchmarks/tuned_vs_tuned.py [--budget N] [--draws N] [--statistic S] [--only NAME ...]
 
 For each scenario it tunes the law (pam_control.tune, its default knobs from the scenario's
 gains) and the PID (Kp, 1/Ti, Td, b0-normalised), then runs each tuned controller and the
 shipped law on the nominal plant and prints one row: RMS (t >= metrics.t_start), TV(u),
 saturation and a limit cycle for each, the tuned cost, and who wins on RMS by how much where both
-are feasible on the nominal plant (bounded, no limit cycle, saturated < 5 %). The cost is the worst
-over the draws of RMS + 4e-5 TV(u)/s, infeasible at >= 5 % saturation, a limit cycle or a
-latch (docs/tuning.md).
+are feasible on the nominal plant (bounded, no limit cycle, saturated < 5 %). The cost is RMS +
+4e-5 TV(u)/s, infeasible at >= 5 % saturation, a limit cycle or a latch, taken over the draws
+by pam-tune's statistic (default: the nominal plant's where every draw is feasible;
+docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def _cell(m: dict) -> str:
 
 
 def _cost(c: float) -> str:
-    """The tuned cost (the worst draw's): infeasible ones as such."""
+    """The tuned cost (the statistic's over the draws): infeasible ones as such."""
     from pam_control import tune as T
     return f'{c:.4f}' if c < T.INFEASIBLE else f'infeasible ({c - T.INFEASIBLE:.3g})'
 
@@ -55,12 +56,13 @@ def main() -> None:
     ap.add_argument('--draws', type=int, default=4)
     ap.add_argument('--seed', type=int, default=1)
     ap.add_argument('--only', nargs='*', default=None)
-    a = ap.parse_args()
     from pam_control import compare
     from pam_control import tune as T
     from pam_control.compare import run_all
-    print(f'pam-tune, budget {a.budget} candidates, {a.draws} draws, seed {a.seed}, the worst '
-          'draw\n')
+    ap.add_argument('--statistic', choices=T.STATISTICS, default=T.DEFAULT_STATISTIC)
+    a = ap.parse_args()
+    print(f'pam-tune, budget {a.budget} candidates, {a.draws} draws, seed {a.seed}, statistic '
+          f'{a.statistic}\n')
     print('| scenario | shipped law: RMS [rad] | TV(u) [V] | sat. | law tuned: RMS | TV(u) | '
           'sat. | cost | PID tuned: RMS | TV(u) | sat. | cost | on RMS |')
     print('|---|---|---|---|---|---|---|---|---|---|---|---|---|')
@@ -71,7 +73,7 @@ def main() -> None:
                 continue
             res, cost = {}, {}
             for kind in ('law', 'pid'):
-                pr, x0 = T.problem(name, sets, kind, a.draws, a.seed)
+                pr, x0 = T.problem(name, sets, kind, a.draws, a.seed, stat=a.statistic)
                 r = T.tune(pr, x0, a.budget, a.seed, ex)
                 res[kind], cost[kind] = r.best_runs[0], _cost(r.cost)
             shipped = run_all([(name, tuple(sets), None)], ex, progress=False)[0]
