@@ -122,8 +122,11 @@ def main():
             write_progress()
             if args.quiet_exit and last[0] and time.monotonic() - last[0] > args.quiet_exit:
                 break
-        # asked to stop: drain what is still queued (until 0.5 s of quiet, 10 s at most)
-        end = time.monotonic() + 10.0
+        # asked to stop: drain what is still queued, until 0.5 s of quiet or 2 s at most. A
+        # loop that still runs never goes quiet; what it sent before the stop is read within
+        # the 2 s (the reader's queue holds it; a bound of 10 s made every stop of a live
+        # loop cost 10 s)
+        end = time.monotonic() + 2.0
         while rclpy.ok() and time.monotonic() < end and (
                 last[0] is None or time.monotonic() - last[0] < 0.5):
             ex.spin_once(timeout_sec=0.05)

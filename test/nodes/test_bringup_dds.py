@@ -36,10 +36,12 @@ def pam_run(out, *args, timeout=400):
                           timeout=timeout)
 
 
-def identify(bag, out, report):
+def identify(bag, out, report, *more):
+    # --no-spread: the spread's refits are pam-identify's own business, tested offline
+    # (test_spread.py); here the bag and the loop over DDS are
     return subprocess.run([sys.executable, '-m', 'pam_control.cli.identify', str(bag), '--out',
-                           str(out), '--report', str(report)], capture_output=True, text=True,
-                          timeout=300)
+                           str(out), '--report', str(report), '--no-spread', *more],
+                          capture_output=True, text=True, timeout=600)
 
 
 @pytest.mark.parametrize('muscle,composed', [('physical', False), ('dmsp10', True)])
@@ -136,10 +138,8 @@ def test_bring_up_from_data_over_dds_on_the_rig(tmp_path):
                 'node.lockstep_timeout=10.0', timeout=900)
     assert r.returncode == 0, dds.explain(r, tmp_path / 'excite')
     ident = tmp_path / 'identified.yaml'
-    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.identify',
-                        str(tmp_path / 'excite' / 'bag'), '--valve', '--friction',
-                        '--hysteresis', '--out', str(ident), '--report', str(tmp_path / 'fit')],
-                       capture_output=True, text=True, timeout=600)
+    r = identify(tmp_path / 'excite' / 'bag', ident, tmp_path / 'fit', '--valve', '--friction',
+                 '--hysteresis')
     assert r.returncode == 0, r.stdout + r.stderr
     fit = json.loads((tmp_path / 'fit' / 'fit.json').read_text())['fit']
     # the targets: tau within 25 %, the delay within 25 % (more than a period here); measured
