@@ -16,16 +16,24 @@ KINDS = ('paper_sign', 'paper_remedy')
 
 
 def test_dask_local_cluster_equals_the_process_pool_draw_for_draw():
+    # the Monte Carlo, and pam-tune's search (the same executors: pam-tune --scheduler/--workers)
     pytest.importorskip('distributed')
+    from pam_control import tune as T
+    pr, x0 = T.problem('physical_sin', ['sim.duration=3.0', 'metrics.t_start=1.0'], n_draws=2,
+                       knobs=[T.Knob('controller.gains.c1', 1.0, 100.0)])
     with compare.executor() as ex:
         pool = compare.run_monte_carlo([SHORT], KINDS, 6, 11, {}, ex, progress=False)
+        tuned_pool = T.tune(pr, x0, 10, seed=5, executor=ex)
     with compare.executor(workers=2) as ex:
         assert type(ex).__module__.startswith('distributed')
         dask = compare.run_monte_carlo([SHORT], KINDS, 6, 11, {}, ex, progress=False)
+        tuned_dask = T.tune(pr, x0, 10, seed=5, executor=ex)
         # the workers run without Dask's MALLOC_TRIM_THRESHOLD_ (1.65x the time of a run)
         env = ex._client.run(lambda: os.environ.get('MALLOC_TRIM_THRESHOLD_'))
         assert len(env) == 2 and set(env.values()) == {None}, env
     assert dask == pool
+    assert tuned_dask.history == tuned_pool.history and tuned_dask.values == tuned_pool.values
+    assert len(tuned_pool.history) == 10
     runs = pool[SHORT.label]['runs']
     assert all(len(runs[k]) == 6 for k in KINDS)
     # the draws differ from each other (a sweep that ran one draw six times would pass above)

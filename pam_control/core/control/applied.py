@@ -2,7 +2,9 @@
 
 Two ways in, one record of them:
 
-- plain ``valve_applied`` values: the latest is u (lockstep: one per step, in order);
+- plain ``valve_applied`` values: the latest is u; lockstep: one per step, in order, and step k
+  takes the k-th (:meth:`AppliedInput.of_step`), not the latest: a replayed plant's stream runs
+  ahead of a controller that lags a step, and the latest would pair one period late;
 - wall mode, ``valve_applied_stamped``: each applied value carries the stamp of the command it
   answers, so it is paired with that command. The pair says whether the valve saturated it and
   at which levels the valve clips; from the first stamped value on, the plain ones are not used
@@ -25,7 +27,8 @@ SENT_KEPT = 1000
 class AppliedInput:
     """The applied input u of the loop's steps (see the module's docstring)."""
 
-    __slots__ = ('u', 'paired', 'n_plain', 'n', 'clip', 'pair', '_sent', '_order')
+    __slots__ = ('u', 'paired', 'n_plain', 'n', 'clip', 'pair', '_sent', '_order', '_queue',
+                 '_base')
 
     def __init__(self) -> None:
         self.u: float | None = None           # the latest plain valve_applied
@@ -38,15 +41,40 @@ class AppliedInput:
         self.pair: tuple[float, float] | None = None   # (command, applied): the newest pair
         self._sent: dict[int, float] = {}     # the commands sent, by the stamp they answer
         self._order: deque[int] = deque()
+        #: lockstep: the plain values not yet taken by a step (the k-th for step k), the
+        #: first of them the ``_base``-th
+        self._queue: deque[float | None] = deque()
+        self._base = 0
 
     def plain(self, u: float) -> bool:
         """A plain valve_applied value [V]; False (and u kept) when it is not finite."""
         self.n_plain += 1
         self.n += 1
-        if u - u != 0.0:
-            return False
-        self.u = u
-        return True
+        ok = u - u == 0.0
+        if ok:
+            self.u = u
+        q = self._queue
+        q.append(self.u)                  # a non-finite one counts, as the last good value
+        if len(q) > SENT_KEPT:            # wall mode takes none: a bounded memory
+            q.popleft()
+            self._base += 1
+        return ok
+
+    def of_step(self, k: int) -> float | None:
+        """Lockstep: the u of step k (0-based), the k-th plain value counted from the last
+        :meth:`restart` (the latest where it is no longer kept)."""
+        q = self._queue
+        while q and self._base < k:
+            q.popleft()
+            self._base += 1
+        return q[0] if q and self._base == k else self.u
+
+    def restart(self, k: int) -> None:
+        """Lockstep, after a pause: the values that came while not stepping answer no step;
+        the next one is step k's."""
+        self.n = k
+        self._queue.clear()
+        self._base = k
 
     def sent(self, stamp_ns: int, command: float) -> None:
         """Wall mode: a command sent, remembered by its stamp to pair the applied values. A

@@ -266,7 +266,7 @@ class ControllerLoop:
         self.gap.resume()
         if self.lockstep:
             # the applied values that came while not stepping answer no step of ours
-            self.applied_input.n = self.steps
+            self.applied_input.restart(self.steps)
 
     def unsafe(self) -> str | None:
         """Why resuming now would not be safe, or None: judged on the newest joint state,
@@ -499,7 +499,8 @@ class ControllerLoop:
                     break
                 ref = held_reference(w, ns)
             self._pending.popleft()
-            r = self._process(ns, names, positions, velocities, 0, ref, self.applied_input.u)
+            r = self._process(ns, names, positions, velocities, 0, ref,
+                              self.applied_input.of_step(self.steps))
             if r is not None:
                 out.append(r)
         return tuple(out)

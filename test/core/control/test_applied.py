@@ -48,3 +48,25 @@ def test_a_seconds_worth_of_commands_is_remembered():
         a.sent(k, 1.0)
     assert a.stamped(4, [1.0]) is None                 # forgotten
     assert a.stamped(5, [1.0]) is False                # the oldest kept
+
+
+def test_lockstep_takes_the_kth_value_for_step_k_even_when_the_stream_runs_ahead():
+    # a replayed plant publishes on its own schedule: a controller a step behind has the next
+    # value already when it steps (seen over DDS under load: the latest value paired one period
+    # late, and the replayed run left the recorded one at the first change of the applied u)
+    a = AppliedInput()
+    for u in (0.0, 0.1, 0.2, 0.3):
+        a.plain(u)
+    assert [a.of_step(k) for k in range(4)] == [0.0, 0.1, 0.2, 0.3]
+    assert a.of_step(9) == 0.3                     # beyond what is kept: the latest
+    a.plain(float('nan'))                          # counted, as the last good value
+    a.restart(10)                                  # a pause: the next value is step 10's
+    assert a.n == 10
+    a.plain(0.5)
+    a.plain(0.6)
+    assert a.of_step(10) == 0.5 and a.of_step(11) == 0.6
+    # wall mode takes none: the memory stays bounded
+    w = AppliedInput()
+    for i in range(3 * SENT_KEPT):
+        w.plain(float(i))
+    assert len(w._queue) == SENT_KEPT and w.of_step(3 * SENT_KEPT - 1) == 3 * SENT_KEPT - 1

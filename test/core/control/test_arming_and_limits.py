@@ -295,3 +295,16 @@ def test_the_tracking_error_is_reported_and_warns_above_its_threshold():
     level, message, values = loop.report()
     assert float(dict(values)['tracking_max']) == pytest.approx(0.001, rel=1e-3)
     assert level == OK, message
+
+
+def test_lockstep_pairs_each_step_with_its_own_applied_value_when_the_stream_runs_ahead():
+    # a replayed plant (replay --clock) publishes on the bag's schedule, not in answer to the
+    # commands: a controller a step behind holds the next step's valve_applied when it steps
+    loop, _, _ = make(lockstep=True)
+    loop.reference([(k * MS, [0.0], [0.0], [0.0]) for k in range(3)])
+    loop.applied(0.0)                                         # step 0's (the initial u)
+    (r0,) = loop.joint_state(0, [JOINT], [0.01], [0.0])
+    loop.applied(r0.command)                                  # step 1's: command 0 applied
+    loop.applied(0.123)                                       # step 2's, already here
+    (r1,) = loop.joint_state(MS, [JOINT], [0.01], [0.0])
+    assert r1.signals.delta_u == 0.0                          # 0.123 - v would be the bug's
