@@ -560,9 +560,7 @@ class ControllerLoop:
         else:
             dt, after_gap = g.dt((ns - last) * 1e-9, now, flagged)
             if after_gap:
-                self.ctrl.resume()      # no Euler step of (14), (28) across the gap
-                if self.observer is not None:
-                    self.observer.reset()   # ... nor a prediction of the observer
+                self._after_gap()
             elif dt < s.dt_min or dt > s.dt_max:
                 self.clamped += 1
                 dt = min(max(dt, s.dt_min), s.dt_max)
@@ -580,12 +578,8 @@ class ControllerLoop:
             return self._safe(ns, due)
         ob = self.observer
         if ob is not None:
-            last_sig = self.last_signals
-            u_obs = u if u is not None else (0.0 if last_sig is None else last_sig[_V_CMD])
-            try:
-                x2 = ob.x2(x1, x2, u_obs, dt, g.period)   # dt: after a gap, the period
-            except ValueError as exc:
-                self.diverge(f'observer: {exc}')
+            x2 = self._observed_x2(ob, x1, x2, u, dt)
+            if x2 is None:
                 return self._safe(ns, due)
         y, yd, ydd = ref
         lim = self.limiter
@@ -607,13 +601,9 @@ class ControllerLoop:
             if why is not None:
                 self.diverge(why)
                 return self._safe(ns, due)
-        if m < 1.0:                          # only with a known u_M (1: not computed)
-            if m < w.margin_min:
-                w.margin_min = m
-            if m < 0.0:
-                self._left_region(m, x1, x2)
-                if self.diverged is not None:
-                    return self._safe(ns, due)
+        # the margin: only with a known u_M (1: not computed); a call only where it says more
+        if m < 1.0 and (m < 0.0 or m < w.margin_min) and self._margin_left(m, x1, x2):
+            return self._safe(ns, due)
         if self._remedy and self.ctrl.filter_active:
             w.filtered += 1
         last_sig = self.last_signals
@@ -632,6 +622,37 @@ class ControllerLoop:
         # a latch that engaged here with its safe_voltage action acts from the next step on
         r = _new_result(StepResult, (sig[_V_CMD], sig, ns, due))
         return r if lockstep else self._sent_as(r)
+
+    def _after_gap(self) -> None:
+        """No Euler step of (14), (28) across an input gap, nor a prediction of the
+        observer."""
+        self.ctrl.resume()
+        if self.observer is not None:
+            self.observer.reset()
+
+    def _margin_left(self, m: float, x1: float, x2: float) -> bool:
+        """The recoverable region's margin m of a step (a known u_M): the window's least, and
+        a step outside (m < 0) reported; True where that latched the loop (the
+        safe_voltage action)."""
+        w = self.window
+        if m < w.margin_min:
+            w.margin_min = m
+        if m < 0.0:
+            self._left_region(m, x1, x2)
+            return self.diverged is not None
+        return False
+
+    def _observed_x2(self, ob: VelocityObserver, x1: float, x2: float, u: float | None,
+                     dt: float) -> float | None:
+        """The observer's x2 for the law (controller.observer), driven by the applied u (else
+        the last command); None: the observer refused its input, and the loop diverged."""
+        last_sig = self.last_signals
+        u_obs = u if u is not None else (0.0 if last_sig is None else last_sig[_V_CMD])
+        try:
+            return ob.x2(x1, x2, u_obs, dt, self.gap.period)   # dt: after a gap, the period
+        except ValueError as exc:
+            self.diverge(f'observer: {exc}')
+            return None
 
     def _safe(self, ns: int, due: bool) -> StepResult:
         """The safe voltage sent for the step of stamp ``ns`` (diverged, latched, disarmed)."""
