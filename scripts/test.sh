@@ -4,9 +4,10 @@
 #   bash scripts/test.sh --fast       no DDS, no install, nothing slow: the loop while working
 # Further arguments go to pytest (bash scripts/test.sh --fast -k controller).
 # The tests run in parallel (pytest-xdist): one worker a core, 4 at most (PAM_TEST_WORKERS=N
-# sets it; 1 runs them in this process). On this 2-core machine (2026-12-22): 27 min with 1,
-# 17 with 2; 11 with 3, but then the tests that time the wall clock (replay's timing,
-# pam-check-driver, the driver's reply timeouts) failed, 3 of 502 a run in 3 runs. Each DDS
+# sets it; 1 runs them in this process). On this 2-core machine: 17 min with 2 workers
+# (2026-12-22), 12.5 since the collector stops in 2 s (2026-12-25); 27 with 1; 11 with 3, but
+# then the tests that time the wall clock (replay's timing, pam-check-driver, the driver's
+# reply timeouts) failed, 3 of 502 a run in 3 runs (2026-12-22). Each DDS
 # test talks on a ROS_DOMAIN_ID of its own, locked against every other worker and run on the
 # machine (test/helpers/dds.py).
 set -euo pipefail
