@@ -260,9 +260,7 @@ class ControllerLoop:
         return self._safe(ns, False)
 
     def _resume(self) -> None:
-        self.ctrl.resume()
-        if self.observer is not None:
-            self.observer.reset()
+        self._after_gap()           # a pause is a gap of our own: nothing integrated across
         self.gap.resume()
         if self.lockstep:
             # the applied values that came while not stepping answer no step of ours
@@ -624,8 +622,8 @@ class ControllerLoop:
         return r if lockstep else self._sent_as(r)
 
     def _after_gap(self) -> None:
-        """No Euler step of (14), (28) across an input gap, nor a prediction of the
-        observer."""
+        """No Euler step of (14), (28) across an input gap or a pause, nor a prediction of
+        the observer."""
         self.ctrl.resume()
         if self.observer is not None:
             self.observer.reset()
