@@ -122,14 +122,20 @@ def main():
             write_progress()
             if args.quiet_exit and last[0] and time.monotonic() - last[0] > args.quiet_exit:
                 break
-        # asked to stop: drain what is still queued, until 0.5 s of quiet or 2 s at most. A
-        # loop that still runs never goes quiet; what it sent before the stop is read within
-        # the 2 s (the reader's queue holds it; a bound of 10 s made every stop of a live
-        # loop cost 10 s)
-        end = time.monotonic() + 2.0
-        while rclpy.ok() and time.monotonic() < end and (
+        # asked to stop: drain what is still queued, until 0.5 s of quiet (10 s at most). A
+        # loop that still runs never goes quiet: after 2 s the drain ends at the first moment
+        # nothing is waiting, what comes then came after the stop (waiting for quiet alone
+        # made every stop of a live loop cost the whole 10 s; a backlog is still read whole)
+        t0 = time.monotonic()
+        while rclpy.ok() and time.monotonic() < t0 + 10.0 and (
                 last[0] is None or time.monotonic() - last[0] < 0.5):
-            ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() > t0 + 2.0:
+                before = last[0]
+                ex.spin_once(timeout_sec=0.0)
+                if last[0] == before:
+                    break
+            else:
+                ex.spin_once(timeout_sec=0.05)
             if last[0] is None:
                 break
     except KeyboardInterrupt:
