@@ -95,9 +95,10 @@ def env() -> dict[str, str]:
     return e
 
 
-def start_node(name: str, params: dict, tmp: Path, remaps: list[str] | None = None
-               ) -> subprocess.Popen:
-    """Start a node with the params file made from ``params`` ({node: {name: value}})."""
+def start_node(name: str, params: dict, tmp: Path, remaps: list[str] | None = None,
+               extra_env: dict[str, str] | None = None) -> subprocess.Popen:
+    """Start a node with the params file made from ``params`` ({node: {name: value}}), in the
+    test's environment plus ``extra_env``."""
     f = tmp / f'{name}.params.yaml'
     f.write_text(yaml.safe_dump({k: {'ros__parameters': v} for k, v in params.items()}))
     cmd = [sys.executable, '-m', f'pam_control.nodes.{name}', '--ros-args', '--params-file',
@@ -105,8 +106,8 @@ def start_node(name: str, params: dict, tmp: Path, remaps: list[str] | None = No
     for r in remaps or []:
         cmd += ['-r', r]
     log = (tmp / f'{name}.log').open('wb')
-    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env(),
-                            start_new_session=True)
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                            env=env() | (extra_env or {}), start_new_session=True)
 
 
 class Collector:

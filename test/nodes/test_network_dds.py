@@ -81,7 +81,15 @@ def test_bumpless_recovery_after_a_3_s_gap(tmp_path, stopped):
     col = dds.Collector(tmp_path, topics=['controller_state', 'diagnostics', 'valve_applied',
                                           'joint_states'])
     names = ('adaptive_controller', 'reference', 'plant_sim')
-    procs = dict(zip(names, (dds.start_node(n, params, tmp_path) for n in names)))
+    # a stopped controller may not hear /reference again over Fast DDS's shared memory
+    # (docs/networking.md, the known problem, open): 2 of 7 rounds under load; once in 4
+    # clean-clone suites on 2026-12-22 (no /reference for 120 s) and once in 4 on 2026-12-25
+    # (for 1.8 s after SIGCONT, the 1 s bound below). The nodes run
+    # on UDPv4, the workaround the page gives (9 of 9 rounds), so that this test is about the
+    # controller's recovery; the problem itself is not fixed by it
+    udp = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'} if stopped == 'adaptive_controller' else {}
+    procs = dict(zip(names, (dds.start_node(n, params, tmp_path, extra_env=udp)
+                             for n in names)))
     try:
         # 6 s of the loop at 200 Hz before the gap
         assert dds.wait_for(lambda: col.count('controller_state') >= 1200
