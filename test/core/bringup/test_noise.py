@@ -69,7 +69,7 @@ def test_the_acceleration_noise_chosen_is_the_one_that_drives_the_joint():
             assert lv.nll(nb) - lv.nll(sigma_a) > 0.02, lv.table
         assert 0.7 < lv.consistency < 1.6
         # no disturbance in the data: a disturbance state adds nothing (measured: the
-        # likeliest none, the smallest 10 rad/s^3 within 3e-5 per sample of it)
+        # likeliest none, the smallest 10 rad/s^3 3e-5 to 2e-4 per sample worse)
         best_d = min(r[2] for r in lv.table if r[1] > 0.0)
         assert best_d - lv.nll(sigma_a) > -1e-3, lv.table
 
