@@ -10,16 +10,19 @@ Controllers (:data:`CONTROLLERS`):
 - ``pid``: :class:`~pam_control.core.control.baselines.PIDController`, back-calculation
   anti-windup, tuned by :func:`tune_pid`.
 
-PID tuning (:func:`tune_pid`), the same for every plant and reproducible: the gains are searched
-on the plant's nominal sin scenario, in units normalised by the controller's b0 (kp = Kp / b0,
-ki = Kp / (b0 Ti), kd = Kp Td / b0), subject to a noise budget (:data:`NOISE_BUDGET`: the
-command noise that the sensor noise of the noise cases would cause stays within 10 % of u_M),
-over the grid Kp in :data:`KP_GRID`, 1/Ti in
-:data:`INV_TI_GRID`, Td in :data:`TD_GRID`, then a pattern search: a 3 x 3 x 3 grid of factors
-0.6 / 1 / 1.6 around the best, repeated until the centre stays best (at most
-:data:`MAX_REFINE` rounds); the objective is the RMS error over t >= metrics.t_start, and
-a run that leaves its bounds is never chosen. The tuned PID then runs, unchanged, on every
-scenario of that plant (so on the perturbed ones it is as untuned as the paper's controller).
+PID tuning (:func:`tune_pid`), the same for every plant and reproducible: pam-tune's search
+(:func:`pam_control.tune.tune`, scipy's differential evolution, seeded, :data:`PID_BUDGET`
+candidates) on the plant's nominal sin scenario, in units normalised by the controller's b0
+(kp = Kp / b0, ki = Kp / (b0 Ti), kd = Kp Td / b0; bounds :data:`PID_KP_LOW`,
+:data:`PID_INV_TI`, :data:`PID_TD`), subject to a noise budget (:data:`NOISE_BUDGET`: the
+command noise that the sensor noise of the noise cases would cause stays within 10 % of u_M;
+it is also Kp's upper bound). The cost is this module's, not pam-tune's default: the RMS error
+over t >= metrics.t_start alone, one draw (the nominal plant), saturation admitted (on Case
+2 the paper's law itself saturates 16-23 % of the time, docs/benchmarks.md); a run that leaves its
+bounds, holds a limit cycle or latches is never chosen. The tuned PID then runs, unchanged,
+on every scenario of that plant (so on the perturbed ones it is as untuned as the paper's
+controller). ``pam-tune --controller pid`` tunes it with pam-tune's own cost instead (TV(u)
+weight, draws, saturation < 5 %): docs/baselines.md compares the two controllers so.
 
 Monte Carlo (:func:`monte_carlo`): d1 and d2 each drawn uniformly in +-50 %, the plant's b0 in
 +-20 % (the controller keeps the nominal b0), u_M in +-30 % and the initial state shifted
@@ -70,11 +73,10 @@ METRIC_KEYS: tuple[str, ...] = ('rms_error', 'max_abs_error', 'settling_time',
                                 'total_variation_u', 'saturation_fraction', 'bounded',
                                 't_unbounded', 'reason', 'limit_cycle', 'longest_pinned_s')
 
-KP_GRID: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0)
-INV_TI_GRID: tuple[float, ...] = (0.0, 0.2, 1.0, 5.0)
-TD_GRID: tuple[float, ...] = (0.0, 0.05, 0.2, 0.5, 1.0)
-REFINE: tuple[float, ...] = (0.6, 1.0, 1.6)
-MAX_REFINE = 8
+#: The PID tuning's search (:func:`tune_pid`): candidates, seed, and the normalised gains'
+#: bounds (Kp's top is the noise budget's, below)
+PID_BUDGET, PID_SEED = 240, 1
+PID_KP_LOW, PID_INV_TI, PID_TD = 0.5, (0.01, 50.0), (1e-4, 1.0)
 #: The tuning's noise budget: gains whose command noise under the sensor noise of the noise
 #: cases (SIGMA_X1 rad, SIGMA_X2 rad/s), sqrt((kp SIGMA_X1)^2 + (kd SIGMA_X2)^2), exceeds
 #: NOISE_BUDGET u_M are not allowed. Without a bound the best PID on a noise-free, delay-free
@@ -255,56 +257,44 @@ def _worker_environ() -> dict[str, Any]:
     return env
 
 
-def _score(m: dict[str, Any]) -> float:
-    rms = m['rms_error']
-    return rms if m['bounded'] and rms is not None and math.isfinite(rms) else math.inf
-
-
 def pid_from_normalised(Kp: float, inv_Ti: float, Td: float, b0: float) -> PIDConfig:
     """PID gains from the b0-normalised ones (see the module docstring)."""
     return PIDConfig(kp=Kp / b0, ki=Kp * inv_Ti / b0, kd=Kp * Td / b0)
 
 
-def tune_pid(scenario: str, executor: Executor | None = None, workers: int | None = None
+def tune_pid(scenario: str, executor: Executor | None = None, workers: int | None = None,
+             budget: int = PID_BUDGET, seed: int = PID_SEED
              ) -> tuple[PIDConfig, dict[str, Any]]:
-    """The documented grid search (module docstring) on one scenario.
+    """The PID of the comparison, tuned on one scenario by pam-tune's search
+    (:func:`pam_control.tune.tune`) with this module's cost (module docstring).
 
     Returns:
         The best gains and a record of the search: normalised gains, RMS, runs.
+
+    Raises:
+        ConfigError: no candidate kept the scenario bounded within the noise budget.
     """
+    from pam_control import tune        # pam_control.tune builds on this module's runs
     sc = load_scenario(scenario)
     b0 = resolve_b0(sc)
-    grid = [(kp, it, td) for kp in KP_GRID for it in INV_TI_GRID for td in TD_GRID]
-    best, best_s, runs = _search(scenario, grid, b0, executor, workers)
-    rounds = 0
-    while math.isfinite(best_s) and rounds < MAX_REFINE:   # pattern search around the best
-        kp0, it0, td0 = best
-        fine = list(dict.fromkeys((kp0 * a, it0 * b, td0 * c)
-                                  for a in REFINE for b in REFINE for c in REFINE))
-        cand, cand_s, n = _search(scenario, fine, b0, executor, workers)
-        runs += n
-        rounds += 1
-        if not cand_s < best_s:
-            break                       # the best is the centre: a local optimum
-        best, best_s = cand, cand_s
-    if not math.isfinite(best_s):
-        raise ConfigError('pid', f'no PID on the grid keeps {scenario} bounded')
-    return pid_from_normalised(*best, b0), {
-        'scenario': scenario, 'b0': b0, 'Kp': best[0], 'inv_Ti': best[1], 'Td': best[2],
-        'rms_error': best_s, 'runs': runs, 'refine_rounds': rounds}
+    allowed = NOISE_BUDGET * sc.plant.u_M
 
+    def noise(v: dict[str, float]) -> float:      # the budget's excess, relative
+        p = pid_from_normalised(v['Kp'], v['inv_Ti'], v['Td'], b0)
+        return math.hypot(p.kp * SIGMA_X1, p.kd * SIGMA_X2) / allowed - 1.0
 
-def _search(scenario: str, grid: list[tuple[float, float, float]], b0: float,
-            executor: Executor | None, workers: int | None
-            ) -> tuple[tuple[float, float, float], float, int]:
-    u_M = load_scenario(scenario).plant.u_M
-    pids = [pid_from_normalised(*g, b0) for g in grid]
-    ok = [math.hypot(p.kp * SIGMA_X1, p.kd * SIGMA_X2) <= NOISE_BUDGET * u_M for p in pids]
-    tasks: list[Task] = [(scenario, (), asdict(p)) for p, k in zip(pids, ok) if k]
-    res = iter(run_all(tasks, executor, workers, desc=f'PID tuning {scenario}'))
-    scores = [_score(next(res)) if k else math.inf for k in ok]
-    i = int(np.argmin(scores))         # ties: the first, i.e. the smallest gains
-    return grid[i], scores[i], len(grid)
+    knobs = (tune.Knob('Kp', PID_KP_LOW, allowed * b0 / SIGMA_X1),   # Td = 0 at the top
+             tune.Knob('inv_Ti', *PID_INV_TI), tune.Knob('Td', *PID_TD))
+    pr, x0 = tune.problem(scenario, controller='pid', n_draws=1, tv_weight=0.0, knobs=knobs,
+                          max_saturation=math.inf, constraint=noise)
+    res = tune.tune(pr, x0, budget, seed, executor, workers)
+    if res.cost >= tune.INFEASIBLE:
+        raise ConfigError('pid', f'no PID of the search keeps {scenario} bounded without a '
+                                 'limit cycle within the noise budget')
+    v = res.values
+    return pid_from_normalised(v['Kp'], v['inv_Ti'], v['Td'], b0), {
+        'scenario': scenario, 'b0': b0, **v, 'rms_error': res.cost,
+        'runs': res.runs, 'candidates': res.evaluations, 'budget': budget, 'seed': seed}
 
 
 #: The Monte Carlo's draws: factors of d1, d2, the plant's b0 and u_M, then offsets of x0

@@ -6,7 +6,9 @@ ROS-free; the console script is :mod:`pam_control.cli.tune`.
 - **The cost of one run** (:func:`run_cost`): the RMS error over t >= metrics.t_start plus
   ``tv_weight`` times TV(u) per second (the command's roughness: a valve driven with a
   rough command buzzes, heats and wears). A run that leaves its bounds, saturates 5 % of the
-  time or more, holds a limit cycle or pins the joint at an end stop is infeasible: it costs
+  time or more, holds a limit cycle or latches (the joint pinned, still and short of the
+  reference under a saturated command, for the controller node's latch_timeout, 1 s, or
+  longer: :mod:`pam_control.core.control.latch`) is infeasible: it costs
   :data:`INFEASIBLE` plus its RMS (where it has one), so that among infeasible candidates the
   search still moves towards the feasible ones.
 - **Robust** (:func:`draws`): every candidate runs on the same draws of the plant (common
@@ -42,12 +44,16 @@ import numpy as np
 
 from pam_control.compare import Task, pid_from_normalised, run_all
 from pam_control.core.config.scenario import Scenario, load_scenario, resolve_b0
+from pam_control.core.config.settings import ControllerNodeSettings
 from pam_control.core.errors import ConfigError
 
 #: the cost of an infeasible run, plus its RMS where finite
 INFEASIBLE = 1000.0
 #: the feasibility bound on the time saturated
 MAX_SATURATION = 0.05
+#: a run whose longest pinned stretch reaches this [s] latches: the controller node's default
+#: latch_timeout, the rule the node would apply on the rig
+LATCH_S: float = ControllerNodeSettings().latch_timeout
 STATISTICS = ('nominal', 'worst', 'p90')
 #: the statistic over the draws where none is given: the best on the nominal plant among the
 #: candidates feasible on every draw
@@ -141,12 +147,14 @@ def _on(sc: Scenario, name: str) -> bool:
     return bool(v)
 
 
-def run_cost(m: dict[str, Any], duration: float, tv_weight: float) -> float:
-    """The cost of one run's metrics (module docstring)."""
+def run_cost(m: dict[str, Any], duration: float, tv_weight: float,
+             max_saturation: float = MAX_SATURATION) -> float:
+    """The cost of one run's metrics (module docstring); ``max_saturation`` > 1 admits any
+    time saturated (:func:`pam_control.compare.tune_pid` on the paper's cases)."""
     rms = m.get('rms_error')
     finite = rms is not None and math.isfinite(rms)
-    if not (m.get('bounded') and finite) or m.get('saturation_fraction', 1.0) >= MAX_SATURATION \
-            or m.get('limit_cycle') or (m.get('longest_pinned_s') or 0.0) > 0.0:
+    if not (m.get('bounded') and finite) or m.get('saturation_fraction', 1.0) >= max_saturation \
+            or m.get('limit_cycle') or (m.get('longest_pinned_s') or 0.0) >= LATCH_S:
         return INFEASIBLE + (rms if finite else INFEASIBLE)
     return float(rms) + tv_weight * float(m['total_variation_u']) / duration
 
@@ -169,7 +177,10 @@ def statistic(costs: Sequence[float], kind: str) -> float:
 @dataclass(frozen=True)
 class Problem:
     """What is tuned: the scenario and its overrides (a params file's, --set), which
-    controller (``law`` or ``pid``), its knobs, the draws, the cost's weight and statistic."""
+    controller (``law`` or ``pid``), its knobs, the draws, the cost's weight and statistic,
+    the feasibility bound on the time saturated, and a constraint on the knobs' values checked
+    before any run: ``constraint(values)`` > 0 says by how much (relative) they break it, and
+    the candidate costs 2 INFEASIBLE plus that, unrun (compare's noise budget)."""
 
     scenario: str
     overrides: tuple[str, ...]
@@ -180,6 +191,12 @@ class Problem:
     statistic: str = DEFAULT_STATISTIC
     duration: float = 20.0
     b0: float = 1.0
+    max_saturation: float = MAX_SATURATION
+    constraint: Callable[[dict[str, float]], float] | None = None
+
+    def broken(self, x: np.ndarray) -> float:
+        """How far candidate x breaks :attr:`constraint` (0: it keeps it, or there is none)."""
+        return 0.0 if self.constraint is None else max(self.constraint(self.values(x)), 0.0)
 
     def tasks(self, x: np.ndarray) -> list[Task]:
         """The runs of candidate x (the knobs' logarithms): one a draw."""
@@ -215,16 +232,21 @@ def default_knobs(sc: Scenario, controller: str) -> tuple[Knob, ...]:
 def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law',
             n_draws: int = 8, seed: int = 1, band: float = 0.2, rig_band: float = 0.5,
             tv_weight: float = 4e-5, stat: str = DEFAULT_STATISTIC,
-            knobs: Sequence[Knob] | None = None) -> tuple[Problem, np.ndarray]:
+            knobs: Sequence[Knob] | None = None, max_saturation: float = MAX_SATURATION,
+            constraint: Callable[[dict[str, float]], float] | None = None
+            ) -> tuple[Problem, np.ndarray]:
     """The problem of tuning ``controller`` on ``scenario`` (with ``overrides``: a params
     file's, --set) and the start (the knobs' logarithms at the scenario's values, or, for the
-    PID, the middle of its bounds); ``knobs`` None: :func:`default_knobs`."""
+    PID, the middle of its bounds); ``knobs`` None: :func:`default_knobs`; ``max_saturation``
+    and ``constraint``: :class:`Problem`'s."""
     if controller not in ('law', 'pid'):
         raise ConfigError('controller', f'{controller!r}: expected law or pid')
     if stat not in STATISTICS:
         raise ConfigError('statistic', f'{stat!r}: expected one of {", ".join(STATISTICS)}')
     if not (tv_weight >= 0.0 and math.isfinite(tv_weight)):
         raise ConfigError('tv_weight', f'must be finite and >= 0, got {tv_weight}')
+    if not max_saturation > 0.0:
+        raise ConfigError('max_saturation', f'must be > 0, got {max_saturation}')
     sc = load_scenario(scenario, list(overrides))
     knobs = default_knobs(sc, controller) if knobs is None else tuple(knobs)
     if controller == 'pid':
@@ -244,19 +266,21 @@ def problem(scenario: str, overrides: Sequence[str] = (), controller: str = 'law
         x0 = np.array(start)
     d = tuple(draws(sc, n_draws, seed, band, rig_band))
     return Problem(scenario, tuple(overrides), controller, knobs, d, tv_weight, stat,
-                   sc.sim.duration, resolve_b0(sc)), x0
+                   sc.sim.duration, resolve_b0(sc), max_saturation, constraint), x0
 
 
 @dataclass
 class Result:
     """The best candidate (its values and cost), every evaluation (values' logarithms, cost),
-    and whether Ctrl-C ended the search."""
+    whether Ctrl-C ended the search, and the simulations run (a candidate that breaks the
+    problem's constraint runs none)."""
 
     values: dict[str, float]
     cost: float
     evaluations: int
     generations: int
     interrupted: bool
+    runs: int = 0
     best_runs: list[dict[str, Any]] = field(default_factory=list, repr=False)
     history: list[tuple[tuple[float, ...], float]] = field(default_factory=list, repr=False)
 
@@ -279,18 +303,21 @@ def tune(pr: Problem, x0: np.ndarray, budget: int, seed: int,
     bounds = [(math.log(k.low), math.log(k.high)) for k in pr.knobs]
     best: dict[str, Any] = {'cost': math.inf, 'x': x0, 'runs': []}
     history: list[tuple[tuple[float, ...], float]] = []
-    gen = [0]
+    gen, n_runs = [0], [0]
 
     def evaluate(f: Any, xs: Any) -> list[float]:
         xs = [np.asarray(x, dtype=float) for x in xs]
-        tasks = [t for x in xs for t in pr.tasks(x)]
-        runs = run_all(tasks, executor, workers, progress=False, desc='pam-tune')
+        broken = [pr.broken(x) for x in xs]
+        tasks = [t for x, b in zip(xs, broken) if not b for t in pr.tasks(x)]
+        runs = iter(run_all(tasks, executor, workers, progress=False, desc='pam-tune'))
+        n_runs[0] += len(tasks)
         n = len(pr.plant_draws)
         out = []
-        for j, x in enumerate(xs):
-            mine = runs[j * n:(j + 1) * n]
-            c = statistic([run_cost(m, pr.duration, pr.tv_weight) for m in mine],
-                          pr.statistic)
+        for x, b in zip(xs, broken):
+            mine = [next(runs) for _ in range(n)] if not b else []
+            c = 2.0 * INFEASIBLE + b if b else statistic(
+                [run_cost(m, pr.duration, pr.tv_weight, pr.max_saturation) for m in mine],
+                pr.statistic)
             history.append((tuple(float(v) for v in x), c))
             if c < best['cost']:
                 best.update(cost=c, x=x, runs=mine)
@@ -311,7 +338,7 @@ def tune(pr: Problem, x0: np.ndarray, budget: int, seed: int,
     except KeyboardInterrupt:
         interrupted = True
     return Result(pr.values(best['x']), best['cost'], len(history), gen[0], interrupted,
-                  best['runs'], history)
+                  n_runs[0], best['runs'], history)
 
 
 def _unused(x: Any) -> float:

@@ -47,10 +47,14 @@ def test_a_run_costs_its_rms_and_roughness_and_an_infeasible_one_costs_more_than
     assert T.run_cost(_metrics(), 20.0, 4e-5) == pytest.approx(0.01 + 4e-5 * 5.0)
     feasible_worst = T.run_cost(_metrics(rms_error=0.9, total_variation_u=1e5), 20.0, 4e-5)
     for bad in (dict(saturation_fraction=0.05), dict(limit_cycle=True),
-                dict(longest_pinned_s=0.2), dict(bounded=False), dict(rms_error=None),
+                dict(longest_pinned_s=T.LATCH_S), dict(bounded=False), dict(rms_error=None),
                 dict(rms_error=math.nan)):
         c = T.run_cost(_metrics(**bad), 20.0, 4e-5)
         assert c > T.INFEASIBLE > feasible_worst, bad
+    # a joint still for a moment at a reversal under a saturated command has not latched
+    assert T.run_cost(_metrics(longest_pinned_s=0.07), 20.0, 0.0) == 0.01
+    # compare.tune_pid admits saturation (the paper's cases cannot track without it)
+    assert T.run_cost(_metrics(saturation_fraction=0.3), 20.0, 0.0, math.inf) == 0.01
     # among infeasible ones, the smaller error ranks first (the search moves towards it)
     assert T.run_cost(_metrics(limit_cycle=True, rms_error=0.01), 20.0, 0.0) < \
         T.run_cost(_metrics(limit_cycle=True, rms_error=0.02), 20.0, 0.0)
@@ -139,6 +143,17 @@ def test_a_small_budget_finds_the_optimum_a_brute_force_grid_computes():
     # what a run reports carries every rule of the cost (a limit cycle was once dropped)
     assert {'limit_cycle', 'longest_pinned_s', 'saturation_fraction', 'bounded',
             'total_variation_u', 'rms_error'} <= set(r.best_runs[0])
+
+
+def test_a_constraint_keeps_the_search_inside_it_and_its_breakers_run_nothing():
+    # the optimum above is c1 = 63; a bound c1 <= 30 (compare.tune_pid's noise budget is one)
+    pr, x0 = T.problem('physical_sin', SMOOTH, n_draws=1, seed=1, tv_weight=1e-4, knobs=[C1],
+                       constraint=lambda v: v[C1.name] / 30.0 - 1.0)
+    r = T.tune(pr, x0, 40, seed=0, executor=Inline())
+    kept = [x for x, _ in r.history if not pr.broken(np.array(x))]
+    assert 0 < len(kept) < len(r.history) and r.runs == len(kept)
+    assert 20.0 < r.values[C1.name] <= 30.0 and r.cost < T.INFEASIBLE, r
+    assert all(c > 2 * T.INFEASIBLE for x, c in r.history if pr.broken(np.array(x)))
 
 
 def test_the_search_is_deterministic_under_its_seed_on_any_executor():

@@ -121,15 +121,12 @@ def test_monte_carlo_through_any_executor(monkeypatch):
 
 
 @pytest.mark.slow
-def test_pid_tuning_is_reproducible_and_keeps_the_noise_budget(monkeypatch):
-    monkeypatch.setattr(compare, 'KP_GRID', (5.0, 50.0))
-    monkeypatch.setattr(compare, 'INV_TI_GRID', (0.0, 1.0))
-    monkeypatch.setattr(compare, 'TD_GRID', (0.05, 0.2))
-    monkeypatch.setattr(compare, 'MAX_REFINE', 1)
+def test_pid_tuning_is_reproducible_and_keeps_the_noise_budget():
+    # pam-tune's search (compare.tune_pid is its caller) on a small budget: 3 generations
     with ThreadPoolExecutor(2) as ex:
-        p1, r1 = compare.tune_pid('case1_sin', ex)
-        p2, r2 = compare.tune_pid('case1_sin', ex)
-    assert p1 == p2 and r1 == r2 and r1['runs'] > 8
+        p1, r1 = compare.tune_pid('case1_sin', ex, budget=45)
+        p2, r2 = compare.tune_pid('case1_sin', ex, budget=45)
+    assert p1 == p2 and r1 == r2 and r1['candidates'] == 45 and 0 < r1['runs'] <= 45
     assert math.hypot(p1.kp * compare.SIGMA_X1, p1.kd * compare.SIGMA_X2) <= 0.1 * 0.75
     m = compare.run_task(compare.task_for(compare.CASES[0], 'pid', p1))
     assert m['bounded'] and m['rms_error'] == pytest.approx(r1['rms_error'])
