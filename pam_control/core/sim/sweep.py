@@ -13,6 +13,27 @@ muscles' hysteresis, the encoder). What it leaves out falls back to the full sim
 observer at another period, u from the command, a change of model or of the rig, a controller
 object. test_sweep.py shows it equal to the full simulator, to the bit, on
 every shipped scenario and on each rig effect.
+
+:func:`run`'s arguments (numba compiles plain values, tuples and arrays, so they are flat):
+``f``, ``g``, ``p``, ``w``: the plant's kernel derivative, its hysteresis factors' setter
+(:func:`~pam_control.core.plant.model.physical_factors`), its parameters and its
+disturbance's table; ``m_stop``: its end stops (inf: none); ``u_M``: the valve's bound
+(12); the same with 2 from sample ``k_change`` on (-1: never). ``kind``, ``q``,
+``comps``: the reference (:func:`~pam_control.core.plant.reference.reference_params`),
+``limits`` the joint's (lower, upper, velocity) the controller gets it within; ``noise``: the
+measurement's standard normals a sample (n1, n2 their scales; empty: none), ``delay``
+samples of measurement delay. ``k``: the law's gains (StepGains); the region's ``s`` with
+a known u_M (``guarded``); the initial estimates, the projection's bound; the state and
+signal bounds. The rig (:mod:`pam_control.core.plant.rig`): ``rig`` (2: after the
+change) whether the valve line runs, its parameters ``rp`` and state ``vs``, the
+hysteresis's ``hp`` (h = 0: none) and elements ``z``, the encoder's ``ep`` (q = 0: none)
+and state ``es``; ``meas``: the measurements, a row a sample (the delay reads them). The
+controller's compensation (Compensation): the valve lead's ``ld`` (N = 1: off) within
+``v_limit``, the hysteresis's stop operators' thresholds ``hr`` and weights ``hh``. With
+``pid`` the PID baseline runs instead of the law (:func:`~pam_control.core.control.
+baselines.pid_step`'s ``pc``). With ``observing``, the observer
+(:func:`~pam_control.core.control.observer.observe`: ``op``, its state ``xs`` and ring
+``ub``) gives the controller its x2 from the second sample on, as ControllerLoop's does.
 """
 
 from __future__ import annotations
@@ -58,27 +79,8 @@ def run(f: Any, g: Any, p: tuple[float, ...], w: np.ndarray, m_stop: float, u_M:
         observing: bool, op: tuple[float, ...], xs: np.ndarray, ub: np.ndarray,
         out: np.ndarray) -> tuple[int, int]:
     """The closed loop of n + 1 samples, in kernel form, written into ``out`` (a row a series,
-    :data:`~pam_control.core.sim.simulator.COLUMNS`, a column a sample).
-
-    ``f``, ``g``, ``p``, ``w``: the plant's kernel derivative, its hysteresis factors' setter
-    (:func:`~pam_control.core.plant.model.physical_factors`), its parameters and its
-    disturbance's table; ``m_stop``: its end stops (inf: none); ``u_M``: the valve's bound
-    (12); the same with 2 from sample ``k_change`` on (-1: never). ``kind``, ``q``,
-    ``comps``: the reference (:func:`~pam_control.core.plant.reference.reference_params`),
-    ``limits`` the joint's (lower, upper, velocity) the controller gets it within; ``noise``: the
-    measurement's standard normals a sample (n1, n2 their scales; empty: none), ``delay``
-    samples of measurement delay. ``k``: the law's gains (StepGains); the region's ``s`` with
-    a known u_M (``guarded``); the initial estimates, the projection's bound; the state and
-    signal bounds. The rig (:mod:`pam_control.core.plant.rig`): ``rig`` (2: after the
-    change) whether the valve line runs, its parameters ``rp`` and state ``vs``, the
-    hysteresis's ``hp`` (h = 0: none) and elements ``z``, the encoder's ``ep`` (q = 0: none)
-    and state ``es``; ``meas``: the measurements, a row a sample (the delay reads them). The
-    controller's compensation (Compensation): the valve lead's ``ld`` (N = 1: off) within
-    ``v_limit``, the hysteresis's stop operators' thresholds ``hr`` and weights ``hh``. With
-    ``pid`` the PID baseline runs instead of the law (:func:`~pam_control.core.control.
-    baselines.pid_step`'s ``pc``). With ``observing``, the observer
-    (:func:`~pam_control.core.control.observer.observe`: ``op``, its state ``xs`` and ring
-    ``ub``) gives the controller its x2 from the second sample on, as ControllerLoop's does.
+    :data:`~pam_control.core.sim.simulator.COLUMNS`, a column a sample); its arguments are
+    the module docstring's.
 
     Returns:
         (samples written, code): :data:`OK`, or the step that failed: its column holds what
