@@ -14,7 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test'))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test' / 'helpers'))
 
 import netns  # noqa: E402
 
