@@ -95,11 +95,13 @@ def verdict(rows: dict, c: compare.Case) -> str:
         o = rows[c.label, k]
         if not o['bounded']:
             out.append(f'{compare.LABELS[k]} diverges')
-        elif abs(o['rms_error'] / p['rms_error'] - 1.0) < 1e-3:
+        elif abs(o['rms_error'] - p['rms_error']) <= 1e-3 * p['rms_error']:
             out.append(f'ties with {compare.LABELS[k]} (RMS within 0.1 %)')
         elif o['rms_error'] < p['rms_error']:
-            ratio = p['rms_error'] / o['rms_error']
-            out.append(f'**loses to {compare.LABELS[k]}** (RMS {ratio:.3g}x as large)')
+            # physical_step: the PID's integral brings the error to 0.0 in floating point
+            how = (f'RMS {p["rms_error"] / o["rms_error"]:.3g}x as large' if o['rms_error'] > 0
+                   else 'whose RMS is 0.0')
+            out.append(f'**loses to {compare.LABELS[k]}** ({how})')
         else:
             ratio = o['rms_error'] / p['rms_error']
             out.append(f'beats {compare.LABELS[k]} (whose RMS is {ratio:.3g}x as large)')
@@ -127,8 +129,10 @@ def quality_md(rows: dict, pids: dict, tuning: dict) -> list[str]:
     md += ['', '**Verdict per scenario** (paper, sign(z2) against the others, on RMS error):', '']
     for c in compare.CASES:
         md.append(f'- {c.label}: {verdict(rows, c)}')
-    md += ['', '**The PID** (`compare.tune_pid`: b0-normalised grid then pattern search on the '
-           'nominal sin scenario of each plant, RMS objective, noise budget: the command noise '
+    md += ['', "**The PID** (`compare.tune_pid`: pam-tune's seeded differential evolution, "
+           f'{compare.PID_BUDGET} candidates, b0-normalised gains, on the nominal sin scenario '
+           'of each plant; RMS objective, saturation admitted, limit cycles and latches '
+           'refused; noise budget: the command noise '
            f'from {compare.SIGMA_X1 * 1e3:g} mrad / {compare.SIGMA_X2 * 1e3:g} mrad/s of '
            f'sensor noise stays within {compare.NOISE_BUDGET:.0%} of u_M; back-calculation '
            'anti-windup with T_t = sqrt(T_i T_d), or T_i without D):', '',
@@ -139,6 +143,21 @@ def quality_md(rows: dict, pids: dict, tuning: dict) -> list[str]:
         md.append(f'| {fam} | {t["scenario"]} | {p.kp:.4g} | {p.ki:.4g} | {p.kd:.4g} | '
                   f'{t["rms_error"]:.3g} | {t["runs"]} |')
     return md
+
+
+def rig_md() -> list[str]:
+    """Where the rig's comparison is: its own benchmark (minutes of CLI chains), not this run."""
+    return ['', "## The real rig: the paper's law, the identified file, the tuned file and a PID",
+            '', '`python benchmarks/rig_bringup.py` (about 6 min on 2 cores) brings rig_sin up '
+            "from data and compares, on the same rig: the paper's law with the shipped gains "
+            '(sign as printed, and tanh as shipped), the remedy, the identified file with and '
+            'without its valve lead, its hysteresis and its friction compensation, and a PID '
+            'tuned on rig_sin by the search above; then the chain again for the valve alone, '
+            'each effect doubled and a delay beyond doubled. Its tables, with what they say and '
+            'how a limit cycle is detected, are in [docs/rig.md](rig.md); the gains pam-tune '
+            'finds for the rig, and the law tuned against the PID tuned with one budget and '
+            'cost, in [docs/tuning.md](tuning.md) and [docs/baselines.md](baselines.md). They '
+            'are not rerun here.', '']
 
 
 def monte_carlo_md(ex, pids: dict, n: int, seed: int, figures: Path | None) -> list[str]:
@@ -383,6 +402,9 @@ def main() -> None:
     figures = None if args.no_figures else Path(args.out).parent / 'figures'
     with compare.executor(args.scheduler, args.workers) as ex:
         pids, tuning, rows = quality(ex)
+        # each section's text right after its runs: a section that cannot be written fails
+        # here, not after the 20 minutes of the others
+        quality_text = quality_md(rows, pids, tuning)
         mc = monte_carlo_md(ex, pids, n, args.seed, figures)
     speed, fig = speed_md(dds, args.skip_dds)    # after the pool: nothing else loads the CPU
     n_dask = args.dask_draws if args.dask_draws is not None else (100 if args.quick else 1000)
@@ -398,7 +420,7 @@ def main() -> None:
             f'{time.monotonic() - t0:.0f} s. Machine: {machine()}.', '',
             'Every figure below comes from that one run; rerun the command to check them. The '
             'DDS figures depend on the load of the machine (2 shared cores here).', '']
-    md = (head + quality_md(rows, pids, tuning) + bringup + mc + sweeps + speed + faults
+    md = (head + quality_text + rig_md() + bringup + mc + sweeps + speed + faults
           + targets_md(rows, fig))
     text = '\n'.join(md) + '\n'
     out = Path(args.out)
