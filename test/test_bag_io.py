@@ -113,6 +113,22 @@ def test_bad_bags_get_clear_errors(tmp_path):
         BagWriter(tmp_path / 'empty')
 
 
+def test_replay_plays_a_window_and_refuses_bad_options_clearly(tmp_path, capsys):
+    from pam_control.nodes import replay
+    _write_bag(tmp_path / 'bag', n=500)            # 0.5 s: a message each 1 ms (and 1 ns)
+    msgs, _ = replay.read_raw(tmp_path / 'bag', ['valve_command'])
+    assert len(replay.window(msgs, 0.0, None)) == 500
+    w = replay.window(msgs, 0.1, 0.2)               # [100 ms, 300 ms)
+    assert [m[2] for m in w] == [k * 1_000_000 for k in range(100, 300)]
+    for bad in (['--rate', '0'], ['--start', '-1'], ['--start', 'nan'], ['--duration', '0'],
+                ['--duration', 'inf']):
+        with pytest.raises(SystemExit) as e:
+            replay.main([str(tmp_path / 'bag'), *bad])
+        assert e.value.code == 2 and 'must be' in capsys.readouterr().err, bad
+    assert replay.main([str(tmp_path / 'bag'), '--start', '1.0']) == 2
+    assert 'no messages from --start 1.0 s' in capsys.readouterr().err
+
+
 def test_pam_report_on_a_bad_bag_exits_2_with_a_message(tmp_path):
     (tmp_path / 'empty').mkdir()
     r = subprocess.run([sys.executable, '-m', 'pam_control.cli.report', str(tmp_path / 'empty'),

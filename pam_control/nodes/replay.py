@@ -1,10 +1,11 @@
 """replay: publish a bag's messages with their original timing, CDR bytes untouched.
 
-    replay BAG [--rate 2.0] [--start 5.0] [--topics joint_states valve_applied]
+    replay BAG [--rate 2.0] [--start 5.0] [--duration 3.0] [--topics joint_states valve_applied]
                [--remap joint_states:=/replayed/joint_states] [--loop] [--clock]
 
 Publishes each message at t0 + (t_msg - t_first) / rate on the wall clock (absolute deadlines, so
-timing errors do not accumulate), from --start seconds into the bag. --clock also publishes
+timing errors do not accumulate), from --start seconds into the bag, for --duration seconds of
+the bag's time (ros2 bag play's --playback-duration; default: to the end). --clock also publishes
 /clock with the bag's time before each message, so nodes with use_sim_time follow the bag.
 Uses: re-driving adaptive_controller open loop with a recorded plant (replay joint_states,
 valve_applied and reference), or feeding any recorded topic to other nodes. QoS: the offered
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import math
 import sys
 import time
 from pathlib import Path
@@ -58,6 +60,17 @@ def read_raw(bag: Path, topics: list[str] | None) -> tuple[list[tuple[str, str, 
     return msgs, qos
 
 
+def window(msgs: list[tuple[str, str, int, bytes]], start: float, duration: float | None
+           ) -> list[tuple[str, str, int, bytes]]:
+    """The messages from ``start`` seconds after the first one, for ``duration`` seconds of
+    the bag's time (None: to the end): [t_first + start, t_first + start + duration)."""
+    if not msgs:
+        return []
+    t_from = msgs[0][2] + int(start * 1e9)
+    t_to = math.inf if duration is None else t_from + int(duration * 1e9)
+    return [m for m in msgs if t_from <= m[2] < t_to]
+
+
 def _qos(profile: Any) -> QoSProfile:
     if profile is None:
         return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -79,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('bag', type=Path)
     ap.add_argument('--rate', type=float, default=1.0, help='time factor (2.0: twice as fast)')
     ap.add_argument('--start', type=float, default=0.0, help='seconds into the bag')
+    ap.add_argument('--duration', type=float, default=None,
+                    help="seconds of the bag's time from --start (default: to the end)")
     ap.add_argument('--topics', nargs='*', help='only these topics')
     ap.add_argument('--remap', action='append', default=[], metavar='FROM:=TO')
     ap.add_argument('--loop', action='store_true', help='start again at the end')
@@ -89,6 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if not args.rate > 0.0:
         ap.error('--rate must be > 0')
+    if not (args.start >= 0.0 and math.isfinite(args.start)):
+        ap.error('--start must be finite and >= 0')
+    if args.duration is not None and not (args.duration > 0.0 and math.isfinite(args.duration)):
+        ap.error('--duration must be finite and > 0')
     remap = {}
     for r in args.remap:
         if ':=' not in r:
@@ -116,8 +135,12 @@ def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str]
     if not msgs:
         print(f'replay: {args.bag}: no messages', file=sys.stderr)
         return 2
-    t_first = msgs[0][2]
-    msgs = [m for m in msgs if m[2] >= t_first + int(args.start * 1e9)]
+    msgs = window(msgs, args.start, args.duration)
+    if not msgs:
+        print(f'replay: {args.bag}: no messages from --start {args.start} s'
+              + (f' for {args.duration} s' if args.duration is not None else ''),
+              file=sys.stderr)
+        return 2
     rclpy.init(args=['--ros-args', *ros_args[1:]] if ros_args else None,
                signal_handler_options=SignalHandlerOptions.NO)
     node = Node('replay')

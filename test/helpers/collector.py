@@ -60,6 +60,8 @@ def main():
             return
         counts = {k: len(v) for k, v in data.items()}
         counts.update(by_status)
+        # the writers matched, a topic each: what a test waits on instead of a fixed sleep
+        counts.update({f'matched:{k}': sub.get_publisher_count() for k, sub in matched.items()})
         if counts != written[0]:
             with open(progress + '.tmp', 'w') as fh:
                 json.dump(counts, fh)
@@ -105,12 +107,13 @@ def main():
             'valve_command_stamped': (JointState, on_cmd_stamped, STREAM_QOS),
             'valve_applied': (Float64, on_f('valve_applied'), STREAM_QOS),
             'diagnostics': (DiagnosticArray, on_diag, 10)}
+    matched = {}
     for name, (typ, cb, qos) in subs.items():
         if args.reliable and qos is STREAM_QOS:
             qos = LOOP_QOS
         if not args.topics or name in args.topics:
-            node.create_subscription(typ, '/diagnostics' if name == 'diagnostics' else name,
-                                     cb, qos)
+            matched[name] = node.create_subscription(
+                typ, '/diagnostics' if name == 'diagnostics' else name, cb, qos)
     from rclpy.experimental import EventsExecutor
     ex = EventsExecutor()
     ex.add_node(node)

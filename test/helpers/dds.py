@@ -136,8 +136,9 @@ class Collector:
 
     def count(self, key: str) -> int:
         """How many records of ``key`` arrived so far, from the progress file the collector
-        rewrites while it runs: a topic's name, or ``diagnostics:<prefix>`` for the statuses
-        whose name starts with the prefix."""
+        rewrites while it runs: a topic's name, ``diagnostics:<prefix>`` for the statuses
+        whose name starts with the prefix, or ``matched:<topic>`` for the writers its
+        subscription has matched."""
         try:
             counts = json.loads(Path(str(self.out) + '.progress').read_text())
         except (OSError, ValueError):

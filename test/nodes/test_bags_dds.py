@@ -156,21 +156,25 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
     ctrl = dds.start_node('adaptive_controller', {'adaptive_controller': {
         'scenario': 'case1_sin', 'use_sim_time': True, 'node.sync': 'lockstep'}}, tmp_path)
     try:
-        # discovery between the controller and the collector, which the replay's wait for a
-        # subscriber on its own topics cannot see
-        time.sleep(2.0)
+        # the collector matched to the controller, which the replay's wait for a subscriber
+        # on its own topics cannot see
+        assert dds.wait_for(lambda: col.count('matched:valve_command') >= 1
+                            or ctrl.poll() is not None, 60), dds.explain(tmp_path)
+        # the first 3 s of the bag (3000 steps): what the comparison below needs
         r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
                             str(lockstep_bag / 'bag'), '--topics', 'joint_states',
                             'valve_applied', 'reference', '--clock', '--rate', '0.5',
-                            '--wait-subscribers', '1',
+                            '--duration', '3', '--wait-subscribers', '1',
                             '--remap', 'valve_command:=recorded_valve_command'],
                            env=dds.env(), capture_output=True, text=True, timeout=200)
         assert r.returncode == 0, dds.explain(r, tmp_path)
     finally:
         data = col.stop()
         dds.stop(ctrl)
+    _, played = read_bag(lockstep_bag / 'bag', ['joint_states', 'valve_applied', 'reference'])
+    t_end = min(m.t_ns for m in played) + 3_000_000_000
     _, msgs = read_bag(lockstep_bag / 'bag', ['valve_command'])
-    rec = [m.msg.data for m in msgs]
+    rec = [m.msg.data for m in msgs if m.t_ns < t_end]
     new = [c[2] for c in data['valve_command']]
     # a step for each step replayed; a loss is said by the controller, never silent. Under the
     # suite's load the wall-clock replay into the controller lost inputs twice: 142 commands
