@@ -35,8 +35,9 @@ The law's knobs (:data:`LAW_KNOBS`) and the PID's (:data:`PID_KNOBS`, b0-normali
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -290,7 +291,12 @@ def tune(pr: Problem, x0: np.ndarray, budget: int, seed: int,
          progress: Callable[[int, int, float], None] | None = None,
          popsize: int = 5) -> Result:
     """Search ``pr``'s knobs with at most ``budget`` candidates (module docstring), seeded.
-    ``progress(generation, generations, best cost)`` after each generation."""
+    ``progress(generation, generations, best cost)`` after each generation. Without an
+    executor, one process pool of ``workers`` serves the whole search (a pool a generation
+    cost compare.tune_pid 2.6x its runs' time)."""
+    if executor is None:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+            return tune(pr, x0, budget, seed, pool, None, progress, popsize)
     from scipy.optimize import differential_evolution
     D = len(pr.knobs)
     if D == 0:
