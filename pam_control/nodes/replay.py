@@ -155,6 +155,11 @@ def _replay(args: argparse.Namespace, ros_args: list[str], remap: dict[str, str]
     while args.wait_subscribers and time.monotonic() < end and not stop.is_set() and any(
             p.get_subscription_count() < args.wait_subscribers for p in waited):
         time.sleep(0.05)
+    short = [f'{p.topic_name} ({p.get_subscription_count()})' for p in waited
+             if p.get_subscription_count() < args.wait_subscribers]
+    if short and not stop.is_set():
+        node.get_logger().warning(f'--wait-subscribers {args.wait_subscribers}: still fewer '
+                                  f'after 30 s on {", ".join(short)}; replaying anyway')
     n = 0
     late: list[float] = []          # how long after its due time each message went out [s]
     try:

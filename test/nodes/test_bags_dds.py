@@ -145,8 +145,10 @@ def test_replay_keeps_the_timing(lockstep_bag, tmp_path):
 
 
 def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
-    # a recorded plant (joint_states, valve_applied, reference and /clock) re-drives a fresh
-    # controller; with the same code and inputs it commands what the recorded one did.
+    # a recorded plant (joint_states, valve_applied, reference) re-drives a fresh controller;
+    # with the same code and inputs it commands what the recorded one did. No --clock: a
+    # lockstep controller on sim time sets its clock from each joint state's stamp and has no
+    # /clock subscription, so --wait-subscribers waited its whole 30 s for one (it says so now)
     # The collector hears valve_command only, so that --wait-subscribers 1 waits for the
     # controller on the replayed topics: a collector on them too satisfied the wait alone, and
     # a controller slow to start on a loaded machine missed the first 0.6 s of the bag (CI).
@@ -163,11 +165,12 @@ def test_replay_drives_the_controller_open_loop(lockstep_bag, tmp_path):
         # the first 3 s of the bag (3000 steps): what the comparison below needs
         r = subprocess.run([sys.executable, '-m', 'pam_control.nodes.replay',
                             str(lockstep_bag / 'bag'), '--topics', 'joint_states',
-                            'valve_applied', 'reference', '--clock', '--rate', '0.5',
+                            'valve_applied', 'reference', '--rate', '0.5',
                             '--duration', '3', '--wait-subscribers', '1',
                             '--remap', 'valve_command:=recorded_valve_command'],
                            env=dds.env(), capture_output=True, text=True, timeout=200)
         assert r.returncode == 0, dds.explain(r, tmp_path)
+        assert 'still fewer' not in r.stderr, r.stderr
     finally:
         data = col.stop()
         dds.stop(ctrl)

@@ -3,11 +3,12 @@ configured from the identified file, on both muscles; the excitation's limits; t
 latch of the controller node.
 
 Lockstep runs are deterministic, so the targets hold on a loaded machine; the timeouts are wide.
-The physical muscle's excitation runs as separate processes over DDS, as a lab records it; the
-DMSP-10's and the rig's run composed (`pam-run --excite --composed`: one process, a third of the
-CPU time), and so do the closed loops from the identified file: lockstep, the two are the same
-floats (test_lockstep_dds compares both with the offline run; here the composed excitation's bag
-is checked against the separate one's).
+The excitations run composed (`pam-run --excite --composed`: one process, a third of the CPU
+time of separate ones, 8 s against 27 for the physical muscle's), and so do the closed loops
+from the identified file: lockstep, the two are the same floats (test_lockstep_dds compares
+both with the offline run; here the composed excitation's bag is checked against the separate
+one's, step for step). On the muscles the step from the identified file runs offline (pam-sim:
+the same loop objects; the file's loading over DDS is the sine's); on the rig both run over DDS.
 """
 
 from __future__ import annotations
@@ -44,15 +45,14 @@ def identify(bag, out, report, *more):
                           capture_output=True, text=True, timeout=600)
 
 
-@pytest.mark.parametrize('muscle,composed', [('physical', False), ('dmsp10', True)])
-def test_bring_up_from_data_over_dds_on_both_muscles(tmp_path, muscle, composed):
+@pytest.mark.parametrize('muscle', ['physical', 'dmsp10'])
+def test_bring_up_from_data_over_dds_on_both_muscles(tmp_path, muscle):
     sin, step = f'{muscle}_sin', f'{muscle}_step'
     r = pam_run(tmp_path / 'excite', sin, '--excite', '--record', '--set',
                 'excitation.duration=20.0', '--set', 'node.lockstep_timeout=10.0',
-                *(['--composed'] if composed else []))
+                '--composed')
     assert r.returncode == 0, dds.explain(r, tmp_path / 'excite')
-    log = 'loop.log' if composed else 'excitation.log'
-    assert 'experiment complete' in (tmp_path / 'excite' / log).read_text()
+    assert 'experiment complete' in (tmp_path / 'excite' / 'loop.log').read_text()
     ident = tmp_path / 'identified.yaml'
     r = identify(tmp_path / 'excite' / 'bag', ident, tmp_path / 'fit')
     assert r.returncode == 0, r.stdout + r.stderr
@@ -60,23 +60,25 @@ def test_bring_up_from_data_over_dds_on_both_muscles(tmp_path, muscle, composed)
     true = derived_coefficients(load_scenario(sin).plant.physical)
     assert abs(fit['fit']['b0'] / true.b0 - 1.0) < 0.15, (fit['fit']['b0'], true.b0)
     params = yaml.safe_load(ident.read_text())['/**/adaptive_controller']['ros__parameters']
-    for name in (sin, step):
-        out = tmp_path / name
-        r = pam_run(out, name, '--params-file', str(ident), '--report', '--composed', '--set',
-                    'node.lockstep_timeout=10.0')
-        assert r.returncode == 0, dds.explain(r, out)
-        log = (out / 'loop.log').read_text()
-        # the controller runs on the identified b0, not the plant's
-        b0 = float(re.search(r'b0 = ([0-9.eE+-]+),', log).group(1))
-        assert b0 == pytest.approx(params['controller.b0'], rel=1e-5)
-        assert abs(b0 / true.b0 - 1.0) > 1e-4
-        m = json.loads((out / 'report' / 'metrics.json').read_text())
-        assert m['bounded'], m
-        if name == sin:
-            assert m['rms_error'] <= 0.02, m['rms_error']
-        else:
-            assert m['saturation_fraction'] < 0.2, m
-            assert 'end-stop latch' not in log
+    out = tmp_path / sin
+    r = pam_run(out, sin, '--params-file', str(ident), '--report', '--composed', '--set',
+                'node.lockstep_timeout=10.0')
+    assert r.returncode == 0, dds.explain(r, out)
+    log = (out / 'loop.log').read_text()
+    # the controller runs on the identified b0, not the plant's
+    b0 = float(re.search(r'b0 = ([0-9.eE+-]+),', log).group(1))
+    assert b0 == pytest.approx(params['controller.b0'], rel=1e-5)
+    assert abs(b0 / true.b0 - 1.0) > 1e-4
+    m = json.loads((out / 'report' / 'metrics.json').read_text())
+    assert m['bounded'] and m['rms_error'] <= 0.02, m
+    r = subprocess.run([sys.executable, '-m', 'pam_control.cli.sim', step, '--params-file',
+                        str(ident), '--no-plots', '--out', str(tmp_path / step)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    m = json.loads((tmp_path / step / 'metrics.json').read_text())
+    # no latch: the controller node's latch_timeout (1 s) of pinned time, the offline rule
+    assert m['bounded'] and m['saturation_fraction'] < 0.2, m
+    assert m['longest_pinned_s'] < 1.0, m
 
 
 def test_the_excitation_node_stops_at_its_position_limit(tmp_path):
