@@ -293,7 +293,7 @@ def tune(pr: Problem, x0: np.ndarray, budget: int, seed: int,
     """Search ``pr``'s knobs with at most ``budget`` candidates (module docstring), seeded.
     ``progress(generation, generations, best cost)`` after each generation. Without an
     executor, one process pool of ``workers`` serves the whole search (a pool a generation
-    cost compare.tune_pid 2.6x its runs' time)."""
+    made compare.tune_pid take about 3x as long: 12.0 s against 3.7-4.5)."""
     if executor is None:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
             return tune(pr, x0, budget, seed, pool, None, progress, popsize)
