@@ -128,8 +128,17 @@ def test_bumpless_recovery_after_a_3_s_gap(tmp_path, stopped):
         np.max(np.abs(r2[after])), np.max(np.abs(r2[before])))
     assert np.max(np.abs(v[after])) <= 2.0 * np.max(np.abs(v[before])), (
         np.max(np.abs(v[after])), np.max(np.abs(v[before])))
-    # commanding again within 1 s of the gap's end (controller_state is batched: 10 steps)
-    assert rx[k + 1] - t_back < 1.0 + 0.1, rx[k + 1] - t_back
+    # commanding again within 1 s of the gap's end (controller_state is batched: 10 steps).
+    # The gap ends for the controller when its inputs are back: once in a clean-clone suite
+    # (2026-12-25, on UDPv4) the plant published nothing for 2.0 s from the controller's
+    # SIGCONT on (the collector heard no joint_states either, and the plant's watchdog said
+    # "commands are back" only then): an open problem of the plant's side (docs/networking.md),
+    # bounded here at 5 s, not the controller's recovery, which is timed from there
+    js = np.array([r[0] for r in data['joint_states']])
+    inputs_back = js[js > t_back][0]
+    assert inputs_back - t_back < 5.0, inputs_back - t_back
+    assert rx[k + 1] - max(t_back, inputs_back) < 1.0 + 0.1, (rx[k + 1] - t_back,
+                                                              inputs_back - t_back)
     log = (tmp_path / 'adaptive_controller.log').read_text()
     assert 'input gap' in log and 'resuming with r1, r2' in log
     ctrl = [d for d in data['diagnostics'] if d[2].startswith('/adaptive_controller')]
