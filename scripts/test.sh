@@ -5,7 +5,7 @@
 # Further arguments go to pytest (bash scripts/test.sh --fast -k controller).
 # The tests run in parallel (pytest-xdist): one worker a core, 4 at most (PAM_TEST_WORKERS=N
 # sets it; 1 runs them in this process). On this 2-core machine: 17 min with 2 workers
-# (2026-12-22), 12.5-15.6 since the collector's stop is short, 11.9 (712 s of pytest, a clean
+# (2026-12-22), 12.5-15.6 since the collector's stop is short, 11.2-11.9 (674-712 s of pytest, clean
 # clone) since two DDS tests stopped waiting for nothing (2026-12-25); 27 with 1; 11 with 3, but
 # then the tests that time the wall clock (replay's timing, pam-check-driver, the driver's
 # reply timeouts) failed, 3 of 502 a run in 3 runs (2026-12-22). Each DDS
